@@ -1,0 +1,37 @@
+"""jaxavoid: JAX-accelerated batch trajectory optimisation for indoor UAV obstacle avoidance.
+
+Units are metres and seconds; trajectories are ``(nstep, 3)`` arrays with time first.
+"""
+
+from . import nlp as nlp
+from .errors import (
+    InvalidProblemError as InvalidProblemError,
+    JaxavoidError as JaxavoidError,
+    PerceptionError as PerceptionError,
+    RouteError as RouteError,
+    ScanError as ScanError,
+    ScenarioFileError as ScenarioFileError,
+    SolveError as SolveError,
+)
+from .problem import (
+    Config as Config,
+    Leg as Leg,
+    Limits as Limits,
+    Obstacles as Obstacles,
+    Problem as Problem,
+    Room as Room,
+    Weights as Weights,
+    make_leg as make_leg,
+    make_obstacles as make_obstacles,
+    make_problem as make_problem,
+    make_room as make_room,
+)
+from .scenario import (
+    Scenario as Scenario,
+    load_room as load_room,
+    load_scenario as load_scenario,
+    paper_scenarios as paper_scenarios,
+    save_room as save_room,
+)
+from .validate import check_problem as check_problem
+from .verify import VerifyReport as VerifyReport, verify as verify

@@ -1,0 +1,289 @@
+"""The collocation NLP of the paper (section 2.2) as pure JAX functions, signs corrected.
+
+Decision variables ``x`` are the interior collocation points ``(nstep - 2, 3)`` flattened, then
+``tf`` (seconds): ``x.shape == (3 * (nstep - 2) + 1,)``. End points are fixed to the leg. In
+horizontal-only mode the z entries of ``x`` are ignored and Z follows the scheduled profile.
+
+Constraints are written as ``c(x) >= 0`` ("margin" form). Each keeps the feasible set of the
+paper's equation and is scaled so that its unit is natural:
+
+* speed (Eq. 6):        ``1 - |P[i+1] - P[i]|^2 / (v_max dt)^2``              (nstep - 1,)
+* acceleration (Eq. 7): ``1 - |P[i+1] - 2 P[i] + P[i-1]|^2 / (a_max dt^2)^2``  (nstep,)
+  entries 0 and nstep-1 use the ghost nodes of the boundary velocities and are inactive
+  (constant 1) unless ``leg.fix_v_start`` / ``leg.fix_v_end`` are set;
+* prisms (Eq. 8, intended sign: outside every inflated prism):
+  ``max_axis (|P - centre| - (half + d_cl)) >= 0`` in metres, which holds exactly when the
+  paper's ``max_axis |P - centre| / (half + d_cl) >= 1`` does;               (nstep - 2, P or 1)
+* height (Eq. 9):       ``Z`` and ``h_max - Z``, metres;                       (nstep - 2, 2)
+* obstacles (Eq. 11, intended sign): ``|P[i] - O_k(t_i)| - d_k(t_i)``, metres  (nstep - 2, K)
+* duration:             ``tf - tf_min`` with ``tf_min = 1e-3 tf_sched``        (1,)
+
+Inactive entries (padding, masked prisms or obstacles, horizontal-only height) are the constant
+1 so every group keeps a fixed shape.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .problem import Config, Leg, Obstacles, Problem, Room
+
+INACTIVE = 1.0
+
+
+class Constraints(NamedTuple):
+    """Constraint groups in margin form (feasible when every entry is >= 0)."""
+
+    speed: jnp.ndarray
+    accel: jnp.ndarray
+    prism: jnp.ndarray
+    height: jnp.ndarray
+    obstacle: jnp.ndarray
+    duration: jnp.ndarray
+
+
+def num_variables(nstep: int) -> int:
+    """Length of the decision vector: interior points and tf."""
+    return 3 * (nstep - 2) + 1
+
+
+def scheduled_z(leg: Leg, nstep: int):
+    """Z profile of the scheduled straight leg, ``(nstep,)`` metres."""
+    s = jnp.linspace(0.0, 1.0, nstep, dtype=leg.start.dtype)
+    return leg.start[2] + s * (leg.end[2] - leg.start[2])
+
+
+def unpack(x, problem: Problem, config: Config):
+    """Decision vector to ``(positions (nstep, 3), tf)``."""
+    n = config.nstep
+    interior = x[:-1].reshape(n - 2, 3)
+    if config.horizontal_only:
+        interior = interior.at[:, 2].set(scheduled_z(problem.leg, n)[1:-1])
+    leg = problem.leg
+    positions = jnp.concatenate([leg.start[None], interior, leg.end[None]], axis=0)
+    return positions, x[-1]
+
+
+def pack(positions, tf):
+    """``(nstep, 3)`` positions and tf to the decision vector (end points dropped)."""
+    return jnp.concatenate([positions[1:-1].reshape(-1), jnp.reshape(tf, (1,))])
+
+
+def times(tf, nstep: int):
+    """Collocation times ``i * tf / (nstep - 1)``, ``(nstep,)`` seconds (Eq. 4)."""
+    return jnp.linspace(0.0, 1.0, nstep, dtype=jnp.result_type(tf)) * tf
+
+
+def _safe_norm(v, axis=-1, eps=1e-9):
+    """Euclidean norm that is differentiable at 0 and never exceeds the true norm."""
+    return jnp.sqrt(jnp.sum(v * v, axis=axis) + eps * eps) - eps
+
+
+def horizontal_deviation(positions, leg: Leg):
+    """Horizontal distance of each point from the leg's line, ``(nstep,)`` metres.
+
+    This is the square root of the summand of Eq. (5). For a leg with no horizontal extent
+    (vertical leg, horizontal length below 1e-9 m) the paper's formula divides by zero; we then
+    use the horizontal distance to the vertical line through the start, which is the 3D distance
+    to the leg's line.
+    """
+    d = leg.start[:2] - leg.end[:2]
+    length2 = jnp.sum(d * d)
+    vertical = length2 < 1e-18
+    safe_len = jnp.sqrt(jnp.where(vertical, 1.0, length2))
+    rel = positions[:, :2] - leg.end[:2]
+    cross = (d[0] * rel[:, 1] - d[1] * rel[:, 0]) / safe_len
+    radial = _safe_norm(positions[:, :2] - leg.start[:2])
+    return jnp.where(vertical, radial, jnp.abs(cross))
+
+
+def cost(positions, tf, problem: Problem):
+    """Eq. (5): ``a (tf - tf_sched)^2 + (b / nstep) * sum_i deviation_i^2``."""
+    nstep = positions.shape[0]
+    dev = horizontal_deviation(positions, problem.leg)
+    w = problem.weights
+    return w.a * (tf - problem.leg.tf_sched) ** 2 + (w.b / nstep) * jnp.sum(dev * dev)
+
+
+def speed_margin(positions, tf, v_max):
+    """Eq. (6) by forward differences: ``1 - |dP|^2 / (v_max dt)^2``, ``(nstep - 1,)``."""
+    dt = tf / (positions.shape[0] - 1)
+    d = positions[1:] - positions[:-1]
+    return 1.0 - jnp.sum(d * d, axis=-1) / (v_max * dt) ** 2
+
+
+def second_differences(positions, tf, leg: Leg):
+    """Central second differences at every node, ``(nstep, 3)`` metres.
+
+    Entries 0 and nstep-1 use ghost nodes ``start - v_start dt`` and ``end + v_end dt``.
+    """
+    dt = tf / (positions.shape[0] - 1)
+    inner = positions[2:] - 2.0 * positions[1:-1] + positions[:-2]
+    first = positions[1] - positions[0] - leg.v_start * dt
+    last = positions[-2] - positions[-1] + leg.v_end * dt
+    return jnp.concatenate([first[None], inner, last[None]], axis=0)
+
+
+def accel_margin(positions, tf, leg: Leg, a_max):
+    """Eq. (7) by central differences: ``1 - |d2P|^2 / (a_max dt^2)^2``, ``(nstep,)``."""
+    dt = tf / (positions.shape[0] - 1)
+    dd = second_differences(positions, tf, leg)
+    margin = 1.0 - jnp.sum(dd * dd, axis=-1) / (a_max * dt * dt) ** 2
+    active = jnp.concatenate([leg.fix_v_start[None], jnp.ones(dd.shape[0] - 2, bool), leg.fix_v_end[None]])
+    return jnp.where(active, margin, INACTIVE)
+
+
+def _axis_margins(points, room: Room, horizontal_only: bool):
+    """Per-axis ``|P - centre| - (half + d_cl)``, ``(n, P, 3)`` metres, and a prism mask ``(n, P)``."""
+    inflated = room.halves + room.clearance
+    delta = points[:, None, :] - room.centers[None]
+    margins = jnp.abs(delta) - inflated[None]
+    mask = jnp.broadcast_to(room.mask[None], margins.shape[:2])
+    if horizontal_only:
+        # z is fixed: a prism only counts where the fixed height lies within its inflated z range.
+        mask = mask & (margins[..., 2] < 0.0)
+        margins = margins[..., :2]
+    return margins, mask
+
+
+def prism_ratio(points, room: Room, horizontal_only: bool = False):
+    """The paper's Eq. (8) quantity ``max_axis |P - c| / (half + d_cl)``, ``(n, P)``; >= 1 outside.
+
+    Masked prisms give ``inf``.
+    """
+    inflated = room.halves + room.clearance
+    ratio = jnp.abs(points[:, None, :] - room.centers[None]) / inflated[None]
+    _, mask = _axis_margins(points, room, horizontal_only)
+    if horizontal_only:
+        ratio = ratio[..., :2]
+    return jnp.where(mask, jnp.max(ratio, axis=-1), jnp.inf)
+
+
+def prism_margin(points, room: Room, horizontal_only: bool = False, form: str = "all"):
+    """Exact prism constraint ``max_axis (|P - c| - (half + d_cl))`` in metres.
+
+    Only the active face carries a gradient (``take_along_axis`` of the argmax).
+
+    Returns ``(n, P)`` for ``form="all"`` and ``(n, 1)`` for ``form="closest"`` (the paper's
+    selection of the prism with the smallest Eq. (8) ratio).
+    """
+    margins, mask = _axis_margins(points, room, horizontal_only)
+    active = jnp.argmax(margins, axis=-1)[..., None]
+    exact = jnp.take_along_axis(margins, active, axis=-1)[..., 0]
+    exact = jnp.where(mask, exact, INACTIVE)
+    if form == "all":
+        return exact
+    ratio = prism_ratio(points, room, horizontal_only)
+    closest = jnp.argmin(ratio, axis=-1)[:, None]
+    return jnp.take_along_axis(exact, closest, axis=-1)
+
+
+def smooth_prism_margin(points, room: Room, smoothing, horizontal_only: bool = False):
+    """Smooth lower bound of :func:`prism_margin` (``form="all"``), ``(n, P)`` metres.
+
+    ``|d|`` becomes ``sqrt(d^2 + s^2) - s`` and the max over axes a log-sum-exp at temperature
+    ``s`` minus ``s log(naxes)``. Both are <= their exact counterparts, so a point feasible for
+    the smoothed constraint is feasible for the exact one, and both converge to the exact form
+    as ``smoothing`` (metres) goes to 0.
+    """
+    s = jnp.maximum(smoothing, 1e-12)
+    inflated = room.halves + room.clearance
+    delta = points[:, None, :] - room.centers[None]
+    soft_abs = jnp.sqrt(delta * delta + s * s) - s
+    margins = soft_abs - inflated[None]
+    _, mask = _axis_margins(points, room, horizontal_only)
+    if horizontal_only:
+        margins = margins[..., :2]
+    naxes = margins.shape[-1]
+    smooth = s * jax.nn.logsumexp(margins / s, axis=-1) - s * jnp.log(naxes)
+    return jnp.where(mask, smooth, INACTIVE)
+
+
+def obstacle_positions(obstacles: Obstacles, t):
+    """Predicted centres ``(len(t), K, 3)`` metres at times ``t`` (seconds), Eq. (10)."""
+    powers = t[:, None] ** jnp.arange(obstacles.coeffs.shape[-1], dtype=t.dtype)[None, :]
+    return jnp.einsum("kad,nd->nka", obstacles.coeffs, powers)
+
+
+def obstacle_safety(obstacles: Obstacles, t):
+    """Safety distance ``d_k(t) = d_safety + inflation * sigma_k(t)``, ``(len(t), K)`` metres."""
+    powers = t[:, None] ** jnp.arange(obstacles.coeffs.shape[-1], dtype=t.dtype)[None, :]
+    var = jnp.einsum("nd,kade,ne->nk", powers, obstacles.cov, powers)
+    sigma = jnp.sqrt(jnp.maximum(var, 0.0) + 1e-18) - 1e-9
+    return obstacles.d_safety[None] + obstacles.inflation[None] * sigma
+
+
+def obstacle_margin(points, t, obstacles: Obstacles):
+    """Eq. (11), intended sign: ``|P - O(t)| - d(t)`` per point and obstacle, ``(n, K)`` metres."""
+    centres = obstacle_positions(obstacles, t)
+    dist = _safe_norm(points[:, None, :] - centres)
+    margin = dist - obstacle_safety(obstacles, t)
+    return jnp.where(obstacles.mask[None], margin, INACTIVE)
+
+
+def height_margin(points, room: Room, horizontal_only: bool = False):
+    """Eq. (9): ``(Z, h_max - Z)`` per point, ``(n, 2)`` metres; inactive in horizontal mode."""
+    z = points[:, 2]
+    out = jnp.stack([z, room.h_max - z], axis=-1)
+    if horizontal_only:
+        return jnp.full_like(out, INACTIVE)
+    return out
+
+
+def duration_margin(tf, leg: Leg):
+    """``tf - 1e-3 tf_sched`` (seconds), ``(1,)``: keeps the time step positive."""
+    return jnp.reshape(tf - 1e-3 * leg.tf_sched, (1,))
+
+
+def node_margins(point, t, problem: Problem, config: Config, smoothing=None):
+    """Node-local constraints of one interior point: prisms, height, obstacles (concatenated).
+
+    Args:
+      point: ``(3,)`` position, metres. t: ``()`` its time, seconds.
+      smoothing: ``None`` for the exact prism constraint, else the smoothing length (metres).
+    """
+    p = point[None]
+    if smoothing is None:
+        prism = prism_margin(p, problem.room, config.horizontal_only, config.prism_form)
+    else:
+        prism = smooth_prism_margin(p, problem.room, smoothing, config.horizontal_only)
+    height = height_margin(p, problem.room, config.horizontal_only)
+    obstacle = obstacle_margin(p, jnp.reshape(t, (1,)), problem.obstacles)
+    return jnp.concatenate([prism[0], height[0], obstacle[0]])
+
+
+def constraints(x, problem: Problem, config: Config, smoothing=None) -> Constraints:
+    """Every constraint group at decision vector ``x`` (margin form, feasible when >= 0)."""
+    positions, tf = unpack(x, problem, config)
+    t = times(tf, config.nstep)
+    inner = positions[1:-1]
+    if smoothing is None:
+        prism = prism_margin(inner, problem.room, config.horizontal_only, config.prism_form)
+    else:
+        prism = smooth_prism_margin(inner, problem.room, smoothing, config.horizontal_only)
+    return Constraints(
+        speed=speed_margin(positions, tf, problem.limits.v_max),
+        accel=accel_margin(positions, tf, problem.leg, problem.limits.a_max),
+        prism=prism,
+        height=height_margin(inner, problem.room, config.horizontal_only),
+        obstacle=obstacle_margin(inner, t[1:-1], problem.obstacles),
+        duration=duration_margin(tf, problem.leg),
+    )
+
+
+def objective(x, problem: Problem, config: Config):
+    """Eq. (5) at decision vector ``x``."""
+    positions, tf = unpack(x, problem, config)
+    return cost(positions, tf, problem)
+
+
+def initial_guess(problem: Problem, config: Config, tf=None):
+    """The paper's initial guess: the scheduled straight line flown in ``tf_sched``."""
+    n = config.nstep
+    s = jnp.linspace(0.0, 1.0, n, dtype=problem.leg.start.dtype)[:, None]
+    leg = problem.leg
+    positions = leg.start[None] + s * (leg.end - leg.start)[None]
+    return pack(positions, leg.tf_sched if tf is None else tf)

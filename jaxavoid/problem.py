@@ -1,0 +1,266 @@
+"""The avoidance problem as pytrees of fixed-shape arrays, and its static configuration.
+
+Notation used across jaxavoid:
+  * units are metres and seconds; positions are ``(..., 3)`` arrays ``(x, y, z)`` with z up;
+  * time is the first axis of every trajectory: positions are ``(nstep, 3)``;
+  * maneuver time ``t`` runs from 0 at the leg start to ``tf`` at its end;
+  * P is the padded number of room prisms, K the padded number of moving obstacles and D the
+    number of polynomial coefficients per axis (degree D - 1).
+
+Every dynamic field is an array, so any of them can carry a leading batch axis for ``vmap``.
+Static choices (number of collocation points, horizontal-only mode, prism constraint form,
+dtype) live in :class:`Config`, which is hashable and steers Python control flow only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from .errors import InvalidProblemError
+
+PRISM_FORMS = ("all", "closest")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static configuration of the collocation NLP.
+
+    Attributes:
+      nstep: number of collocation points including both end points (>= 4).
+      horizontal_only: keep Z on the scheduled profile (low ceilings); z then enters neither the
+        decision variables nor the prism constraint.
+      prism_form: ``"all"`` imposes one constraint per point and prism (robust, the default);
+        ``"closest"`` is the paper's single constraint per point on the closest prism.
+      dtype: floating dtype of the arrays built by the constructors (``"float64"``/``"float32"``).
+    """
+
+    nstep: int = 50
+    horizontal_only: bool = False
+    prism_form: str = "all"
+    dtype: str = "float64"
+
+    def __post_init__(self):
+        if not isinstance(self.nstep, int) or self.nstep < 4:
+            raise InvalidProblemError("config.nstep", self.nstep, "must be an integer >= 4")
+        if self.prism_form not in PRISM_FORMS:
+            raise InvalidProblemError(
+                "config.prism_form", self.prism_form, f"must be one of {PRISM_FORMS}"
+            )
+        if self.dtype not in ("float32", "float64"):
+            raise InvalidProblemError("config.dtype", self.dtype, "must be float32 or float64")
+
+
+class Room(NamedTuple):
+    """Axis-aligned rectangular prisms of the room model, padded to P boxes.
+
+    Attributes:
+      centers: ``(P, 3)`` prism centres, metres.
+      halves: ``(P, 3)`` half side lengths (the paper's a, b, c), metres.
+      mask: ``(P,)`` bool, True for real prisms, False for padding.
+      clearance: ``()`` clearance ``d_cl`` added to every half size, metres.
+      h_max: ``()`` ceiling of the allowed height band ``0 <= z <= h_max``, metres.
+    """
+
+    centers: jnp.ndarray
+    halves: jnp.ndarray
+    mask: jnp.ndarray
+    clearance: jnp.ndarray
+    h_max: jnp.ndarray
+
+
+class Leg(NamedTuple):
+    """One scheduled straight leg between two waypoints.
+
+    Attributes:
+      start, end: ``(3,)`` end points, metres (fixed in the NLP).
+      tf_sched: ``()`` scheduled duration, seconds.
+      v_start, v_end: ``(3,)`` boundary velocities, m/s (used only where the flag is set).
+      fix_v_start, fix_v_end: ``()`` bool. When set, a ghost node ``start - v_start * dt`` (or
+        ``end + v_end * dt``) enters the central-difference acceleration limit, so the plan leaves
+        (arrives) with that velocity within the acceleration bound. Hover is ``v = 0``.
+    """
+
+    start: jnp.ndarray
+    end: jnp.ndarray
+    tf_sched: jnp.ndarray
+    v_start: jnp.ndarray
+    v_end: jnp.ndarray
+    fix_v_start: jnp.ndarray
+    fix_v_end: jnp.ndarray
+
+
+class Limits(NamedTuple):
+    """Vehicle limits: ``v_max`` (m/s) and ``a_max`` (m/s^2), scalars."""
+
+    v_max: jnp.ndarray
+    a_max: jnp.ndarray
+
+
+class Weights(NamedTuple):
+    """Cost weights of Eq. (5): ``a`` on ``(tf - tf_sched)^2`` (1/s^2), ``b`` on deviation (1/m^2)."""
+
+    a: jnp.ndarray
+    b: jnp.ndarray
+
+
+class Obstacles(NamedTuple):
+    """K predicted moving obstacles, padded; unused entries have ``mask`` False.
+
+    The centre of obstacle k at maneuver time t (seconds) is
+    ``sum_i coeffs[k, axis, i] * t**i``. Its safety distance at time t is
+    ``d_safety[k] + inflation[k] * sigma_k(t)`` where ``sigma_k(t)^2`` is the summed variance of the
+    predicted position, ``sum_axis phi(t)^T cov[k, axis] phi(t)`` with ``phi(t) = (1, t, t^2, ...)``.
+    With zero ``inflation`` or zero ``cov`` the distance is the constant ``d_safety``.
+
+    Attributes:
+      coeffs: ``(K, 3, D)`` polynomial coefficients, metres / s^i.
+      d_safety: ``(K,)`` safety distance, metres.
+      cov: ``(K, 3, D, D)`` covariance of the coefficients per axis.
+      inflation: ``(K,)`` multiplier k of the prediction's standard deviation (dimensionless).
+      mask: ``(K,)`` bool, True for real obstacles.
+    """
+
+    coeffs: jnp.ndarray
+    d_safety: jnp.ndarray
+    cov: jnp.ndarray
+    inflation: jnp.ndarray
+    mask: jnp.ndarray
+
+
+class Problem(NamedTuple):
+    """All dynamic data of one avoidance NLP."""
+
+    room: Room
+    leg: Leg
+    limits: Limits
+    weights: Weights
+    obstacles: Obstacles
+
+
+def _arr(value, dtype, shape=None):
+    out = jnp.asarray(np.asarray(value, dtype=dtype))
+    if shape is not None:
+        out = out.reshape(shape)
+    return out
+
+
+def make_room(centers, halves, *, clearance=0.0, h_max, pad_to=None, dtype="float64") -> Room:
+    """Builds a :class:`Room` from ``(n, 3)`` centres and half sizes, padded to ``pad_to`` prisms.
+
+    Padding prisms sit far away with unit size and ``mask`` False; at least one slot is kept so
+    that an empty room still has a valid shape.
+    """
+    centers = np.asarray(centers, dtype=float).reshape(-1, 3)
+    halves = np.asarray(halves, dtype=float).reshape(-1, 3)
+    if centers.shape != halves.shape:
+        raise InvalidProblemError(
+            "room.halves", halves.shape, f"shape must match room.centers {centers.shape}"
+        )
+    n = centers.shape[0]
+    size = max(n, 1) if pad_to is None else pad_to
+    if size < n:
+        raise InvalidProblemError("room.pad_to", pad_to, f"smaller than the {n} prisms given")
+    c = np.full((size, 3), 1.0e6)
+    h = np.ones((size, 3))
+    c[:n] = centers
+    h[:n] = halves
+    mask = np.arange(size) < n
+    return Room(
+        centers=_arr(c, dtype),
+        halves=_arr(h, dtype),
+        mask=jnp.asarray(mask),
+        clearance=_arr(clearance, dtype, ()),
+        h_max=_arr(h_max, dtype, ()),
+    )
+
+
+def make_leg(start, end, tf_sched, *, v_start=None, v_end=None, dtype="float64") -> Leg:
+    """Builds a :class:`Leg`; a boundary velocity of ``None`` leaves that end free."""
+    return Leg(
+        start=_arr(start, dtype, (3,)),
+        end=_arr(end, dtype, (3,)),
+        tf_sched=_arr(tf_sched, dtype, ()),
+        v_start=_arr(np.zeros(3) if v_start is None else v_start, dtype, (3,)),
+        v_end=_arr(np.zeros(3) if v_end is None else v_end, dtype, (3,)),
+        fix_v_start=jnp.asarray(v_start is not None),
+        fix_v_end=jnp.asarray(v_end is not None),
+    )
+
+
+def make_obstacles(
+    coeffs=(), d_safety=(), *, cov=None, inflation=None, pad_to=None, degree=2, dtype="float64"
+) -> Obstacles:
+    """Builds :class:`Obstacles` from a list of ``(3, d)`` coefficient arrays.
+
+    Args:
+      coeffs: sequence of ``(3, d_k)`` arrays, lowest order first, maneuver time in seconds.
+      d_safety: sequence of safety distances, metres.
+      cov: optional sequence of ``(3, d_k, d_k)`` coefficient covariances.
+      inflation: optional sequence of multipliers of the prediction's standard deviation.
+      pad_to: number of obstacle slots K (default: as many as given, at least 1).
+      degree: polynomial degree kept, so D = degree + 1 coefficients per axis.
+    """
+    coeffs = [np.asarray(c, dtype=float).reshape(3, -1) for c in coeffs]
+    d_safety = list(np.asarray(d_safety, dtype=float).reshape(-1))
+    n = len(coeffs)
+    if len(d_safety) != n:
+        raise InvalidProblemError("obstacles.d_safety", d_safety, f"needs one value per obstacle ({n})")
+    ncoef = max([degree + 1] + [c.shape[1] for c in coeffs])
+    size = max(n, 1) if pad_to is None else pad_to
+    if size < n:
+        raise InvalidProblemError("obstacles.pad_to", pad_to, f"smaller than the {n} obstacles given")
+    C = np.zeros((size, 3, ncoef))
+    C[:, :, 0] = 1.0e6
+    V = np.zeros((size, 3, ncoef, ncoef))
+    d = np.ones(size)
+    k = np.zeros(size)
+    for i, c in enumerate(coeffs):
+        C[i] = 0.0
+        C[i, :, : c.shape[1]] = c
+        d[i] = d_safety[i]
+        if cov is not None and cov[i] is not None:
+            ci = np.asarray(cov[i], dtype=float)
+            V[i, :, : ci.shape[1], : ci.shape[2]] = ci
+        if inflation is not None:
+            k[i] = inflation[i]
+    return Obstacles(
+        coeffs=_arr(C, dtype),
+        d_safety=_arr(d, dtype),
+        cov=_arr(V, dtype),
+        inflation=_arr(k, dtype),
+        mask=jnp.asarray(np.arange(size) < n),
+    )
+
+
+def make_problem(room, leg, *, v_max, a_max, a=1.0, b=0.0, obstacles=None, dtype="float64"):
+    """Assembles a :class:`Problem`; ``obstacles=None`` gives one masked-out slot."""
+    if obstacles is None:
+        obstacles = make_obstacles(dtype=dtype)
+    return Problem(
+        room=room,
+        leg=leg,
+        limits=Limits(v_max=_arr(v_max, dtype, ()), a_max=_arr(a_max, dtype, ())),
+        weights=Weights(a=_arr(a, dtype, ()), b=_arr(b, dtype, ())),
+        obstacles=obstacles,
+    )
+
+
+def astype(problem: Problem, dtype) -> Problem:
+    """Casts every floating field of ``problem`` to ``dtype`` (masks stay bool)."""
+    import jax
+
+    def cast(x):
+        x = jnp.asarray(x)
+        return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
+
+    return jax.tree_util.tree_map(cast, problem)
+
+
+def scheduled_trajectory(leg: Leg, nstep: int, tf=None):
+    """Straight line at constant speed from ``leg.start`` to ``leg.end``: ``(nstep, 3)`` metres."""
+    s = jnp.linspace(0.0, 1.0, nstep, dtype=leg.start.dtype)[:, None]
+    return leg.start[None, :] + s * (leg.end - leg.start)[None, :]

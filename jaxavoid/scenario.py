@@ -1,0 +1,453 @@
+"""Room and scenario files (TOML, read with ``tomllib``): load, validate, save.
+
+A room file::
+
+    h_max = 2.6            # metres, top of the allowed height band (floor is z = 0)
+    clearance = 0.3        # metres, d_cl added to every half size
+    [[prism]]
+    name = "wall south"
+    center = [12.0, 0.0, 1.4]
+    half = [12.0, 0.1, 1.4]   # half side lengths (the paper's a, b, c)
+
+A scenario file names its room file (relative to itself) and gives the avoidance leg, limits,
+weights, obstacle motions in maneuver time (t = 0 when the maneuver starts; the sensing window
+lies before it), sensing settings and, for the mission runner, the route. See ``scenarios/``.
+
+Every error is a :class:`ScenarioFileError` naming the file, the field and the value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScenarioFileError
+from .problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+@dataclasses.dataclass(frozen=True)
+class Prism:
+    """One axis-aligned prism: ``center`` and ``half`` sizes in metres."""
+
+    name: str
+    center: tuple
+    half: tuple
+
+
+@dataclasses.dataclass(frozen=True)
+class RoomSpec:
+    """A room file's content."""
+
+    h_max: float
+    clearance: float
+    prisms: tuple
+    path: str = ""
+
+    def to_room(self, pad_to=None, dtype="float64"):
+        """The :class:`~jaxavoid.problem.Room` pytree, padded to ``pad_to`` prisms."""
+        centers = [p.center for p in self.prisms]
+        halves = [p.half for p in self.prisms]
+        return make_room(
+            np.reshape(centers, (-1, 3)),
+            np.reshape(halves, (-1, 3)),
+            clearance=self.clearance,
+            h_max=self.h_max,
+            pad_to=pad_to,
+            dtype=dtype,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionChange:
+    """From maneuver time ``time`` (s) on, the obstacle moves with ``velocity``/``acceleration``."""
+
+    time: float
+    velocity: tuple
+    acceleration: tuple = (0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ObstacleSpec:
+    """Ground-truth motion and size of one obstacle.
+
+    Attributes:
+      coeffs: ``(3, D)`` polynomial coefficients per axis of the motion at maneuver time t (s),
+        lowest order first, valid until the first change.
+      changes: piecewise changes of velocity/acceleration (a person who stops or turns).
+      radius: body radius, metres (used by the safety-distance formula).
+      d_safety: safety distance used in the NLP, metres.
+    """
+
+    name: str
+    coeffs: tuple
+    changes: tuple = ()
+    radius: float = 0.3
+    d_safety: float = 1.0
+
+    def position(self, t):
+        """True centre at maneuver times ``t`` (seconds), ``(len(t), 3)`` metres (numpy)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        coeffs = np.asarray(self.coeffs, dtype=float)
+
+        def first(tt):
+            return np.polynomial.polynomial.polyval(tt, coeffs.T).T.reshape(len(tt), 3)
+
+        segment = first
+        out = segment(t)
+        for change in self.changes:
+            p0 = segment(np.array([change.time]))[0]
+            v, a = np.asarray(change.velocity), np.asarray(change.acceleration)
+
+            def segment(tt, p0=p0, v=v, a=a, tc=change.time):
+                tau = (tt - tc)[:, None]
+                return p0 + v * tau + 0.5 * a * tau**2
+
+            after = t >= change.time
+            out[after] = segment(t[after])
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class SensingSpec:
+    """How the UAV samples an obstacle before the maneuver.
+
+    Attributes:
+      rate_hz: samples per second. window_s: window length, seconds, ending at t = 0.
+      sigma: standard deviation of the position noise per axis, metres.
+      range_m: sensor range, metres.
+    """
+
+    rate_hz: float = 10.0
+    window_s: float = 2.0
+    sigma: float = 0.05
+    range_m: float = 15.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Route:
+    """Waypoints of the mission, the scheduled duration of each leg, and hover waypoints."""
+
+    waypoints: tuple
+    tf_sched: tuple
+    hover_at: tuple = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A scenario file's content. ``problem(config)`` builds the NLP data."""
+
+    name: str
+    description: str
+    room: RoomSpec
+    start: tuple
+    end: tuple
+    tf_sched: float
+    v_start: tuple | None
+    v_end: tuple | None
+    v_max: float
+    a_max: float
+    a: float
+    b: float
+    horizontal_only: bool
+    obstacles: tuple
+    sensing: SensingSpec
+    route: Route | None
+    avoid_leg: int
+    detect_time: float | None
+    path: str = ""
+
+    def config(self, nstep=50, **kw) -> Config:
+        """Static configuration for this scenario at ``nstep`` collocation points."""
+        return Config(nstep=nstep, horizontal_only=self.horizontal_only, **kw)
+
+    def problem(self, *, a=None, b=None, dtype="float64", pad_prisms=None, pad_obstacles=None):
+        """The avoidance NLP with the obstacles' true motions as the (exact) prediction.
+
+        A piecewise motion is predicted by the polynomial valid at t = 0 (what sensing saw).
+        """
+        return self.problem_with(
+            make_obstacles(
+                [np.asarray(o.coeffs) for o in self.obstacles],
+                [o.d_safety for o in self.obstacles],
+                pad_to=pad_obstacles,
+                dtype=dtype,
+            ),
+            a=a,
+            b=b,
+            dtype=dtype,
+            pad_prisms=pad_prisms,
+        )
+
+    def problem_with(self, obstacles, *, a=None, b=None, dtype="float64", pad_prisms=None):
+        """The avoidance NLP with the given (e.g. fitted) :class:`Obstacles`."""
+        return make_problem(
+            self.room.to_room(pad_to=pad_prisms, dtype=dtype),
+            make_leg(self.start, self.end, self.tf_sched, v_start=self.v_start, v_end=self.v_end,
+                     dtype=dtype),
+            v_max=self.v_max,
+            a_max=self.a_max,
+            a=self.a if a is None else a,
+            b=self.b if b is None else b,
+            obstacles=obstacles,
+            dtype=dtype,
+        )
+
+
+def _load_toml(path):
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ScenarioFileError(path, None, None, "file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioFileError(path, None, None, f"not valid TOML ({e})") from None
+    except OSError as e:
+        raise ScenarioFileError(path, None, None, f"cannot be read ({e})") from None
+
+
+def _number(path, table, key, field, *, default=None, positive=False, nonneg=False):
+    if key not in table:
+        if default is None:
+            raise ScenarioFileError(path, field, None, "is required")
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioFileError(path, field, value, "must be a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ScenarioFileError(path, field, value, "must be finite")
+    if positive and value <= 0:
+        raise ScenarioFileError(path, field, value, "must be > 0")
+    if nonneg and value < 0:
+        raise ScenarioFileError(path, field, value, "must be >= 0")
+    return value
+
+
+def _vector(path, table, key, field, *, default=None, size=3, nonneg=False):
+    if key not in table:
+        if default is None:
+            raise ScenarioFileError(path, field, None, "is required")
+        return default
+    value = table[key]
+    ok = isinstance(value, list) and len(value) == size
+    ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    if not ok:
+        raise ScenarioFileError(path, field, value, f"must be a list of {size} numbers")
+    value = tuple(float(v) for v in value)
+    if not all(math.isfinite(v) for v in value):
+        raise ScenarioFileError(path, field, list(value), "must be finite")
+    if nonneg and any(v < 0 for v in value):
+        raise ScenarioFileError(path, field, list(value), "must be >= 0 (half sizes)")
+    return value
+
+
+def _table(path, data, key, field, required=True):
+    value = data.get(key)
+    if value is None:
+        if required:
+            raise ScenarioFileError(path, field, None, "table is required")
+        return {}
+    if not isinstance(value, dict):
+        raise ScenarioFileError(path, field, value, "must be a table")
+    return value
+
+
+def parse_room(data: dict, path="<room>") -> RoomSpec:
+    """Validates a parsed room document."""
+    h_max = _number(path, data, "h_max", "h_max", positive=True)
+    clearance = _number(path, data, "clearance", "clearance", default=0.0, nonneg=True)
+    prisms = data.get("prism", [])
+    if not isinstance(prisms, list):
+        raise ScenarioFileError(path, "prism", prisms, "must be an array of tables [[prism]]")
+    out = []
+    for i, p in enumerate(prisms):
+        if not isinstance(p, dict):
+            raise ScenarioFileError(path, f"prism[{i}]", p, "must be a table")
+        name = str(p.get("name", f"prism {i}"))
+        center = _vector(path, p, "center", f"prism[{i}].center")
+        half = _vector(path, p, "half", f"prism[{i}].half", nonneg=True)
+        out.append(Prism(name=name, center=center, half=half))
+    return RoomSpec(h_max=h_max, clearance=clearance, prisms=tuple(out), path=str(path))
+
+
+def load_room(path) -> RoomSpec:
+    """Reads and validates a room file."""
+    return parse_room(_load_toml(path), path)
+
+
+def room_to_toml(room: RoomSpec, header: str = "") -> str:
+    """Serialises a room as TOML text (the format :func:`load_room` reads)."""
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    lines += [f"h_max = {room.h_max!r}", f"clearance = {room.clearance!r}", ""]
+    for p in room.prisms:
+        lines += [
+            "[[prism]]",
+            f"name = {_toml_string(p.name)}",
+            f"center = [{', '.join(repr(float(v)) for v in p.center)}]",
+            f"half = [{', '.join(repr(float(v)) for v in p.half)}]",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def _toml_string(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def save_room(room: RoomSpec, path, header: str = "") -> None:
+    """Writes a room file."""
+    Path(path).write_text(room_to_toml(room, header))
+
+
+def _obstacle(path, i, data) -> ObstacleSpec:
+    field = f"obstacle[{i}]"
+    if not isinstance(data, dict):
+        raise ScenarioFileError(path, field, data, "must be a table")
+    name = str(data.get("name", f"obstacle {i}"))
+    if "coeffs" in data:
+        coeffs = data["coeffs"]
+        ok = isinstance(coeffs, list) and len(coeffs) == 3
+        ok = ok and all(isinstance(row, list) and len(row) == len(coeffs[0]) for row in coeffs)
+        if not ok or not coeffs[0]:
+            raise ScenarioFileError(
+                path, f"{field}.coeffs", coeffs, "must be 3 equal-length lists (x, y, z)"
+            )
+        arr = np.asarray(coeffs, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise ScenarioFileError(path, f"{field}.coeffs", coeffs, "must be finite")
+    else:
+        p = _vector(path, data, "position", f"{field}.position")
+        v = _vector(path, data, "velocity", f"{field}.velocity", default=(0.0, 0.0, 0.0))
+        a = _vector(path, data, "acceleration", f"{field}.acceleration", default=(0.0, 0.0, 0.0))
+        arr = np.stack([np.asarray(p), np.asarray(v), 0.5 * np.asarray(a)], axis=1)
+    changes = []
+    for j, c in enumerate(data.get("change", [])):
+        cf = f"{field}.change[{j}]"
+        if not isinstance(c, dict):
+            raise ScenarioFileError(path, cf, c, "must be a table")
+        changes.append(
+            MotionChange(
+                time=_number(path, c, "time", f"{cf}.time"),
+                velocity=_vector(path, c, "velocity", f"{cf}.velocity"),
+                acceleration=_vector(
+                    path, c, "acceleration", f"{cf}.acceleration", default=(0.0, 0.0, 0.0)
+                ),
+            )
+        )
+    times = [c.time for c in changes]
+    if times != sorted(times):
+        raise ScenarioFileError(path, f"{field}.change", times, "times must increase")
+    return ObstacleSpec(
+        name=name,
+        coeffs=tuple(tuple(float(v) for v in row) for row in arr),
+        changes=tuple(changes),
+        radius=_number(path, data, "radius", f"{field}.radius", default=0.3, nonneg=True),
+        d_safety=_number(path, data, "d_safety", f"{field}.d_safety", default=1.0, nonneg=True),
+    )
+
+
+def parse_scenario(data: dict, path="<scenario>", room: RoomSpec | None = None) -> Scenario:
+    """Validates a parsed scenario document; ``room`` overrides its ``room`` file."""
+    path = Path(path) if not isinstance(path, Path) else path
+    if room is None:
+        room_name = data.get("room")
+        if not isinstance(room_name, str):
+            raise ScenarioFileError(path, "room", room_name, "must name a room file")
+        room = load_room(path.parent / room_name)
+    leg = _table(path, data, "leg", "leg")
+    limits = _table(path, data, "limits", "limits")
+    weights = _table(path, data, "weights", "weights", required=False)
+    sensing = _table(path, data, "sensing", "sensing", required=False)
+    route = _table(path, data, "route", "route", required=False)
+    obstacles = data.get("obstacle", [])
+    if not isinstance(obstacles, list):
+        raise ScenarioFileError(path, "obstacle", obstacles, "must be an array of tables")
+    horizontal = data.get("horizontal_only", False)
+    if not isinstance(horizontal, bool):
+        raise ScenarioFileError(path, "horizontal_only", horizontal, "must be true or false")
+    route_spec = None
+    if route:
+        wps = route.get("waypoints")
+        if not isinstance(wps, list) or len(wps) < 2:
+            raise ScenarioFileError(path, "route.waypoints", wps, "needs at least 2 waypoints")
+        wps = tuple(_vector(path, {"w": w}, "w", f"route.waypoints[{i}]") for i, w in enumerate(wps))
+        tfs = route.get("tf_sched")
+        if not isinstance(tfs, list) or len(tfs) != len(wps) - 1:
+            raise ScenarioFileError(path, "route.tf_sched", tfs, "needs one duration per leg")
+        tfs = tuple(
+            _number(path, {"t": t}, "t", f"route.tf_sched[{i}]", positive=True)
+            for i, t in enumerate(tfs)
+        )
+        hover = route.get("hover_at", [])
+        if not isinstance(hover, list) or not all(
+            isinstance(h, int) and 0 <= h < len(wps) for h in hover
+        ):
+            raise ScenarioFileError(path, "route.hover_at", hover, "must list waypoint indices")
+        route_spec = Route(waypoints=wps, tf_sched=tfs, hover_at=tuple(hover))
+    avoid_leg = data.get("avoid_leg", 0)
+    if not isinstance(avoid_leg, int) or (route_spec and not 0 <= avoid_leg < len(route_spec.tf_sched)):
+        raise ScenarioFileError(path, "avoid_leg", avoid_leg, "must index a leg of the route")
+    detect = sensing.get("detect_time") if sensing else None
+    if detect is not None:
+        detect = _number(path, sensing, "detect_time", "sensing.detect_time", nonneg=True)
+    return Scenario(
+        name=str(data.get("name", path.stem)),
+        description=str(data.get("description", "")),
+        room=room,
+        start=_vector(path, leg, "start", "leg.start"),
+        end=_vector(path, leg, "end", "leg.end"),
+        tf_sched=_number(path, leg, "tf_sched", "leg.tf_sched", positive=True),
+        v_start=_vector(path, leg, "v_start", "leg.v_start", default=None) if "v_start" in leg else None,
+        v_end=_vector(path, leg, "v_end", "leg.v_end", default=None) if "v_end" in leg else None,
+        v_max=_number(path, limits, "v_max", "limits.v_max", positive=True),
+        a_max=_number(path, limits, "a_max", "limits.a_max", positive=True),
+        a=_number(path, weights, "a", "weights.a", default=1.0, nonneg=True),
+        b=_number(path, weights, "b", "weights.b", default=0.0, nonneg=True),
+        horizontal_only=horizontal,
+        obstacles=tuple(_obstacle(path, i, o) for i, o in enumerate(obstacles)),
+        sensing=SensingSpec(
+            rate_hz=_number(path, sensing, "rate_hz", "sensing.rate_hz", default=10.0, positive=True),
+            window_s=_number(path, sensing, "window_s", "sensing.window_s", default=2.0, positive=True),
+            sigma=_number(path, sensing, "sigma", "sensing.sigma", default=0.05, nonneg=True),
+            range_m=_number(path, sensing, "range_m", "sensing.range_m", default=15.0, positive=True),
+        ),
+        route=route_spec,
+        avoid_leg=avoid_leg,
+        detect_time=detect,
+        path=str(path),
+    )
+
+
+def load_scenario(path) -> Scenario:
+    """Reads and validates a scenario file (and the room file it names)."""
+    path = Path(path)
+    if not path.exists() and not path.suffix and (SCENARIO_DIR / f"{path}.toml").exists():
+        path = SCENARIO_DIR / f"{path}.toml"
+    return parse_scenario(_load_toml(path), path)
+
+
+PAPER_CASES = (
+    "hall_static",
+    "hall_perpendicular",
+    "hall_colinear",
+    "hall_oblique",
+    "mti_vertical",
+    "mti_curved",
+)
+
+
+def paper_scenarios() -> list[Scenario]:
+    """The six study cases of the paper, as shipped in ``scenarios/``."""
+    return [load_scenario(SCENARIO_DIR / f"{name}.toml") for name in PAPER_CASES]
+
+
+def scenario_problem(scenario: Scenario, nstep=50, **kw) -> tuple[Problem, Config]:
+    """Shorthand: ``(scenario.problem(**kw), scenario.config(nstep))``."""
+    return scenario.problem(**kw), scenario.config(nstep)

@@ -1,0 +1,146 @@
+"""Checks of a concrete (untraced) problem, raising :class:`InvalidProblemError` early.
+
+The checks run in numpy on the host and accept problems with leading batch axes; the error then
+names the first offending batch index.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from .errors import InvalidProblemError
+from .problem import Config, Problem
+
+
+def _first_bad(mask):
+    idx = np.argwhere(np.asarray(mask))
+    return tuple(int(i) for i in idx[0]) if idx.size else None
+
+
+def _where(index):
+    return "" if not index else f"[batch {index}]"
+
+
+def _fail(field, index, value, reason):
+    raise InvalidProblemError(f"{field}{_where(index)}", value, reason)
+
+
+def _batch_index(bad, leaf_ndim):
+    """Index into the batch axes of a failing element (drops the trailing event axes)."""
+    index = _first_bad(bad)
+    return None if index is None else index[: max(0, len(index) - leaf_ndim)]
+
+
+def check_problem(problem: Problem, config: Config) -> None:
+    """Raises :class:`InvalidProblemError` naming the field and value of the first bad input.
+
+    Checks: finite values everywhere; ``v_max > 0``, ``a_max > 0``, ``tf_sched > 0``,
+    ``h_max > 0``, ``a >= 0``, ``b >= 0``, non-negative clearance, half sizes and safety distances;
+    a leg of non-zero length; end points inside the height band and outside every inflated prism;
+    no static obstacle within its safety distance of an end point; and ``nstep`` large enough
+    that the straight leg's node spacing resolves the thinnest inflated prism and the smallest
+    safety distance.
+    """
+    if isinstance(problem, jax.core.Tracer) or any(
+        isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(problem)
+    ):
+        return
+    leaves = jax.tree_util.tree_leaves_with_path(problem)
+    for path, leaf in leaves:
+        arr = np.asarray(leaf)
+        if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+            name = jax.tree_util.keystr(path, simple=True, separator=".")
+            bad = _first_bad(~np.isfinite(arr))
+            _fail(name, None, arr[bad], f"must be finite (first non-finite at index {bad})")
+
+    room, leg, lim, w, obs = problem
+    scalar_checks = [
+        ("limits.v_max", lim.v_max, lambda x: x > 0, "must be > 0 (m/s)"),
+        ("limits.a_max", lim.a_max, lambda x: x > 0, "must be > 0 (m/s^2)"),
+        ("leg.tf_sched", leg.tf_sched, lambda x: x > 0, "must be > 0 (s)"),
+        ("room.h_max", room.h_max, lambda x: x > 0, "must be > 0 (m)"),
+        ("room.clearance", room.clearance, lambda x: x >= 0, "must be >= 0 (m)"),
+        ("weights.a", w.a, lambda x: x >= 0, "must be >= 0"),
+        ("weights.b", w.b, lambda x: x >= 0, "must be >= 0"),
+    ]
+    for name, val, ok, reason in scalar_checks:
+        val = np.asarray(val)
+        bad = _first_bad(~ok(val))
+        if bad is not None:
+            _fail(name, bad, float(val[bad]), reason)
+
+    centers, halves = np.asarray(room.centers), np.asarray(room.halves)
+    pmask = np.asarray(room.mask)
+    bad = (halves < 0) & pmask[..., None]
+    if bad.any():
+        i = _first_bad(bad)
+        _fail("room.halves", i[:-1], float(halves[i]), "half sizes must be >= 0 (m)")
+    dsafe = np.asarray(obs.d_safety)
+    omask = np.asarray(obs.mask)
+    bad = (dsafe < 0) & omask
+    if bad.any():
+        i = _first_bad(bad)
+        _fail("obstacles.d_safety", i, float(dsafe[i]), "must be >= 0 (m)")
+
+    start, end = np.asarray(leg.start), np.asarray(leg.end)
+    length = np.linalg.norm(end - start, axis=-1)
+    bad = _first_bad(length < 1e-6)
+    if bad is not None:
+        _fail("leg.end", bad, end[bad].tolist(), "leg has zero length (end equals start)")
+
+    h_max = np.asarray(room.h_max)
+    for name, point in (("leg.start", start), ("leg.end", end)):
+        z = point[..., 2]
+        bad = _first_bad((z < 0) | (z > h_max))
+        if bad is not None:
+            _fail(
+                name,
+                bad,
+                point[bad].tolist(),
+                f"height outside the band [0, h_max = {float(h_max[bad])}] m",
+            )
+
+    inflated = halves + np.asarray(room.clearance)[..., None, None]
+    for name, point in (("leg.start", start), ("leg.end", end)):
+        inside = np.all(np.abs(point[..., None, :] - centers) < inflated, axis=-1) & pmask
+        bad = _first_bad(inside)
+        if bad is not None:
+            b, j = bad[:-1], bad[-1]
+            _fail(
+                name,
+                b,
+                point[b].tolist(),
+                f"inside prism {j} inflated by the clearance (centre {centers[bad].tolist()}, "
+                f"half {halves[bad].tolist()}, clearance {float(np.asarray(room.clearance)[b])})",
+            )
+
+    coeffs = np.asarray(obs.coeffs)
+    static = np.all(np.abs(coeffs[..., 1:]) == 0, axis=(-1, -2)) & omask
+    centre0 = coeffs[..., 0]
+    for name, point in (("leg.start", start), ("leg.end", end)):
+        dist = np.linalg.norm(point[..., None, :] - centre0, axis=-1)
+        bad = _first_bad(static & (dist < dsafe))
+        if bad is not None:
+            b, k = bad[:-1], bad[-1]
+            _fail(
+                name,
+                b,
+                point[b].tolist(),
+                f"within the safety distance {float(dsafe[bad])} m of static obstacle {k} at "
+                f"{centre0[bad].tolist()} (distance {float(dist[bad]):.3f} m)",
+            )
+
+    full = np.where(pmask[..., None], 2 * inflated, np.inf).min(axis=(-1, -2))
+    resolution = np.minimum(full, np.where(omask, dsafe, np.inf).min(axis=-1))
+    spacing = length / (config.nstep - 1)
+    bad = _first_bad(spacing > resolution)
+    if bad is not None:
+        need = int(np.ceil(float(length[bad]) / float(resolution[bad]))) + 1
+        _fail(
+            "config.nstep",
+            bad,
+            config.nstep,
+            f"too small: node spacing {float(spacing[bad]):.3f} m on the straight leg exceeds the "
+            f"smallest obstacle scale {float(resolution[bad]):.3f} m; use nstep >= {need}",
+        )

@@ -1,0 +1,255 @@
+"""Exact check of a trajectory, independent of the NLP's constraint code and its smoothing.
+
+The UAV is taken to fly straight, at constant speed, from each collocation point to the next
+(the reference a flight controller tracks). Checked:
+
+* prisms: every segment against every inflated prism, by the slab method (does the segment
+  enter the open box?) and by the minimum signed distance along the segment (negative inside:
+  the penetration depth), found by golden-section search of a convex function;
+* obstacles: the closest approach between each UAV segment and each obstacle's polynomial motion
+  over the same time step, minus the safety distance at that time (dense sampling, then a
+  golden-section refinement around the best sample);
+* the discrete speed and acceleration limits of Eqs. (6)-(7), the height band and the end points.
+
+Everything is ``jax.numpy`` with fixed shapes, so ``verify`` runs under ``jit`` and ``vmap``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .problem import Problem
+
+_GOLDEN = 0.6180339887498949
+
+
+class VerifyReport(NamedTuple):
+    """Worst violation of each kind (zero when satisfied) and the minimum clearances.
+
+    Attributes:
+      passed: ``()`` bool, every check within tolerance.
+      prism_penetration: deepest point of the path inside an inflated prism, metres.
+      segment_hits: number of (segment, prism) pairs whose segment enters an inflated prism.
+      obstacle_intrusion: largest ``d(t) - distance(t)`` over continuous time, metres.
+      speed_excess: largest ``|dP| / dt - v_max``, m/s.
+      accel_excess: largest ``|d2P| / dt^2 - a_max`` (ghost nodes included where set), m/s^2.
+      height_excess: largest excursion out of ``[0, h_max]``, metres.
+      endpoint_error: distance of the first and last points from the leg's end points, metres.
+      min_prism_clearance: smallest signed distance from the path to an inflated prism, metres
+        (``inf`` in an empty room).
+      min_obstacle_clearance: smallest ``distance(t) - d(t)`` over continuous time, metres
+        (``inf`` without obstacles).
+      finite: ``()`` bool, the trajectory and tf are finite.
+    """
+
+    passed: jnp.ndarray
+    prism_penetration: jnp.ndarray
+    segment_hits: jnp.ndarray
+    obstacle_intrusion: jnp.ndarray
+    speed_excess: jnp.ndarray
+    accel_excess: jnp.ndarray
+    height_excess: jnp.ndarray
+    endpoint_error: jnp.ndarray
+    min_prism_clearance: jnp.ndarray
+    min_obstacle_clearance: jnp.ndarray
+    finite: jnp.ndarray
+
+
+def point_box_signed_distance(points, center, half):
+    """Signed Euclidean distance of ``(..., 3)`` points to a box; negative inside (depth)."""
+    q = jnp.abs(points - center) - half
+    outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=-1))
+    inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
+    return outside + inside
+
+
+def segment_enters_box(p0, p1, center, half):
+    """Slab test: does the segment ``p0 -> p1`` meet the open box ``|p - center| < half``?"""
+    d = p1 - p0
+    lo = center - half - p0
+    hi = center + half - p0
+    tiny = jnp.finfo(d.dtype).tiny
+    parallel = jnp.abs(d) <= tiny
+    safe_d = jnp.where(parallel, 1.0, d)
+    t_a = lo / safe_d
+    t_b = hi / safe_d
+    t_near = jnp.where(parallel, -jnp.inf, jnp.minimum(t_a, t_b))
+    t_far = jnp.where(parallel, jnp.inf, jnp.maximum(t_a, t_b))
+    inside_slab = (lo < 0) & (hi > 0)
+    ok_parallel = jnp.all(jnp.where(parallel, inside_slab, True), axis=-1)
+    enter = jnp.maximum(jnp.max(t_near, axis=-1), 0.0)
+    leave = jnp.minimum(jnp.min(t_far, axis=-1), 1.0)
+    return ok_parallel & (enter < leave)
+
+
+def _golden_min(fun, lo, hi, iterations):
+    """Minimum of a unimodal ``fun`` on ``[lo, hi]`` (elementwise arrays) by golden section."""
+
+    def body(_, state):
+        a, b = state
+        c = b - _GOLDEN * (b - a)
+        d = a + _GOLDEN * (b - a)
+        left = fun(c) < fun(d)
+        return jnp.where(left, a, c), jnp.where(left, d, b)
+
+    a, b = jax.lax.fori_loop(0, iterations, body, (lo, hi))
+    mid = 0.5 * (a + b)
+    return jnp.minimum(jnp.minimum(fun(lo), fun(hi)), fun(mid))
+
+
+def segment_box_signed_distance(p0, p1, center, half, iterations=64):
+    """Minimum over the segment of the signed distance to the box, metres.
+
+    The signed distance to a convex set is a convex function of the point, so along a segment it
+    is convex in the parameter and golden-section search finds its minimum.
+    Shapes broadcast: ``p0, p1 (..., 3)`` against ``center, half (..., 3)``.
+    """
+    p0, p1, center, half = jnp.broadcast_arrays(p0, p1, center, half)
+
+    def along(s):
+        return point_box_signed_distance(p0 + s[..., None] * (p1 - p0), center, half)
+
+    zeros = jnp.zeros(p0.shape[:-1], p0.dtype)
+    return _golden_min(along, zeros, jnp.ones_like(zeros), iterations)
+
+
+def _poly(coeffs, t):
+    """``sum_i coeffs[..., i] t^i`` for coeffs ``(..., D)`` and t broadcastable to ``(...)``."""
+    return jnp.sum(coeffs * _powers(t, coeffs.shape[-1]), axis=-1)
+
+
+def _powers(t, ncoef):
+    """``t[..., None] ** (0, 1, ..., ncoef - 1)`` with explicit broadcasting."""
+    exponents = jnp.arange(ncoef, dtype=t.dtype).reshape((1,) * t.ndim + (ncoef,))
+    return t[..., None] ** exponents
+
+
+def _obstacle_gap(problem: Problem, p0, p1, t0, t1, t):
+    """``distance - d(t)`` between the UAV on segment ``p0 -> p1`` (times t0..t1) and obstacles.
+
+    Shapes: p0, p1 ``(S, 3)``, t0, t1 ``(S,)``, t ``(S, K, M)`` query times; returns ``(S, K, M)``.
+    """
+    obs = problem.obstacles
+    span = jnp.where(t1 > t0, t1 - t0, 1.0)
+    s = jnp.clip((t - t0[:, None, None]) / span[:, None, None], 0.0, 1.0)
+    uav = p0[:, None, None, :] + s[..., None] * (p1 - p0)[:, None, None, :]
+    centre = _poly(obs.coeffs[None, :, None, :, :], t[..., None])
+    dist = jnp.sqrt(jnp.sum((uav - centre) ** 2, axis=-1))
+    powers = _powers(t, obs.coeffs.shape[-1])
+    var = jnp.einsum("skmd,kade,skme->skm", powers, obs.cov, powers)
+    safety = obs.d_safety[None, :, None] + obs.inflation[None, :, None] * jnp.sqrt(
+        jnp.maximum(var, 0.0)
+    )
+    return dist - safety
+
+
+def obstacle_clearance(problem: Problem, positions, tf, samples=16, iterations=40):
+    """Smallest ``distance(t) - d(t)`` per obstacle over each UAV segment, ``(nstep-1, K)`` m."""
+    nstep = positions.shape[0]
+    t = jnp.linspace(0.0, 1.0, nstep, dtype=positions.dtype) * tf
+    p0, p1, t0, t1 = positions[:-1], positions[1:], t[:-1], t[1:]
+    k = problem.obstacles.coeffs.shape[0]
+    frac = jnp.linspace(0.0, 1.0, samples, dtype=positions.dtype)
+    grid = t0[:, None] + frac[None] * (t1 - t0)[:, None]
+    grid = jnp.broadcast_to(grid[:, None, :], (nstep - 1, k, samples))
+    gaps = _obstacle_gap(problem, p0, p1, t0, t1, grid)
+    best = jnp.argmin(gaps, axis=-1)
+    step = (t1 - t0)[:, None] / (samples - 1)
+    centre_t = jnp.take_along_axis(grid, best[..., None], axis=-1)[..., 0]
+    lo = jnp.maximum(centre_t - step, t0[:, None])
+    hi = jnp.minimum(centre_t + step, t1[:, None])
+
+    def gap_at(tq):
+        return _obstacle_gap(problem, p0, p1, t0, t1, tq[..., None])[..., 0]
+
+    refined = _golden_min(gap_at, lo, hi, iterations)
+    sampled = jnp.min(gaps, axis=-1)
+    return jnp.where(problem.obstacles.mask[None], jnp.minimum(refined, sampled), jnp.inf)
+
+
+def prism_clearance(problem: Problem, positions, tol=0.0):
+    """Minimum signed distance of each segment to each inflated prism, ``(nstep-1, P)`` metres,
+    and whether each segment enters the prism shrunk by ``tol``, ``(nstep-1, P)`` bool."""
+    room = problem.room
+    inflated = room.halves + room.clearance
+    p0 = positions[:-1, None, :]
+    p1 = positions[1:, None, :]
+    sd = segment_box_signed_distance(p0, p1, room.centers[None], inflated[None])
+    hits = segment_enters_box(p0, p1, room.centers[None], inflated[None] - tol)
+    mask = room.mask[None]
+    return jnp.where(mask, sd, jnp.inf), hits & mask
+
+
+def verify(problem: Problem, positions, tf, *, tol=1e-6, rel_tol=1e-6) -> VerifyReport:
+    """Exact check of a trajectory ``positions (nstep, 3)`` metres flown in ``tf`` seconds.
+
+    Args:
+      tol: tolerance on distances, metres (prisms, obstacles, height, end points).
+      rel_tol: relative tolerance on the speed and acceleration limits.
+    """
+    positions = jnp.asarray(positions)
+    tf = jnp.asarray(tf, positions.dtype)
+    nstep = positions.shape[0]
+    finite = jnp.all(jnp.isfinite(positions)) & jnp.isfinite(tf) & (tf > 0)
+    safe_tf = jnp.where(finite, tf, 1.0)
+    safe_pos = jnp.where(finite, positions, 0.0)
+    leg, lim, room = problem.leg, problem.limits, problem.room
+    dt = safe_tf / (nstep - 1)
+
+    sd, hits = prism_clearance(problem, safe_pos, tol)
+    min_prism = jnp.min(sd)
+    penetration = jnp.maximum(-min_prism, 0.0)
+    n_hits = jnp.sum(hits)
+
+    gaps = obstacle_clearance(problem, safe_pos, safe_tf)
+    min_obs = jnp.min(gaps)
+    intrusion = jnp.maximum(-min_obs, 0.0)
+
+    speed = jnp.sqrt(jnp.sum((safe_pos[1:] - safe_pos[:-1]) ** 2, axis=-1)) / dt
+    speed_excess = jnp.maximum(jnp.max(speed) - lim.v_max, 0.0)
+    inner = safe_pos[2:] - 2 * safe_pos[1:-1] + safe_pos[:-2]
+    first = safe_pos[1] - safe_pos[0] - leg.v_start * dt
+    last = safe_pos[-2] - safe_pos[-1] + leg.v_end * dt
+    acc_inner = jnp.sqrt(jnp.sum(inner**2, axis=-1)) / dt**2
+    acc_first = jnp.where(leg.fix_v_start, jnp.linalg.norm(first) / dt**2, 0.0)
+    acc_last = jnp.where(leg.fix_v_end, jnp.linalg.norm(last) / dt**2, 0.0)
+    acc = jnp.maximum(jnp.max(acc_inner), jnp.maximum(acc_first, acc_last))
+    accel_excess = jnp.maximum(acc - lim.a_max, 0.0)
+
+    z = safe_pos[:, 2]
+    height_excess = jnp.maximum(jnp.max(jnp.maximum(-z, z - room.h_max)), 0.0)
+    endpoint_error = jnp.maximum(
+        jnp.linalg.norm(safe_pos[0] - leg.start), jnp.linalg.norm(safe_pos[-1] - leg.end)
+    )
+
+    passed = (
+        finite
+        & (n_hits == 0)
+        & (penetration <= tol)
+        & (intrusion <= tol)
+        & (speed_excess <= rel_tol * lim.v_max)
+        & (accel_excess <= rel_tol * lim.a_max)
+        & (height_excess <= tol)
+        & (endpoint_error <= tol)
+    )
+    nan = jnp.asarray(jnp.nan, positions.dtype)
+
+    def guard(v):
+        return jnp.where(finite, v, nan)
+
+    return VerifyReport(
+        passed=passed,
+        prism_penetration=guard(penetration),
+        segment_hits=n_hits,
+        obstacle_intrusion=guard(intrusion),
+        speed_excess=guard(speed_excess),
+        accel_excess=guard(accel_excess),
+        height_excess=guard(height_excess),
+        endpoint_error=guard(endpoint_error),
+        min_prism_clearance=guard(min_prism),
+        min_obstacle_clearance=guard(min_obs),
+        finite=finite,
+    )
