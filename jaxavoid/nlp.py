@@ -202,15 +202,21 @@ def smooth_prism_margin(points, room: Room, smoothing, horizontal_only: bool = F
     return jnp.where(mask, smooth, INACTIVE)
 
 
+def time_powers(t, ncoef: int):
+    """``(1, t, t^2, ...)`` for ``t (n,)``: ``(n, ncoef)``, by products (differentiable at 0)."""
+    reps = jnp.concatenate([jnp.ones_like(t)[:, None], jnp.repeat(t[:, None], ncoef - 1, axis=1)], 1)
+    return jnp.cumprod(reps, axis=1)
+
+
 def obstacle_positions(obstacles: Obstacles, t):
     """Predicted centres ``(len(t), K, 3)`` metres at times ``t`` (seconds), Eq. (10)."""
-    powers = t[:, None] ** jnp.arange(obstacles.coeffs.shape[-1], dtype=t.dtype)[None, :]
+    powers = time_powers(t, obstacles.coeffs.shape[-1])
     return jnp.einsum("kad,nd->nka", obstacles.coeffs, powers)
 
 
 def obstacle_safety(obstacles: Obstacles, t):
     """Safety distance ``d_k(t) = d_safety + inflation * sigma_k(t)``, ``(len(t), K)`` metres."""
-    powers = t[:, None] ** jnp.arange(obstacles.coeffs.shape[-1], dtype=t.dtype)[None, :]
+    powers = time_powers(t, obstacles.coeffs.shape[-1])
     var = jnp.einsum("nd,kade,ne->nk", powers, obstacles.cov, powers)
     sigma = jnp.sqrt(jnp.maximum(var, 0.0) + 1e-18) - 1e-9
     return obstacles.d_safety[None] + obstacles.inflation[None] * sigma
@@ -287,3 +293,103 @@ def initial_guess(problem: Problem, config: Config, tf=None):
     leg = problem.leg
     positions = leg.start[None] + s * (leg.end - leg.start)[None]
     return pack(positions, leg.tf_sched if tf is None else tf)
+
+
+# --- Constraints between the points (Config.between_nodes) -------------------------------------
+
+
+def _sat_axes(d, horizontal_only: bool):
+    """Candidate separating axes of a segment with direction ``d (3,)`` and an axis-aligned box:
+    the box normals and ``d x e_k``; ``(naxes, 3)``."""
+    z = jnp.zeros((), d.dtype)
+    cross = jnp.stack(
+        [
+            jnp.stack([z, d[2], -d[1]]),
+            jnp.stack([-d[2], z, d[0]]),
+            jnp.stack([d[1], -d[0], z]),
+        ]
+    )
+    eye = jnp.eye(3, dtype=d.dtype)
+    if horizontal_only:
+        return jnp.concatenate([eye[:2], cross[2:]])
+    return jnp.concatenate([eye, cross])
+
+
+def segment_prism_margin(pa, pb, room: Room, horizontal_only: bool = False, smoothing=None):
+    """Separation of the segment ``pa -> pb`` from each inflated prism, ``(P,)`` metres.
+
+    Separating-axis test: along each candidate axis (box normals and the segment direction
+    crossed with them) the gap between the projections of segment and box; the segment misses
+    the open box exactly when the largest gap is >= 0. Axes degenerate for this segment (the
+    cross product vanishes) are skipped. With ``smoothing`` (metres) the max over axes and the
+    absolute values are replaced by conservative smooth lower bounds, as in
+    :func:`smooth_prism_margin`.
+    """
+    d = pb - pa
+    mid = 0.5 * (pa + pb)
+    axes = _sat_axes(d, horizontal_only)
+    norm2 = jnp.sum(axes * axes, axis=-1)
+    usable = norm2 > 1e-12 * (1.0 + jnp.sum(d * d))
+    norm = jnp.sqrt(jnp.where(usable, norm2, 1.0))
+    unit = axes / norm[:, None]
+    inflated = room.halves + room.clearance
+    rel = mid[None] - room.centers
+    proj = rel @ unit.T
+    if smoothing is None:
+        absf = jnp.abs
+    else:
+        s = jnp.maximum(smoothing, 1e-12)
+
+        def absf(v):
+            return jnp.sqrt(v * v + s * s) - s
+
+    box_radius = inflated @ jnp.abs(unit).T
+    seg_radius = 0.5 * jnp.abs(unit @ d)
+    gaps = absf(proj) - box_radius - seg_radius[None]
+    gaps = jnp.where(usable[None], gaps, -1e6)
+    if smoothing is None:
+        active = jnp.argmax(gaps, axis=-1)[:, None]
+        margin = jnp.take_along_axis(gaps, active, axis=-1)[:, 0]
+    else:
+        naxes = gaps.shape[-1]
+        margin = s * jax.nn.logsumexp(gaps / s, axis=-1) - s * jnp.log(naxes)
+    mask = room.mask
+    if horizontal_only:
+        zgap = jnp.abs(mid[2] - room.centers[:, 2]) - inflated[:, 2]
+        mask = mask & (zgap < 0.0)
+    return jnp.where(mask, margin, INACTIVE)
+
+
+def segment_obstacle_margin(pa, pb, ta, tb, obstacles: Obstacles):
+    """Closest approach of the segment ``pa -> pb`` (times ta..tb) to each obstacle, ``(K,)`` m.
+
+    The obstacle's motion over the step is replaced by its chord; the chord's deviation from the
+    polynomial path (at most ``|o''| dt^2 / 8``) is added to the safety distance, as is the
+    larger of the safety distances at the two ends.
+    """
+    t = jnp.stack([ta, tb])
+    centres = obstacle_positions(obstacles, t)
+    r0 = pa[None] - centres[0]
+    r1 = pb[None] - centres[1]
+    dr = r1 - r0
+    denom = jnp.sum(dr * dr, axis=-1)
+    frac = jnp.clip(-jnp.sum(r0 * dr, axis=-1) / jnp.where(denom > 1e-18, denom, 1.0), 0.0, 1.0)
+    frac = jnp.where(denom > 1e-18, frac, 0.0)
+    closest = r0 + frac[:, None] * dr
+    dist = _safe_norm(closest)
+    safety = jnp.max(obstacle_safety(obstacles, t), axis=0)
+    ncoef = obstacles.coeffs.shape[-1]
+    tm = 0.5 * (ta + tb)
+    i = jnp.arange(ncoef, dtype=pa.dtype)
+    shifted = jnp.pad(time_powers(tm[None], ncoef)[0, : max(ncoef - 2, 0)], (2, 0))[:ncoef]
+    second = i * (i - 1) * shifted
+    accel = jnp.einsum("kad,d->ka", obstacles.coeffs, second)
+    bow = _safe_norm(accel) * (tb - ta) ** 2 / 8.0
+    return jnp.where(obstacles.mask, dist - safety - bow, INACTIVE)
+
+
+def segment_margins(pa, pb, ta, tb, problem: Problem, config: Config, smoothing=None):
+    """Segment-local constraints of segment ``pa -> pb``: prisms then obstacles, concatenated."""
+    prism = segment_prism_margin(pa, pb, problem.room, config.horizontal_only, smoothing)
+    obstacle = segment_obstacle_margin(pa, pb, ta, tb, problem.obstacles)
+    return jnp.concatenate([prism, obstacle])

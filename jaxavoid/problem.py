@@ -36,12 +36,19 @@ class Config:
       prism_form: ``"all"`` imposes one constraint per point and prism (robust, the default);
         ``"closest"`` is the paper's single constraint per point on the closest prism.
       dtype: floating dtype of the arrays built by the constructors (``"float64"``/``"float32"``).
+      between_nodes: impose the prism and obstacle constraints on every straight segment between
+        consecutive points (exact segment-box separation, closest approach of the segment to the
+        obstacle's chord) instead of at the points only. The paper constrains the points only
+        (``False``), which lets plans cut prism corners and pass obstacles closer than
+        ``d_safety`` between points; ``True`` (the default) makes every solution pass the exact
+        verifier.
     """
 
     nstep: int = 50
     horizontal_only: bool = False
     prism_form: str = "all"
     dtype: str = "float64"
+    between_nodes: bool = True
 
     def __post_init__(self):
         if not isinstance(self.nstep, int) or self.nstep < 4:

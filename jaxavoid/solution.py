@@ -1,0 +1,119 @@
+"""What a solve returns: the :class:`Solution` pytree, its :class:`Status`, and solver options."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from .verify import VerifyReport
+
+
+class Status(enum.IntEnum):
+    """Outcome of a solve, stored as an int32 array in :class:`Solution`.
+
+    CONVERGED: KKT conditions met to tolerance and the exact verifier passed.
+    ITERATION_LIMIT: the iteration budget ran out while still making progress.
+    INFEASIBLE: the iterates stalled without reaching feasibility (locally infeasible).
+    NONFINITE: a NaN or inf appeared; the last finite iterate is returned.
+    UNVERIFIED: the NLP converged at the nodes, but the exact check between nodes failed
+      (e.g. a segment cuts a prism corner): never a success.
+    """
+
+    CONVERGED = 0
+    ITERATION_LIMIT = 1
+    INFEASIBLE = 2
+    NONFINITE = 3
+    UNVERIFIED = 4
+
+
+STATUS_MESSAGES = {
+    Status.CONVERGED: "converged and verified",
+    Status.ITERATION_LIMIT: "iteration limit reached before convergence",
+    Status.INFEASIBLE: "locally infeasible: iterates stalled with constraints violated",
+    Status.NONFINITE: "non-finite values appeared in the iterates",
+    Status.UNVERIFIED: "converged at the nodes but the exact check between nodes failed",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Static settings of the interior-point solver.
+
+    Attributes:
+      max_iter: iteration cap of the ``while_loop``.
+      tol: tolerance on the scaled KKT error (dual residual, constraint violation in the
+        constraints' units, complementarity).
+      smoothing: initial smoothing length of the prism constraint (metres); it shrinks in
+        proportion to the barrier parameter and is 0 (exact max) at convergence. 0 disables it.
+      mu_init: initial barrier parameter. mu_min: its floor.
+      regularization: multiple of the identity added to the Gauss-Newton Hessian.
+      verify_tol: distance tolerance of the exact verification (metres); the speed and
+        acceleration limits use it relative to their value.
+      stall_iters: iterations without progress before the solve stops as infeasible.
+      perturbation: lateral offset (metres) of the straight-line initial guess, so that the
+        distance gradient is defined when the leg passes through an obstacle's centre.
+    """
+
+    max_iter: int = 150
+    tol: float = 1e-7
+    smoothing: float = 0.05
+    mu_init: float = 0.1
+    mu_min: float = 1e-11
+    regularization: float = 1e-8
+    verify_tol: float = 1e-5
+    stall_iters: int = 25
+    perturbation: float = 1e-2
+
+    @classmethod
+    def for_dtype(cls, dtype, **kw):
+        """Defaults suited to ``dtype`` (looser tolerances in float32)."""
+        if jnp.dtype(dtype) == jnp.float32:
+            base = dict(tol=1e-4, mu_min=1e-7, regularization=1e-5, verify_tol=1e-3)
+            base.update(kw)
+            return cls(**base)
+        return cls(**kw)
+
+
+class Solution(NamedTuple):
+    """Result of :func:`jaxavoid.solve`; every field may carry leading batch axes.
+
+    Attributes:
+      positions: ``(nstep, 3)`` collocation points, metres.
+      times: ``(nstep,)`` their times, seconds.
+      tf: ``()`` maneuver duration, seconds.
+      objective: ``()`` Eq. (5) at the solution.
+      violation: ``()`` worst violation of the exact NLP constraints at the nodes, in their own
+        units (metres; speed and acceleration as fractions of their limits).
+      min_prism_clearance: ``()`` exact minimum signed distance to any inflated prism along the
+        whole path, metres.
+      min_obstacle_clearance: ``()`` exact minimum of distance minus safety distance over
+        continuous time, metres.
+      iterations: ``()`` interior-point iterations.
+      status: ``()`` int32 :class:`Status`.
+      kkt_error: ``()`` final scaled KKT error.
+      x: decision vector (for warm starts). slacks, multipliers: ``(m,)`` interior-point state.
+      report: the exact :class:`~jaxavoid.verify.VerifyReport`.
+    """
+
+    positions: jnp.ndarray
+    times: jnp.ndarray
+    tf: jnp.ndarray
+    objective: jnp.ndarray
+    violation: jnp.ndarray
+    min_prism_clearance: jnp.ndarray
+    min_obstacle_clearance: jnp.ndarray
+    iterations: jnp.ndarray
+    status: jnp.ndarray
+    kkt_error: jnp.ndarray
+    x: jnp.ndarray
+    slacks: jnp.ndarray
+    multipliers: jnp.ndarray
+    report: VerifyReport
+
+    @property
+    def success(self):
+        """Bool array: converged and verified."""
+        return self.status == Status.CONVERGED

@@ -1,0 +1,480 @@
+"""Primal-dual interior-point solver of the collocation NLP, jitted and vmappable.
+
+Method (one bounded ``lax.while_loop``):
+
+* constraints ``c(x) >= 0`` (see :mod:`jaxavoid.nlp`) with slacks ``c(x) - s = 0, s >= 0``;
+* a positive-definite Gauss-Newton Hessian: the cost Hessian, the convex curvature of the speed
+  and acceleration constraints weighted by their multipliers, ``J^T Sigma J`` with
+  ``Sigma = lambda / s``, and a small shift. The concave obstacle curvature and the tf curvature
+  are dropped, so every Newton system is positive definite and one Cholesky factorisation
+  serves both steps of Mehrotra's predictor-corrector;
+* the Jacobian exploits the structure: node-local constraints (prisms, height, obstacles) have
+  one ``(m_loc, 3)`` block per node plus a tf column, the speed/acceleration rows are a thin
+  banded block; ``J^T Sigma J`` is assembled from the blocks;
+* the prism constraint is smoothed (a conservative log-sum-exp lower bound) with a length
+  tied to the barrier parameter, so it tends to the exact max as the solve converges;
+* fraction-to-boundary and a filter-style line search that tests several step lengths at once.
+
+The result is checked by the exact verifier; only a verified plan is ``CONVERGED``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import nlp
+from .errors import SolveError
+from .problem import Config, Problem
+from .solution import STATUS_MESSAGES, Solution, SolverOptions, Status
+from .validate import check_problem
+from .verify import verify
+
+_ALPHAS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.02, 0.005, 0.001)
+
+
+class _State(NamedTuple):
+    x: jnp.ndarray
+    s: jnp.ndarray
+    lam: jnp.ndarray
+    iteration: jnp.ndarray
+    kkt: jnp.ndarray
+    best_violation: jnp.ndarray
+    stall: jnp.ndarray
+    done: jnp.ndarray
+    status: jnp.ndarray
+    alpha: jnp.ndarray
+    mu: jnp.ndarray
+
+
+def _node_fracs(nstep, dtype):
+    return jnp.arange(1, nstep - 1, dtype=dtype) / (nstep - 1)
+
+
+def _segment_function(problem, config, smoothing):
+    """Local constraints of segment i (points i, i+1) as a function of its end points and times.
+
+    With ``config.between_nodes`` these are the segment's prism and obstacle constraints plus the
+    height band of point i+1; otherwise the paper's point constraints of point i+1. Constraints
+    on the fixed end point (last segment) are inactive.
+    """
+
+    def fn(pa, pb, ta, tb, last):
+        if config.between_nodes:
+            seg = nlp.segment_margins(pa, pb, ta, tb, problem, config, smoothing)
+            height = nlp.height_margin(pb[None], problem.room, config.horizontal_only)[0]
+            height = jnp.where(last, nlp.INACTIVE, height)
+            return jnp.concatenate([seg, height])
+        node = nlp.node_margins(pb, tb, problem, config, smoothing)
+        return jnp.where(last, nlp.INACTIVE, node)
+
+    return fn
+
+
+def _segments(x, problem, config):
+    positions, tf = nlp.unpack(x, problem, config)
+    t = nlp.times(tf, config.nstep)
+    last = jnp.arange(config.nstep - 1) == config.nstep - 2
+    return positions, t, last
+
+
+def _global_values(x, problem, config):
+    positions, tf = nlp.unpack(x, problem, config)
+    return jnp.concatenate(
+        [
+            nlp.speed_margin(positions, tf, problem.limits.v_max),
+            nlp.accel_margin(positions, tf, problem.leg, problem.limits.a_max),
+            nlp.duration_margin(tf, problem.leg),
+        ]
+    )
+
+
+def _all_constraints(x, problem, config, smoothing):
+    positions, t, last = _segments(x, problem, config)
+    fn = _segment_function(problem, config, smoothing)
+    loc = jax.vmap(fn)(positions[:-1], positions[1:], t[:-1], t[1:], last)
+    return jnp.concatenate([loc.reshape(-1), _global_values(x, problem, config)])
+
+
+class _Linearization(NamedTuple):
+    c: jnp.ndarray  # (m,)
+    ja: jnp.ndarray  # (nseg, m_loc, 3) local Jacobian wrt the segment's first point
+    jb: jnp.ndarray  # (nseg, m_loc, 3) ... wrt its second point
+    jt: jnp.ndarray  # (nseg, m_loc) local Jacobian wrt tf
+    jg: jnp.ndarray  # (m_glob, nvar) global rows, dense
+    grad: jnp.ndarray  # (nvar,) cost gradient
+    hess_nodes: jnp.ndarray  # (n-2, 3, 3) cost Hessian blocks
+    hess_tf: jnp.ndarray  # () cost Hessian in tf
+
+
+def _linearize(x, problem, config, smoothing):
+    nstep = config.nstep
+    positions, t, last = _segments(x, problem, config)
+    fn = _segment_function(problem, config, smoothing)
+    args = (positions[:-1], positions[1:], t[:-1], t[1:], last)
+    loc = jax.vmap(fn)(*args)
+    ja, jb, jta, jtb = jax.vmap(jax.jacfwd(fn, argnums=(0, 1, 2, 3)))(*args)
+    frac = jnp.arange(nstep, dtype=x.dtype) / (nstep - 1)
+    jt = jta * frac[:-1, None] + jtb * frac[1:, None]
+    ja = ja.at[0].set(0.0)
+    jb = jb.at[-1].set(0.0)
+    if config.horizontal_only:
+        ja = ja.at[..., 2].set(0.0)
+        jb = jb.at[..., 2].set(0.0)
+    glob = _global_values(x, problem, config)
+    jg = jax.jacfwd(_global_values)(x, problem, config)
+    grad = jax.grad(nlp.objective)(x, problem, config)
+    leg = problem.leg
+    scale = problem.weights.b / nstep
+
+    def dev2(p):
+        d = nlp.horizontal_deviation(p[None], leg)[0]
+        return d * d
+
+    hess_nodes = scale * jax.vmap(jax.hessian(dev2))(positions[1:-1])
+    if config.horizontal_only:
+        hess_nodes = hess_nodes * jnp.array([1.0, 1.0, 0.0], x.dtype)[:, None]
+    hess_tf = 2.0 * problem.weights.a
+    c = jnp.concatenate([loc.reshape(-1), glob])
+    return _Linearization(c, ja, jb, jt, jg, grad, hess_nodes, hess_tf)
+
+
+def _split(lin, w):
+    nseg, m_loc, _ = lin.ja.shape
+    return w[: nseg * m_loc].reshape(nseg, m_loc), w[nseg * m_loc :]
+
+
+def _jvp(lin, dx):
+    """``J dx`` for the structured Jacobian."""
+    nseg = lin.ja.shape[0]
+    dp = jnp.pad(dx[:-1].reshape(nseg - 1, 3), ((1, 1), (0, 0)))
+    loc = (
+        jnp.einsum("irk,ik->ir", lin.ja, dp[:-1])
+        + jnp.einsum("irk,ik->ir", lin.jb, dp[1:])
+        + lin.jt * dx[-1]
+    )
+    return jnp.concatenate([loc.reshape(-1), lin.jg @ dx])
+
+
+def _vjp(lin, w):
+    """``J^T w`` for the structured Jacobian."""
+    wl, wg = _split(lin, w)
+    ga = jnp.einsum("irk,ir->ik", lin.ja, wl)
+    gb = jnp.einsum("irk,ir->ik", lin.jb, wl)
+    nodes = ga[1:] + gb[:-1]
+    dt = jnp.sum(lin.jt * wl)
+    return jnp.concatenate([nodes.reshape(-1), dt[None]]) + lin.jg.T @ wg
+
+
+def _difference_curvature(x, lam_glob, problem, config):
+    """Multiplier-weighted curvature of the speed and acceleration rows (PSD), interior nodes."""
+    nstep = config.nstep
+    _, tf = nlp.unpack(x, problem, config)
+    dt = tf / (nstep - 1)
+    lam_v = lam_glob[: nstep - 1]
+    lam_a = lam_glob[nstep - 1 : 2 * nstep - 1]
+    eye = jnp.eye(nstep, dtype=x.dtype)
+    d1 = eye[1:] - eye[:-1]
+    inner = eye[2:] - 2 * eye[1:-1] + eye[:-2]
+    d2 = jnp.concatenate([(eye[1] - eye[0])[None], inner, (eye[-2] - eye[-1])[None]])
+    wv = 2.0 * lam_v / (problem.limits.v_max * dt) ** 2
+    wa = 2.0 * lam_a / (problem.limits.a_max * dt * dt) ** 2
+    m = d1.T @ (wv[:, None] * d1) + d2.T @ (wa[:, None] * d2)
+    return m[1:-1, 1:-1]
+
+
+def _newton_matrix(lin, sigma, lam, x, problem, config, reg):
+    nvar = x.shape[0]
+    nseg = lin.ja.shape[0]
+    nnodes = nseg + 1
+    sl, sg = _split(lin, sigma)
+    _, lg = _split(lin, lam)
+    aa = jnp.einsum("irk,ir,irl->ikl", lin.ja, sl, lin.ja)
+    bb = jnp.einsum("irk,ir,irl->ikl", lin.jb, sl, lin.jb)
+    ab = jnp.einsum("irk,ir,irl->ikl", lin.ja, sl, lin.jb)
+    at = jnp.einsum("irk,ir,ir->ik", lin.ja, sl, lin.jt)
+    bt = jnp.einsum("irk,ir,ir->ik", lin.jb, sl, lin.jt)
+    diag = jnp.zeros((nnodes, 3, 3), x.dtype).at[:-1].add(aa).at[1:].add(bb)
+    diag = diag.at[1:-1].add(lin.hess_nodes)
+    tcol = jnp.zeros((nnodes, 3), x.dtype).at[:-1].add(at).at[1:].add(bt)
+    tt = jnp.sum(sl * lin.jt * lin.jt) + lin.hess_tf
+    curv = _difference_curvature(x, lg, problem, config)
+    axes = jnp.array([1.0, 1.0, 0.0 if config.horizontal_only else 1.0], x.dtype)
+    k = jnp.kron(curv, jnp.diag(axes))
+    interior = nnodes - 2
+    idx = jnp.arange(interior)
+    rows = 3 * idx[:, None, None] + jnp.arange(3)[None, :, None]
+    cols = 3 * idx[:, None, None] + jnp.arange(3)[None, None, :]
+    k = k.at[rows, cols].add(diag[1:-1])
+    # Off-diagonal blocks between interior nodes j and j+1 come from segments j (1-based nodes).
+    off = ab[1:-1]
+    k = k.at[rows[:-1], cols[1:]].add(off)
+    k = k.at[cols[1:], rows[:-1]].add(off)
+    k = jnp.pad(k, ((0, 1), (0, 1)))
+    cross = tcol[1:-1].reshape(-1)
+    k = k.at[:-1, -1].add(cross).at[-1, :-1].add(cross).at[-1, -1].add(tt)
+    k = k + lin.jg.T @ (sg[:, None] * lin.jg)
+    fixed = jnp.zeros(nvar, x.dtype)
+    if config.horizontal_only:
+        fixed = fixed.at[2:-1:3].set(1.0)
+    return k + jnp.diag(fixed + reg)
+
+
+def _max_step(v, dv, tau):
+    """Largest alpha in (0, 1] with ``v + alpha dv >= (1 - tau) v``."""
+    ratio = jnp.where(dv < 0, -tau * v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+    return jnp.minimum(1.0, jnp.min(ratio))
+
+
+def _kkt_error(lin, s, lam, mu_target):
+    rd = lin.grad - _vjp(lin, lam)
+    rp = lin.c - s
+    m = s.shape[0]
+    sd = jnp.maximum(100.0, jnp.sum(jnp.abs(lam)) / m) / 100.0
+    err_d = jnp.max(jnp.abs(rd)) / sd
+    err_p = jnp.max(jnp.abs(rp))
+    err_c = jnp.max(jnp.abs(s * lam - mu_target)) / sd
+    return jnp.maximum(jnp.maximum(err_d, err_p), err_c), rd, rp
+
+
+def _smoothing_for(mu, options):
+    return options.smoothing * jnp.minimum(1.0, mu / options.mu_init)
+
+
+def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, lam0):
+    dtype = x0.dtype
+    m = s0.shape[0]
+    alphas = jnp.asarray(_ALPHAS, dtype)
+
+    def cond(state):
+        return ~state.done
+
+    def body(state):
+        x, s, lam = state.x, state.s, state.lam
+        mu = jnp.maximum(jnp.dot(s, lam) / m, options.mu_min)
+        smoothing = _smoothing_for(mu, options)
+        lin = _linearize(x, problem, config, smoothing)
+        kkt, rd, rp = _kkt_error(lin, s, lam, 0.0)
+        sigma = lam / s
+        kmat = _newton_matrix(lin, sigma, lam, x, problem, config, options.regularization)
+        chol = jnp.linalg.cholesky(kmat)
+
+        def solve_dir(rc):
+            rhs = -rd - _vjp(lin, rc / s + sigma * rp)
+            dx = jax.scipy.linalg.cho_solve((chol, True), rhs)
+            jdx = _jvp(lin, dx)
+            ds = jdx + rp
+            dlam = -(rc + lam * ds) / s
+            return dx, ds, dlam
+
+        # Predictor (affine scaling).
+        dx_a, ds_a, dl_a = solve_dir(s * lam)
+        ap = _max_step(s, ds_a, 1.0)
+        ad = _max_step(lam, dl_a, 1.0)
+        mu_aff = jnp.dot(s + ap * ds_a, lam + ad * dl_a) / m
+        centering = jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0)
+        mu_t = jnp.maximum(centering * mu, options.mu_min)
+        # Corrector.
+        dx, ds, dlam = solve_dir(s * lam + ds_a * dl_a - mu_t)
+        tau = jnp.maximum(0.99, 1.0 - mu_t)
+        ap_max = _max_step(s, ds, tau)
+        ad_max = _max_step(lam, dlam, tau)
+
+        def merit(xt, st):
+            ct = _all_constraints(xt, problem, config, smoothing)
+            theta = jnp.sum(jnp.abs(ct - st))
+            phi = nlp.objective(xt, problem, config) - mu_t * jnp.sum(jnp.log(st))
+            return theta, phi
+
+        theta0, phi0 = merit(x, s)
+        steps = alphas * ap_max
+        thetas, phis = jax.vmap(lambda a: merit(x + a * dx, s + a * ds))(steps)
+        finite = jnp.isfinite(thetas) & jnp.isfinite(phis)
+        gamma = 1e-5
+        ok = finite & (
+            (thetas <= (1.0 - gamma) * theta0) | (phis <= phi0 - gamma * theta0)
+        )
+        ok = ok & (thetas <= jnp.maximum(1e4, 10.0 * theta0))
+        first = jnp.argmax(ok)
+        accepted = jnp.any(ok)
+        alpha = jnp.where(accepted, steps[first], steps[-1])
+        x_new = x + alpha * dx
+        s_new = s + alpha * ds
+        lam_new = lam + jnp.minimum(ad_max, jnp.maximum(alpha, ad_max * alphas[first])) * dlam
+        lam_new = jnp.maximum(lam_new, jnp.finfo(dtype).tiny)
+        # Safeguard: a slack never lags far behind its constraint value.
+        c_new = _all_constraints(x_new, problem, config, smoothing)
+        s_new = jnp.maximum(s_new, jnp.minimum(c_new, s_new + 10.0 * jnp.abs(ds) + 1.0))
+        good = jnp.all(jnp.isfinite(x_new)) & jnp.all(jnp.isfinite(s_new)) & jnp.all(
+            jnp.isfinite(lam_new)
+        )
+        violation = jnp.max(jnp.maximum(-c_new, 0.0))
+        progress = violation < 0.99 * state.best_violation
+        stall = jnp.where(progress | (violation < options.tol), 0, state.stall + 1)
+        stall = jnp.where(accepted, stall, stall + 1)
+        converged = (kkt < options.tol) & (mu <= 10 * options.tol)
+        iteration = state.iteration + 1
+        nonfinite = ~good | ~jnp.isfinite(kkt)
+        out_of_budget = iteration >= options.max_iter
+        stalled = stall >= options.stall_iters
+        status = jnp.where(
+            converged,
+            Status.CONVERGED,
+            jnp.where(
+                nonfinite,
+                Status.NONFINITE,
+                jnp.where(stalled, Status.INFEASIBLE, Status.ITERATION_LIMIT),
+            ),
+        ).astype(jnp.int32)
+        done = converged | nonfinite | out_of_budget | stalled
+        take = good & ~converged
+        return _State(
+            x=jnp.where(take, x_new, x),
+            s=jnp.where(take, s_new, s),
+            lam=jnp.where(take, lam_new, lam),
+            iteration=jnp.where(converged, state.iteration, iteration),
+            kkt=kkt,
+            best_violation=jnp.minimum(state.best_violation, violation),
+            stall=stall,
+            done=done,
+            status=status,
+            alpha=jnp.where(accepted, alpha, -alpha),
+            mu=mu,
+        )
+
+    init = _State(
+        x=x0,
+        s=s0,
+        lam=lam0,
+        iteration=jnp.asarray(0, jnp.int32),
+        kkt=jnp.asarray(jnp.inf, dtype),
+        best_violation=jnp.asarray(jnp.inf, dtype),
+        stall=jnp.asarray(0, jnp.int32),
+        done=jnp.asarray(False),
+        status=jnp.asarray(Status.ITERATION_LIMIT, jnp.int32),
+        alpha=jnp.asarray(0.0, dtype),
+        mu=jnp.asarray(options.mu_init, dtype),
+    )
+    if options_debug := getattr(options, "_debug", None):
+        return body, init
+    return jax.lax.while_loop(cond, body, init)
+
+
+def _initial_point(problem, config, options, init):
+    """Decision vector, slacks and multipliers to start from."""
+    nstep = config.nstep
+    dtype = problem.leg.start.dtype
+    if init is None:
+        x0 = nlp.initial_guess(problem, config)
+        x0 = _perturb(x0, problem, config, options.perturbation)
+        s0 = lam0 = None
+    elif isinstance(init, Solution):
+        x0, s0, lam0 = init.x, init.slacks, init.multipliers
+    elif isinstance(init, tuple) and len(init) == 2:
+        x0 = nlp.pack(jnp.asarray(init[0], dtype), jnp.asarray(init[1], dtype))
+        s0 = lam0 = None
+    else:
+        x0 = jnp.asarray(init, dtype)
+        s0 = lam0 = None
+    x0 = x0.astype(dtype)
+    c0 = _all_constraints(x0, problem, config, options.smoothing)
+    if s0 is None:
+        s0 = jnp.maximum(c0, 1e-2)
+        lam0 = options.mu_init / s0
+    else:
+        s0 = jnp.maximum(jnp.asarray(s0, dtype), jnp.maximum(c0, 1e-8))
+        lam0 = jnp.maximum(jnp.asarray(lam0, dtype), 1e-8)
+    del nstep
+    return x0, s0, lam0
+
+
+def _perturb(x, problem, config, amount):
+    """Shifts interior points sideways by a small bump so no node sits on an obstacle centre."""
+    nstep = config.nstep
+    leg = problem.leg
+    d = leg.end - leg.start
+    horiz = jnp.array([-d[1], d[0], 0.0], x.dtype)
+    hn = jnp.linalg.norm(horiz)
+    normal = jnp.where(hn > 1e-9, horiz / jnp.where(hn > 1e-9, hn, 1.0), jnp.array([1.0, 0.0, 0.0], x.dtype))
+    bump = jnp.sin(jnp.pi * _node_fracs(nstep, x.dtype))
+    shift = (amount * bump[:, None] * normal[None]).reshape(-1)
+    return x.at[:-1].add(shift)
+
+
+def _exact_violation(x, problem, config):
+    cons = nlp.constraints(x, problem, config)
+    worst = [jnp.max(jnp.maximum(-v, 0.0)) for v in cons]
+    return functools.reduce(jnp.maximum, worst)
+
+
+def _solve(problem, config, options, init):
+    x0, s0, lam0 = _initial_point(problem, config, options, init)
+    state = _iterate(problem, config, options, x0, s0, lam0)
+    positions, tf = nlp.unpack(state.x, problem, config)
+    report = verify(problem, positions, tf, tol=options.verify_tol, rel_tol=options.verify_tol)
+    status = jnp.where(
+        (state.status == Status.CONVERGED) & ~report.passed, Status.UNVERIFIED, state.status
+    )
+    status = jnp.where(report.finite, status, Status.NONFINITE).astype(jnp.int32)
+    return Solution(
+        positions=positions,
+        times=nlp.times(tf, config.nstep),
+        tf=tf,
+        objective=nlp.objective(state.x, problem, config),
+        violation=_exact_violation(state.x, problem, config),
+        min_prism_clearance=report.min_prism_clearance,
+        min_obstacle_clearance=report.min_obstacle_clearance,
+        iterations=state.iteration,
+        status=status,
+        kkt_error=state.kkt,
+        x=state.x,
+        slacks=state.s,
+        multipliers=state.lam,
+        report=report,
+    )
+
+
+_solve_jit = jax.jit(_solve, static_argnums=(1, 2))
+
+
+def solve(
+    problem: Problem,
+    config: Config,
+    options: SolverOptions | None = None,
+    init=None,
+    *,
+    throw: bool = False,
+) -> Solution:
+    """Solves the avoidance NLP; works under ``jit`` and ``vmap`` (``throw=False`` there).
+
+    Args:
+      problem: the dynamic data (a :class:`~jaxavoid.problem.Problem` pytree).
+      config: static configuration (nstep, horizontal-only mode, prism form).
+      options: solver settings (default: :meth:`SolverOptions.for_dtype` of the problem).
+      init: ``None`` (the scheduled straight line, slightly perturbed), a decision vector,
+        a ``(positions (nstep, 3), tf)`` pair, or a previous :class:`Solution` (warm start
+        with its slacks and multipliers).
+      throw: raise :class:`~jaxavoid.errors.SolveError` unless the status is CONVERGED
+        (only outside transformations).
+
+    Returns:
+      A :class:`~jaxavoid.solution.Solution`.
+    """
+    if options is None:
+        options = SolverOptions.for_dtype(problem.leg.start.dtype)
+    check_problem(problem, config)
+    sol = _solve_jit(problem, config, options, init)
+    if throw:
+        status = Status(int(sol.status))
+        if status != Status.CONVERGED:
+            raise SolveError(
+                f"solve ended with status {status.name}: {STATUS_MESSAGES[status]} "
+                f"(iterations {int(sol.iterations)}, KKT error {float(sol.kkt_error):.3g}, "
+                f"violation {float(sol.violation):.3g}, min obstacle clearance "
+                f"{float(sol.min_obstacle_clearance):.3g} m, min prism clearance "
+                f"{float(sol.min_prism_clearance):.3g} m)"
+            )
+    return sol
