@@ -46,6 +46,10 @@ class SolverOptions:
       max_iter: iteration cap of the ``while_loop``.
       tol: tolerance on the scaled KKT error (dual residual, constraint violation in the
         constraints' units, complementarity).
+      acceptable_tol, acceptable_iter: the solve also stops as converged after
+        ``acceptable_iter`` consecutive iterations with KKT error below ``acceptable_tol`` and
+        constraint violation below ``tol`` (as IPOPT's "solved to acceptable level"; float32
+        rounding limits how far the dual residual can fall).
       smoothing: initial smoothing length of the prism constraint (metres); it shrinks in
         proportion to the barrier parameter and is 0 (exact max) at convergence. 0 disables it.
       mu_init: initial barrier parameter. mu_min: its floor.
@@ -59,6 +63,8 @@ class SolverOptions:
 
     max_iter: int = 150
     tol: float = 1e-7
+    acceptable_tol: float = 1e-5
+    acceptable_iter: int = 10
     smoothing: float = 0.05
     mu_init: float = 0.1
     mu_min: float = 1e-11
@@ -71,7 +77,8 @@ class SolverOptions:
     def for_dtype(cls, dtype, **kw):
         """Defaults suited to ``dtype`` (looser tolerances in float32)."""
         if jnp.dtype(dtype) == jnp.float32:
-            base = dict(tol=1e-4, mu_min=1e-7, regularization=1e-5, verify_tol=1e-3)
+            base = dict(tol=1e-4, mu_min=1e-7, regularization=1e-5, verify_tol=1e-3,
+                        acceptable_tol=5e-2, acceptable_iter=5)
             base.update(kw)
             return cls(**base)
         return cls(**kw)

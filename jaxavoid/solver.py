@@ -48,6 +48,7 @@ class _State(NamedTuple):
     status: jnp.ndarray
     alpha: jnp.ndarray
     mu: jnp.ndarray
+    acceptable: jnp.ndarray
 
 
 def _node_fracs(nstep, dtype):
@@ -260,11 +261,16 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         kkt, rd, rp = _kkt_error(lin, s, lam, 0.0)
         sigma = lam / s
         kmat = _newton_matrix(lin, sigma, lam, x, problem, config, options.regularization)
-        chol = jnp.linalg.cholesky(kmat)
+        # Symmetric diagonal scaling keeps the factorisation accurate when Sigma spans many
+        # orders of magnitude (float32 in particular).
+        dscale = 1.0 / jnp.sqrt(jnp.diag(kmat))
+        scaled = dscale[:, None] * kmat * dscale[None, :]
+        eps = jnp.asarray(100.0 * jnp.finfo(dtype).eps, dtype)
+        chol = jnp.linalg.cholesky(scaled + eps * jnp.eye(scaled.shape[0], dtype=dtype))
 
         def solve_dir(rc):
             rhs = -rd - _vjp(lin, rc / s + sigma * rp)
-            dx = jax.scipy.linalg.cho_solve((chol, True), rhs)
+            dx = dscale * jax.scipy.linalg.cho_solve((chol, True), dscale * rhs)
             jdx = _jvp(lin, dx)
             ds = jdx + rp
             dlam = -(rc + lam * ds) / s
@@ -315,7 +321,10 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         progress = violation < 0.99 * state.best_violation
         stall = jnp.where(progress | (violation < options.tol), 0, state.stall + 1)
         stall = jnp.where(accepted, stall, stall + 1)
-        converged = (kkt < options.tol) & (mu <= 10 * options.tol)
+        strict = (kkt < options.tol) & (mu <= 10 * options.tol)
+        near = (kkt < options.acceptable_tol) & (violation < options.tol)
+        acceptable = jnp.where(near, state.acceptable + 1, 0)
+        converged = strict | (acceptable >= options.acceptable_iter)
         iteration = state.iteration + 1
         nonfinite = ~good | ~jnp.isfinite(kkt)
         out_of_budget = iteration >= options.max_iter
@@ -343,6 +352,7 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
             status=status,
             alpha=jnp.where(accepted, alpha, -alpha),
             mu=mu,
+            acceptable=acceptable,
         )
 
     init = _State(
@@ -357,9 +367,8 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         status=jnp.asarray(Status.ITERATION_LIMIT, jnp.int32),
         alpha=jnp.asarray(0.0, dtype),
         mu=jnp.asarray(options.mu_init, dtype),
+        acceptable=jnp.asarray(0, jnp.int32),
     )
-    if options_debug := getattr(options, "_debug", None):
-        return body, init
     return jax.lax.while_loop(cond, body, init)
 
 
