@@ -56,7 +56,11 @@ class SolverOptions:
       regularization: multiple of the identity added to the Gauss-Newton Hessian.
       verify_tol: distance tolerance of the exact verification (metres); the speed and
         acceleration limits use it relative to their value.
-      stall_iters: iterations without progress before the solve stops as infeasible.
+      stall_iters: iterations without a 10 % reduction of the constraint violation before the
+        solve stops as infeasible.
+      infeasible_violation: a solve that runs out of iterations with a constraint violated by
+        more than this (in the constraints' units, metres for prisms and obstacles) is reported
+        as infeasible rather than as an iteration limit.
       perturbation: lateral offset (metres) of the straight-line initial guess, so that the
         distance gradient is defined when the leg passes through an obstacle's centre.
     """
@@ -71,6 +75,7 @@ class SolverOptions:
     regularization: float = 1e-8
     verify_tol: float = 1e-5
     stall_iters: int = 25
+    infeasible_violation: float = 1e-3
     perturbation: float = 1e-2
 
     @classmethod

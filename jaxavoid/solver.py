@@ -318,7 +318,7 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
             jnp.isfinite(lam_new)
         )
         violation = jnp.max(jnp.maximum(-c_new, 0.0))
-        progress = violation < 0.99 * state.best_violation
+        progress = violation < 0.9 * state.best_violation
         stall = jnp.where(progress | (violation < options.tol), 0, state.stall + 1)
         stall = jnp.where(accepted, stall, stall + 1)
         strict = (kkt < options.tol) & (mu <= 10 * options.tol)
@@ -335,7 +335,11 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
             jnp.where(
                 nonfinite,
                 Status.NONFINITE,
-                jnp.where(stalled, Status.INFEASIBLE, Status.ITERATION_LIMIT),
+                jnp.where(
+                    stalled | (violation > options.infeasible_violation),
+                    Status.INFEASIBLE,
+                    Status.ITERATION_LIMIT,
+                ),
             ),
         ).astype(jnp.int32)
         done = converged | nonfinite | out_of_budget | stalled

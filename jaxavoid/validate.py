@@ -14,7 +14,10 @@ from .problem import Config, Problem
 
 
 def _first_bad(mask):
-    idx = np.argwhere(np.asarray(mask))
+    mask = np.asarray(mask)
+    if mask.ndim == 0:
+        return () if bool(mask) else None
+    idx = np.argwhere(mask)
     return tuple(int(i) for i in idx[0]) if idx.size else None
 
 

@@ -1,0 +1,147 @@
+"""The interior-point solver: analytic cases, the six paper cases, IPOPT, transformations."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxavoid import (
+    Config,
+    SolveError,
+    make_leg,
+    make_obstacles,
+    make_problem,
+    make_room,
+    nlp,
+    paper_scenarios,
+)
+from jaxavoid.solution import SolverOptions, Status
+from jaxavoid.solver import _solve_jit, solve
+
+WEIGHTS = [(1.0, 0.0), (1.0, 1.0), (1.0, 10.0)]
+
+
+def _free_problem(tf_sched, b=1.0):
+    room = make_room(np.zeros((0, 3)), np.zeros((0, 3)), h_max=5.0)
+    leg = make_leg([1.0, 2.0, 1.5], [9.0, 8.0, 1.5], tf_sched)  # 10 m long
+    return make_problem(room, leg, v_max=2.0, a_max=1.0, a=1.0, b=b)
+
+
+@pytest.mark.parametrize("tf_sched, tf_expected", [(8.0, 8.0), (3.0, 5.0)])
+def test_free_leg_gives_analytic_answer(tf_sched, tf_expected):
+    config = Config(nstep=12)
+    sol = solve(_free_problem(tf_sched), config, throw=True)
+    assert abs(float(sol.tf) - tf_expected) < 1e-5
+    dev = nlp.horizontal_deviation(sol.positions, _free_problem(tf_sched).leg)
+    assert float(jnp.max(dev)) < 1e-5
+    if tf_sched < tf_expected:
+        # Speed-limited: the only optimum is the straight line at v_max, equally spaced.
+        steps = np.linalg.norm(np.diff(np.asarray(sol.positions), axis=0), axis=1)
+        np.testing.assert_allclose(steps, 10.0 / 11, rtol=1e-5)
+        assert abs(float(sol.objective) - (tf_expected - tf_sched) ** 2) < 1e-4
+
+
+@pytest.mark.parametrize("nstep", [25, 50])
+def test_paper_cases_converge_and_verify(nstep):
+    for scenario in paper_scenarios():
+        for a, b in WEIGHTS:
+            problem, config = scenario.problem(a=a, b=b), scenario.config(nstep)
+            sol = solve(problem, config)
+            assert Status(int(sol.status)) == Status.CONVERGED, (scenario.name, b)
+            assert bool(sol.report.passed)
+            assert float(sol.min_obstacle_clearance) >= -1e-5
+            assert float(sol.min_prism_clearance) >= -1e-5
+            assert float(sol.violation) < 1e-6
+
+
+def test_objective_matches_ipopt_on_the_paper_nlp():
+    reference = pytest.importorskip("jaxavoid.reference")
+    rows = []
+    for scenario in paper_scenarios():
+        for a, b in WEIGHTS:
+            problem = scenario.problem(a=a, b=b)
+            config = Config(nstep=50, horizontal_only=scenario.horizontal_only,
+                            between_nodes=False)
+            ours = solve(problem, config)
+            ref = reference.solve_ipopt(problem, config)
+            rows.append((scenario.name, b, float(ours.objective), float(ref.objective),
+                         int(ours.status), bool(ref.success)))
+    ok = [r for r in rows if r[2] <= r[3] * (1 + 1e-3) + 1e-9]
+    assert len(ok) >= 16, rows
+    # Node-only NLP: every node constraint holds for our answers too.
+    assert all(r[4] in (Status.CONVERGED, Status.UNVERIFIED) for r in rows), rows
+
+
+def _closed_door_problem():
+    # A closed box 10 m x 10 m; a wall across it at x = 5 whose only door (y in +-0.6 m) is
+    # blocked by a static obstacle.
+    centers = [[5.0, -2.8, 1.3], [5.0, 2.8, 1.3], [5.0, -5.1, 1.3], [5.0, 5.1, 1.3],
+               [-0.2, 0.0, 1.3], [10.2, 0.0, 1.3]]
+    halves = [[0.1, 2.2, 1.3], [0.1, 2.2, 1.3], [5.4, 0.1, 1.3], [5.4, 0.1, 1.3],
+              [0.1, 5.2, 1.3], [0.1, 5.2, 1.3]]
+    room = make_room(centers, halves, clearance=0.1, h_max=2.5, pad_to=8)
+    leg = make_leg([1.0, 0.0, 1.0], [9.0, 0.0, 1.0], 6.0)
+    obstacles = make_obstacles([np.array([[5.0], [0.0], [1.2]])], [1.6])
+    return make_problem(room, leg, v_max=2.0, a_max=1.0, a=1.0, b=1.0, obstacles=obstacles)
+
+
+def test_closed_passage_is_locally_infeasible_not_a_collision():
+    sol = solve(_closed_door_problem(), Config(nstep=25))
+    assert Status(int(sol.status)) == Status.INFEASIBLE
+    assert not bool(sol.report.passed)
+    with pytest.raises(SolveError, match="INFEASIBLE"):
+        solve(_closed_door_problem(), Config(nstep=25), throw=True)
+
+
+def _mixed_batch():
+    scenario = paper_scenarios()[1]  # hall_perpendicular
+    problems = []
+    rng = np.random.default_rng(3)
+    for i in range(16):
+        coeffs = np.asarray(scenario.obstacles[0].coeffs).copy()
+        coeffs[0, 0] += rng.uniform(-0.5, 0.5)
+        coeffs[1, 1] *= rng.uniform(0.8, 1.2)
+        obstacles = make_obstacles([coeffs], [1.0])
+        problems.append(scenario.problem_with(obstacles, a=1.0, b=[0.0, 1.0, 10.0, 3.0][i % 4]))
+    return scenario, problems
+
+
+def test_vmap_equals_python_loop_and_no_recompile():
+    scenario, problems = _mixed_batch()
+    config = scenario.config(25)
+    options = SolverOptions()
+    batched = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *problems)
+    vsolve = jax.jit(jax.vmap(lambda p: _solve_jit(p, config, options, None)))
+    out = vsolve(batched)
+    for i, p in enumerate(problems):
+        single = solve(p, config, options)
+        assert int(out.status[i]) == int(single.status)
+        np.testing.assert_allclose(out.positions[i], single.positions, atol=1e-6)
+        np.testing.assert_allclose(float(out.objective[i]), float(single.objective), rtol=1e-6)
+    assert np.all(np.asarray(out.status) == Status.CONVERGED)
+    before = _solve_jit._cache_size()
+    solve(problems[3]._replace(weights=problems[3].weights._replace(b=jnp.float64(7.0))), config,
+          options)
+    assert _solve_jit._cache_size() == before
+
+
+def test_warm_start_from_previous_solution():
+    scenario = paper_scenarios()[2]
+    problem, config = scenario.problem(b=1.0), scenario.config(25)
+    cold = solve(problem, config)
+    warm = solve(problem, config, init=cold)
+    assert Status(int(warm.status)) == Status.CONVERGED
+    assert int(warm.iterations) < int(cold.iterations)
+    assert abs(float(warm.objective) - float(cold.objective)) < 1e-6
+
+
+@pytest.mark.parametrize("index", [0, 4, 5])
+def test_float32_converges(index):
+    scenario = paper_scenarios()[index]
+    problem, config = scenario.problem(b=1.0, dtype="float32"), scenario.config(25)
+    sol = solve(problem, config)
+    assert sol.positions.dtype == jnp.float32
+    assert Status(int(sol.status)) == Status.CONVERGED
+    assert float(sol.violation) < 1e-3
+    ref = solve(scenario.problem(b=1.0), config)
+    assert abs(float(sol.objective) - float(ref.objective)) <= 1e-2 * abs(float(ref.objective))
