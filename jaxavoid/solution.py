@@ -56,8 +56,8 @@ class SolverOptions:
       regularization: multiple of the identity added to the Gauss-Newton Hessian.
       verify_tol: distance tolerance of the exact verification (metres); the speed and
         acceleration limits use it relative to their value.
-      stall_iters: iterations without a 10 % reduction of the constraint violation before the
-        solve stops as infeasible.
+      stall_iters: consecutive iterations with a violation above ``infeasible_violation`` and
+        no 1 % reduction of the best violation seen, after which the solve stops as infeasible.
       infeasible_violation: a solve that runs out of iterations with a constraint violated by
         more than this (in the constraints' units, metres for prisms and obstacles) is reported
         as infeasible rather than as an iteration limit.

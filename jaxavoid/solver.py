@@ -26,7 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import nlp
+from . import nlp, stencil
 from .errors import SolveError
 from .problem import Config, Problem
 from .solution import STATUS_MESSAGES, Solution, SolverOptions, Status
@@ -55,173 +55,24 @@ def _node_fracs(nstep, dtype):
     return jnp.arange(1, nstep - 1, dtype=dtype) / (nstep - 1)
 
 
-def _segment_function(problem, config, smoothing):
-    """Local constraints of segment i (points i, i+1) as a function of its end points and times.
-
-    With ``config.between_nodes`` these are the segment's prism and obstacle constraints plus the
-    height band of point i+1; otherwise the paper's point constraints of point i+1. Constraints
-    on the fixed end point (last segment) are inactive.
-    """
-
-    def fn(pa, pb, ta, tb, last):
-        if config.between_nodes:
-            seg = nlp.segment_margins(pa, pb, ta, tb, problem, config, smoothing)
-            height = nlp.height_margin(pb[None], problem.room, config.horizontal_only)[0]
-            height = jnp.where(last, nlp.INACTIVE, height)
-            return jnp.concatenate([seg, height])
-        node = nlp.node_margins(pb, tb, problem, config, smoothing)
-        return jnp.where(last, nlp.INACTIVE, node)
-
-    return fn
-
-
-def _segments(x, problem, config):
-    positions, tf = nlp.unpack(x, problem, config)
-    t = nlp.times(tf, config.nstep)
-    last = jnp.arange(config.nstep - 1) == config.nstep - 2
-    return positions, t, last
-
-
-def _global_values(x, problem, config):
-    positions, tf = nlp.unpack(x, problem, config)
-    return jnp.concatenate(
-        [
-            nlp.speed_margin(positions, tf, problem.limits.v_max),
-            nlp.accel_margin(positions, tf, problem.leg, problem.limits.a_max),
-            nlp.duration_margin(tf, problem.leg),
-        ]
-    )
-
-
 def _all_constraints(x, problem, config, smoothing):
-    positions, t, last = _segments(x, problem, config)
-    fn = _segment_function(problem, config, smoothing)
-    loc = jax.vmap(fn)(positions[:-1], positions[1:], t[:-1], t[1:], last)
-    return jnp.concatenate([loc.reshape(-1), _global_values(x, problem, config)])
+    return stencil.constraint_values(x, problem, config, smoothing)
 
 
-class _Linearization(NamedTuple):
-    c: jnp.ndarray  # (m,)
-    ja: jnp.ndarray  # (nseg, m_loc, 3) local Jacobian wrt the segment's first point
-    jb: jnp.ndarray  # (nseg, m_loc, 3) ... wrt its second point
-    jt: jnp.ndarray  # (nseg, m_loc) local Jacobian wrt tf
-    jg: jnp.ndarray  # (m_glob, nvar) global rows, dense
-    grad: jnp.ndarray  # (nvar,) cost gradient
-    hess_nodes: jnp.ndarray  # (n-2, 3, 3) cost Hessian blocks
-    hess_tf: jnp.ndarray  # () cost Hessian in tf
-
-
-def _linearize(x, problem, config, smoothing):
+def _cost_hessian(x, problem, config):
+    """Cost Hessian: ``(nstep-2, 3, 3)`` point blocks of the b-term and ``2 a`` in tf."""
     nstep = config.nstep
-    positions, t, last = _segments(x, problem, config)
-    fn = _segment_function(problem, config, smoothing)
-    args = (positions[:-1], positions[1:], t[:-1], t[1:], last)
-    loc = jax.vmap(fn)(*args)
-    ja, jb, jta, jtb = jax.vmap(jax.jacfwd(fn, argnums=(0, 1, 2, 3)))(*args)
-    frac = jnp.arange(nstep, dtype=x.dtype) / (nstep - 1)
-    jt = jta * frac[:-1, None] + jtb * frac[1:, None]
-    ja = ja.at[0].set(0.0)
-    jb = jb.at[-1].set(0.0)
-    if config.horizontal_only:
-        ja = ja.at[..., 2].set(0.0)
-        jb = jb.at[..., 2].set(0.0)
-    glob = _global_values(x, problem, config)
-    jg = jax.jacfwd(_global_values)(x, problem, config)
-    grad = jax.grad(nlp.objective)(x, problem, config)
+    positions, _ = nlp.unpack(x, problem, config)
     leg = problem.leg
-    scale = problem.weights.b / nstep
 
     def dev2(p):
         d = nlp.horizontal_deviation(p[None], leg)[0]
         return d * d
 
-    hess_nodes = scale * jax.vmap(jax.hessian(dev2))(positions[1:-1])
+    blocks = problem.weights.b / nstep * jax.vmap(jax.hessian(dev2))(positions[1:-1])
     if config.horizontal_only:
-        hess_nodes = hess_nodes * jnp.array([1.0, 1.0, 0.0], x.dtype)[:, None]
-    hess_tf = 2.0 * problem.weights.a
-    c = jnp.concatenate([loc.reshape(-1), glob])
-    return _Linearization(c, ja, jb, jt, jg, grad, hess_nodes, hess_tf)
-
-
-def _split(lin, w):
-    nseg, m_loc, _ = lin.ja.shape
-    return w[: nseg * m_loc].reshape(nseg, m_loc), w[nseg * m_loc :]
-
-
-def _jvp(lin, dx):
-    """``J dx`` for the structured Jacobian."""
-    nseg = lin.ja.shape[0]
-    dp = jnp.pad(dx[:-1].reshape(nseg - 1, 3), ((1, 1), (0, 0)))
-    loc = (
-        jnp.einsum("irk,ik->ir", lin.ja, dp[:-1])
-        + jnp.einsum("irk,ik->ir", lin.jb, dp[1:])
-        + lin.jt * dx[-1]
-    )
-    return jnp.concatenate([loc.reshape(-1), lin.jg @ dx])
-
-
-def _vjp(lin, w):
-    """``J^T w`` for the structured Jacobian."""
-    wl, wg = _split(lin, w)
-    ga = jnp.einsum("irk,ir->ik", lin.ja, wl)
-    gb = jnp.einsum("irk,ir->ik", lin.jb, wl)
-    nodes = ga[1:] + gb[:-1]
-    dt = jnp.sum(lin.jt * wl)
-    return jnp.concatenate([nodes.reshape(-1), dt[None]]) + lin.jg.T @ wg
-
-
-def _difference_curvature(x, lam_glob, problem, config):
-    """Multiplier-weighted curvature of the speed and acceleration rows (PSD), interior nodes."""
-    nstep = config.nstep
-    _, tf = nlp.unpack(x, problem, config)
-    dt = tf / (nstep - 1)
-    lam_v = lam_glob[: nstep - 1]
-    lam_a = lam_glob[nstep - 1 : 2 * nstep - 1]
-    eye = jnp.eye(nstep, dtype=x.dtype)
-    d1 = eye[1:] - eye[:-1]
-    inner = eye[2:] - 2 * eye[1:-1] + eye[:-2]
-    d2 = jnp.concatenate([(eye[1] - eye[0])[None], inner, (eye[-2] - eye[-1])[None]])
-    wv = 2.0 * lam_v / (problem.limits.v_max * dt) ** 2
-    wa = 2.0 * lam_a / (problem.limits.a_max * dt * dt) ** 2
-    m = d1.T @ (wv[:, None] * d1) + d2.T @ (wa[:, None] * d2)
-    return m[1:-1, 1:-1]
-
-
-def _newton_matrix(lin, sigma, lam, x, problem, config, reg):
-    nvar = x.shape[0]
-    nseg = lin.ja.shape[0]
-    nnodes = nseg + 1
-    sl, sg = _split(lin, sigma)
-    _, lg = _split(lin, lam)
-    aa = jnp.einsum("irk,ir,irl->ikl", lin.ja, sl, lin.ja)
-    bb = jnp.einsum("irk,ir,irl->ikl", lin.jb, sl, lin.jb)
-    ab = jnp.einsum("irk,ir,irl->ikl", lin.ja, sl, lin.jb)
-    at = jnp.einsum("irk,ir,ir->ik", lin.ja, sl, lin.jt)
-    bt = jnp.einsum("irk,ir,ir->ik", lin.jb, sl, lin.jt)
-    diag = jnp.zeros((nnodes, 3, 3), x.dtype).at[:-1].add(aa).at[1:].add(bb)
-    diag = diag.at[1:-1].add(lin.hess_nodes)
-    tcol = jnp.zeros((nnodes, 3), x.dtype).at[:-1].add(at).at[1:].add(bt)
-    tt = jnp.sum(sl * lin.jt * lin.jt) + lin.hess_tf
-    curv = _difference_curvature(x, lg, problem, config)
-    axes = jnp.array([1.0, 1.0, 0.0 if config.horizontal_only else 1.0], x.dtype)
-    k = jnp.kron(curv, jnp.diag(axes))
-    interior = nnodes - 2
-    idx = jnp.arange(interior)
-    rows = 3 * idx[:, None, None] + jnp.arange(3)[None, :, None]
-    cols = 3 * idx[:, None, None] + jnp.arange(3)[None, None, :]
-    k = k.at[rows, cols].add(diag[1:-1])
-    # Off-diagonal blocks between interior nodes j and j+1 come from segments j (1-based nodes).
-    off = ab[1:-1]
-    k = k.at[rows[:-1], cols[1:]].add(off)
-    k = k.at[cols[1:], rows[:-1]].add(off)
-    k = jnp.pad(k, ((0, 1), (0, 1)))
-    cross = tcol[1:-1].reshape(-1)
-    k = k.at[:-1, -1].add(cross).at[-1, :-1].add(cross).at[-1, -1].add(tt)
-    k = k + lin.jg.T @ (sg[:, None] * lin.jg)
-    fixed = jnp.zeros(nvar, x.dtype)
-    if config.horizontal_only:
-        fixed = fixed.at[2:-1:3].set(1.0)
-    return k + jnp.diag(fixed + reg)
+        blocks = blocks * jnp.array([1.0, 1.0, 0.0], x.dtype)[:, None]
+    return blocks, 2.0 * problem.weights.a
 
 
 def _max_step(v, dv, tau):
@@ -230,8 +81,8 @@ def _max_step(v, dv, tau):
     return jnp.minimum(1.0, jnp.min(ratio))
 
 
-def _kkt_error(lin, s, lam, mu_target):
-    rd = lin.grad - _vjp(lin, lam)
+def _kkt_error(lin, grad, s, lam, mu_target):
+    rd = grad - stencil.vjp(lin, lam)
     rp = lin.c - s
     m = s.shape[0]
     sd = jnp.maximum(100.0, jnp.sum(jnp.abs(lam)) / m) / 100.0
@@ -257,10 +108,14 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         x, s, lam = state.x, state.s, state.lam
         mu = jnp.maximum(jnp.dot(s, lam) / m, options.mu_min)
         smoothing = _smoothing_for(mu, options)
-        lin = _linearize(x, problem, config, smoothing)
-        kkt, rd, rp = _kkt_error(lin, s, lam, 0.0)
+        lin = stencil.linearize(x, problem, config, smoothing)
+        grad = jax.grad(nlp.objective)(x, problem, config)
+        kkt, rd, rp = _kkt_error(lin, grad, s, lam, 0.0)
         sigma = lam / s
-        kmat = _newton_matrix(lin, sigma, lam, x, problem, config, options.regularization)
+        cost_nodes, cost_tf = _cost_hessian(x, problem, config)
+        kmat = stencil.newton_matrix(
+            lin, sigma, lam, x, problem, config, cost_nodes, cost_tf, options.regularization
+        )
         # Symmetric diagonal scaling keeps the factorisation accurate when Sigma spans many
         # orders of magnitude (float32 in particular).
         dscale = 1.0 / jnp.sqrt(jnp.diag(kmat))
@@ -269,9 +124,9 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         chol = jnp.linalg.cholesky(scaled + eps * jnp.eye(scaled.shape[0], dtype=dtype))
 
         def solve_dir(rc):
-            rhs = -rd - _vjp(lin, rc / s + sigma * rp)
+            rhs = -rd - stencil.vjp(lin, rc / s + sigma * rp)
             dx = dscale * jax.scipy.linalg.cho_solve((chol, True), dscale * rhs)
-            jdx = _jvp(lin, dx)
+            jdx = stencil.jvp(lin, dx)
             ds = jdx + rp
             dlam = -(rc + lam * ds) / s
             return dx, ds, dlam
@@ -318,9 +173,10 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
             jnp.isfinite(lam_new)
         )
         violation = jnp.max(jnp.maximum(-c_new, 0.0))
-        progress = violation < 0.9 * state.best_violation
-        stall = jnp.where(progress | (violation < options.tol), 0, state.stall + 1)
-        stall = jnp.where(accepted, stall, stall + 1)
+        progress = violation < 0.99 * state.best_violation
+        # Stalled: a violation that matters and no 1 % progress on the best one seen.
+        stuck = ~progress & (violation > options.infeasible_violation)
+        stall = jnp.where(stuck, state.stall + 1, 0)
         strict = (kkt < options.tol) & (mu <= 10 * options.tol)
         near = (kkt < options.acceptable_tol) & (violation < options.tol)
         acceptable = jnp.where(near, state.acceptable + 1, 0)
