@@ -33,5 +33,12 @@ from .scenario import (
     paper_scenarios as paper_scenarios,
     save_room as save_room,
 )
+from .solution import (
+    STATUS_MESSAGES as STATUS_MESSAGES,
+    Solution as Solution,
+    SolverOptions as SolverOptions,
+    Status as Status,
+)
+from .solver import solve as solve
 from .validate import check_problem as check_problem
 from .verify import VerifyReport as VerifyReport, verify as verify
