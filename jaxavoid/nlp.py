@@ -367,6 +367,8 @@ def segment_obstacle_margin(pa, pb, ta, tb, obstacles: Obstacles):
     polynomial path (at most ``|o''| dt^2 / 8``) is added to the safety distance, as is the
     larger of the safety distances at the two ends.
     """
+    ta = jnp.asarray(ta, pa.dtype)
+    tb = jnp.asarray(tb, pa.dtype)
     t = jnp.stack([ta, tb])
     centres = obstacle_positions(obstacles, t)
     r0 = pa[None] - centres[0]

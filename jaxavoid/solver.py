@@ -144,30 +144,33 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         ap_max = _max_step(s, ds, tau)
         ad_max = _max_step(lam, dlam, tau)
 
-        def merit(xt, st):
-            ct = _all_constraints(xt, problem, config, smoothing)
+        def merit_of(ct, xt, st):
             theta = jnp.sum(jnp.abs(ct - st))
             phi = nlp.objective(xt, problem, config) - mu_t * jnp.sum(jnp.log(st))
             return theta, phi
 
-        theta0, phi0 = merit(x, s)
+        def merit(xt, st):
+            ct = _all_constraints(xt, problem, config, smoothing)
+            return (*merit_of(ct, xt, st), ct)
+
+        theta0, phi0 = merit_of(lin.c, x, s)
         steps = alphas * ap_max
-        thetas, phis = jax.vmap(lambda a: merit(x + a * dx, s + a * ds))(steps)
+        thetas, phis, trial_c = jax.vmap(lambda a: merit(x + a * dx, s + a * ds))(steps)
         finite = jnp.isfinite(thetas) & jnp.isfinite(phis)
         gamma = 1e-5
         ok = finite & (
             (thetas <= (1.0 - gamma) * theta0) | (phis <= phi0 - gamma * theta0)
         )
         ok = ok & (thetas <= jnp.maximum(1e4, 10.0 * theta0))
-        first = jnp.argmax(ok)
         accepted = jnp.any(ok)
-        alpha = jnp.where(accepted, steps[first], steps[-1])
+        first = jnp.where(accepted, jnp.argmax(ok), len(_ALPHAS) - 1)
+        alpha = steps[first]
         x_new = x + alpha * dx
         s_new = s + alpha * ds
         lam_new = lam + jnp.minimum(ad_max, jnp.maximum(alpha, ad_max * alphas[first])) * dlam
         lam_new = jnp.maximum(lam_new, jnp.finfo(dtype).tiny)
         # Safeguard: a slack never lags far behind its constraint value.
-        c_new = _all_constraints(x_new, problem, config, smoothing)
+        c_new = trial_c[first]
         s_new = jnp.maximum(s_new, jnp.minimum(c_new, s_new + 10.0 * jnp.abs(ds) + 1.0))
         good = jnp.all(jnp.isfinite(x_new)) & jnp.all(jnp.isfinite(s_new)) & jnp.all(
             jnp.isfinite(lam_new)

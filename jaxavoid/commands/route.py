@@ -1,0 +1,50 @@
+"""``jaxavoid route ROOM --start x,y,z --goal x,y,z``: waypoints and leg times through a room."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _point(text: str) -> tuple:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected x,y,z in metres, e.g. 1.0,2.5,1.2")
+    return values
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "route", help="plan waypoints between two points of a room (A* + line of sight)",
+        description="Voxelizes the room with the UAV clearance, runs 3D A* within the flight "
+                    "band 0..h_max and prunes the path to waypoints in line of sight.")
+    p.add_argument("room", help="room file (TOML)")
+    p.add_argument("--start", required=True, type=_point, help="x,y,z in metres")
+    p.add_argument("--goal", required=True, type=_point, help="x,y,z in metres")
+    p.add_argument("--voxel", type=float, default=0.15, help="lattice spacing, m (0.15)")
+    p.add_argument("--speed", type=float, default=1.0, help="cruise speed, m/s (1.0)")
+    p.add_argument("--out", help="write the route as a TOML [route] table")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..route import plan_route
+    from ..scenario import load_room
+
+    room = load_room(args.room)
+    route = plan_route(room, args.start, args.goal, voxel=args.voxel, speed=args.speed)
+    print(f"{len(route.waypoints)} waypoints, {route.length:.2f} m, {route.total_time:.2f} s at "
+          f"{route.speed:g} m/s (lattice path {route.grid_length:.2f} m)")
+    t = 0.0
+    for i, w in enumerate(route.waypoints):
+        leg = f"  leg {route.leg_times[i - 1]:7.2f} s" if i else ""
+        print(f"  {i:3d}  ({w[0]:8.3f}, {w[1]:8.3f}, {w[2]:6.3f})  t = {t:7.2f} s{leg}")
+        if i < len(route.leg_times):
+            t += route.leg_times[i]
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(route.to_toml(f"Planned by `jaxavoid route` in {args.room}."))
+        print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,112 @@
+"""Reading and writing point clouds (PLY, PCD, XYZ) with open3d.
+
+Every failure is a :class:`~jaxavoid.errors.ScanError` naming the file. Points come back as an
+``(N, 3)`` float64 array in the file's frame (metres), non-finite points dropped.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ScanError
+
+FORMATS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb")
+"""File suffixes :func:`read_cloud` accepts."""
+
+
+def _o3d():
+    import open3d as o3d
+
+    return o3d
+
+
+def _pcd_header(path: Path) -> dict:
+    """The ASCII header fields of a PCD file (upper-case keys, raw string values)."""
+    fields = {}
+    with open(path, "rb") as f:
+        for _ in range(64):
+            line = f.readline()
+            if not line:
+                break
+            text = line.decode("ascii", errors="replace").strip()
+            if not text or text.startswith("#"):
+                continue
+            key, _, value = text.partition(" ")
+            fields[key.upper()] = value.strip()
+            if key.upper() == "DATA":
+                break
+    return fields
+
+
+def is_organized(path) -> bool:
+    """True when ``path`` is a PCD file with ``HEIGHT > 1`` (a depth-camera frame)."""
+    path = Path(path)
+    if path.suffix.lower() != ".pcd" or not path.is_file():
+        return False
+    try:
+        return int(_pcd_header(path).get("HEIGHT", "1")) > 1
+    except (OSError, ValueError):
+        return False
+
+
+def _xyz_data_lines(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(1 for line in f if line.strip() and not line.lstrip().startswith(b"#"))
+
+
+def read_cloud(path, *, min_points: int = 10) -> np.ndarray:
+    """Reads a PLY, PCD or XYZ cloud: ``(N, 3)`` finite points, metres.
+
+    Raises ScanError for a missing, empty, corrupt or unknown-format file, or one with fewer
+    than ``min_points`` finite points.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise ScanError(f"{path}: unknown point cloud format {suffix or '(no suffix)'!r}; "
+                        f"expected one of {', '.join(FORMATS)}")
+    if not path.is_file():
+        raise ScanError(f"{path}: file not found")
+    if path.stat().st_size == 0:
+        raise ScanError(f"{path}: file is empty")
+    if suffix == ".pcd":
+        header = _pcd_header(path)
+        if "DATA" not in header or "FIELDS" not in header:
+            raise ScanError(f"{path}: not a valid PCD file (no FIELDS/DATA header)")
+    o3d = _o3d()
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        cloud = o3d.io.read_point_cloud(str(path))
+    pts = np.asarray(cloud.points, dtype=float)
+    if pts.shape[0] == 0:
+        kind = suffix[1:].upper()
+        raise ScanError(f"{path}: no points could be read (empty or corrupt {kind} file)")
+    if suffix.startswith(".xyz"):
+        lines = _xyz_data_lines(path)
+        if lines != pts.shape[0]:
+            raise ScanError(f"{path}: corrupt XYZ file ({lines - pts.shape[0]} of {lines} lines "
+                            "are not numbers)")
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if pts.shape[0] < min_points:
+        raise ScanError(f"{path}: only {pts.shape[0]} finite points (need {min_points})")
+    return pts
+
+
+def write_cloud(points, path, *, precision: float | None = None) -> None:
+    """Writes ``(N, 3)`` points (metres, stored as float32) as PLY (binary), PCD (LZF
+    compressed) or XYZ (text); ``precision`` (m) rounds coordinates first (smaller PCD files).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".ply", ".pcd", ".xyz"):
+        raise ScanError(f"{path}: cannot write format {suffix!r}; use .ply, .pcd or .xyz")
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if precision:
+        pts = np.round(pts / precision) * precision
+    o3d = _o3d()
+    cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts.astype(np.float32)))
+    ok = o3d.t.io.write_point_cloud(str(path), cloud, write_ascii=suffix == ".xyz",
+                                    compressed=suffix == ".pcd")
+    if not ok:
+        raise ScanError(f"{path}: could not be written")

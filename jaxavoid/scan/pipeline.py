@@ -1,0 +1,289 @@
+"""Scan to room: a point cloud becomes a :class:`~jaxavoid.scenario.RoomSpec` of prisms.
+
+Steps: read, drop non-finite points, voxel downsample, remove outliers, estimate normals,
+find the floor (largest plane below everything, RANSAC) and level (z up, floor z = 0), align
+the dominant wall direction with x/y, find the ceiling (h_max = ceiling - clearance), turn
+walls into thin prisms and DBSCAN clusters of the remaining points into boxes.
+Units are metres.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ScanError
+from ..scenario import Prism, RoomSpec
+from . import boxes, level, prep, walls
+from .io import is_organized, read_cloud
+
+FLOOR, CEILING, WALL_OR_OUTSIDE, NOISE = -1, -2, -3, -4
+"""Point labels in :attr:`ScanResult.labels` (prism points carry their prism index)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ScanParams:
+    """Settings of :func:`scan_to_room` (lengths in metres).
+
+    Attributes:
+      voxel: downsampling cube size. plane_dist: RANSAC/plane inlier distance.
+      up: ``"auto"`` (camera ``"-y"`` first for organized PCD frames, else ``"z"`` first), a
+        name in ``UP_PRIORS`` or a vector: the rough up direction in the scan frame.
+      max_tilt_deg: largest angle between that prior and the true floor normal.
+      h_max: top of the flight band; None takes ``ceiling - clearance`` (ScanError if the data
+        show no ceiling). clearance: written to the room file.
+      wall_thickness: thickness of wall prisms, placed behind the visible face.
+      min_wall_length, min_wall_height, min_wall_top: a wall face is at least this long and
+        tall and reaches this height (people and furniture do not); with a ceiling in the data
+        it must also reach 90 % of the ceiling height.
+      behind_frac: a wall has at most this many points behind it per point in front.
+      max_normal_deg: wall points have normals within this angle of the wall's axis.
+      normal_radius: normal estimation radius (None: 2.5 voxels).
+      objects: False keeps only walls (the room model is floor, ceiling and walls).
+      cluster_eps: DBSCAN radius (None: 2.5 voxels). min_cluster_points: smaller clusters drop.
+      cell: occupancy grid cell of the box splitter. min_fill: split boxes filled less.
+      seed: RANSAC seed (results are deterministic for a given seed).
+    """
+
+    voxel: float = 0.05
+    plane_dist: float = 0.04
+    up: object = "auto"
+    max_tilt_deg: float = 35.0
+    h_max: float | None = None
+    clearance: float = 0.3
+    wall_thickness: float = 0.2
+    min_wall_length: float = 1.0
+    min_wall_height: float = 1.2
+    min_wall_top: float = 2.0
+    behind_frac: float = 0.05
+    max_normal_deg: float = 20.0
+    normal_radius: float | None = None
+    objects: bool = True
+    cluster_eps: float | None = None
+    min_cluster_points: int = 20
+    cell: float = 0.1
+    min_fill: float = 0.65
+    min_ceiling_height: float = 1.8
+    outlier_neighbours: int = 12
+    outlier_std: float = 2.5
+    seed: int = 0
+
+    @classmethod
+    def depth_camera(cls, **overrides) -> ScanParams:
+        """Settings for a depth-camera frame: z forward, y down, noisy range-quantised depth."""
+        base = dict(up="-y", voxel=0.04, plane_dist=0.08, normal_radius=0.2, behind_frac=0.25,
+                    max_normal_deg=30.0, min_wall_length=0.8, min_wall_height=1.0,
+                    cluster_eps=0.15)
+        return cls(**{**base, **overrides})
+
+
+@dataclasses.dataclass(frozen=True)
+class ScanResult:
+    """What :func:`scan_to_room` found.
+
+    Attributes:
+      room: the room (prisms: walls first, then objects), levelled frame, metres.
+      transform: ``(4, 4)`` homogeneous map from the room frame back to the scan frame.
+      points: ``(M, 3)`` downsampled, levelled points, metres.
+      labels: ``(M,)`` prism index per point, or FLOOR/CEILING/WALL_OR_OUTSIDE/NOISE.
+      ceiling: ceiling height found in the data (m), or None.
+      n_walls: the first ``n_walls`` prisms of ``room`` are walls.
+      up: unit up vector in the scan frame.
+      timings: seconds per step.
+    """
+
+    room: RoomSpec
+    transform: np.ndarray
+    points: np.ndarray
+    labels: np.ndarray
+    ceiling: float | None
+    n_walls: int
+    up: np.ndarray
+    timings: dict
+
+    def to_scan(self, points) -> np.ndarray:
+        """``(N, 3)`` room-frame points mapped to the scan frame."""
+        p = np.asarray(points, float)
+        return level.rotate(p, self.transform[:3, :3]) + self.transform[:3, 3]
+
+    def to_room(self, points) -> np.ndarray:
+        """``(N, 3)`` scan-frame points mapped to the room frame."""
+        p = np.asarray(points, float)
+        return level.rotate(p - self.transform[:3, 3], self.transform[:3, :3].T)
+
+
+def _priors(params, path):
+    up = level.check_up(params.up)
+    if up is not None:
+        return [up]
+    order = ["-y", "z"] if path is not None and is_organized(path) else ["z", "-y"]
+    return [np.asarray(level.UP_PRIORS[k], float) for k in order]
+
+
+def _as_points(cloud):
+    if isinstance(cloud, (str, Path)):
+        return read_cloud(cloud), Path(cloud)
+    pts = np.asarray(cloud, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ScanError(f"points must be an (N, 3) array, got shape {pts.shape}")
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if pts.shape[0] < 10:
+        raise ScanError(f"only {pts.shape[0]} finite points")
+    return pts, None
+
+
+def scan_to_room(cloud, params: ScanParams | None = None, **overrides) -> ScanResult:
+    """Fits a room to a cloud (a PLY/PCD/XYZ path or an ``(N, 3)`` array, metres).
+
+    Without ``params``, an organized PCD file (a depth-camera frame) gets
+    :meth:`ScanParams.depth_camera`, anything else ``ScanParams()``; ``overrides`` replace
+    fields. Raises ScanError when the file cannot be read
+    or no floor (or, without ``h_max``, no ceiling) is found.
+    """
+    if params is None:
+        camera = isinstance(cloud, (str, Path)) and is_organized(cloud)
+        params = ScanParams.depth_camera() if camera else ScanParams()
+    p = dataclasses.replace(params, **overrides)
+    clock, timings = time.perf_counter(), {}
+
+    def tick(name):
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = now - clock
+        clock = now
+
+    raw, path = _as_points(cloud)
+    tick("read")
+    pts, _ = prep.voxel_downsample(raw, p.voxel)
+    pts = pts[prep.outlier_mask(pts, neighbours=p.outlier_neighbours, std_ratio=p.outlier_std)]
+    tick("downsample")
+    nrm = prep.normals(pts, radius=p.normal_radius or 2.5 * p.voxel)
+    tick("normals")
+
+    P, N, rot, shift = _level(pts, nrm, p, path)
+    tick("level")
+
+    ceiling = level.find_ceiling(P, N, dist=p.plane_dist, min_height=p.min_ceiling_height,
+                                 voxel=p.voxel, seed=p.seed)
+    if p.h_max is not None:
+        h_max = float(p.h_max)
+    elif ceiling is not None:
+        h_max = ceiling - p.clearance
+    else:
+        raise ScanError("no ceiling found in the scan: give h_max (top of the flight band, m)")
+    if h_max <= 0:
+        raise ScanError(f"h_max = {h_max!r}: must be > 0 (ceiling at {ceiling!r} m)")
+    top = ceiling if ceiling is not None else h_max + p.clearance
+    labels = np.full(P.shape[0], NOISE)
+    band = p.plane_dist
+    labels[np.abs(P[:, 2]) < band] = FLOOR
+    outside = P[:, 2] < -band
+    if ceiling is not None:
+        labels[np.abs(P[:, 2] - ceiling) < band] = CEILING
+        outside |= P[:, 2] > ceiling + band
+    labels[outside] = WALL_OR_OUTSIDE
+    tick("ceiling")
+
+    # walls reach the ceiling (up to 10 % of the height): a tall shelf does not
+    min_top = p.min_wall_top if ceiling is None else max(p.min_wall_top,
+                                                         0.9 * ceiling - 2 * band)
+    found, P, N, rot = _walls(P, N, rot, labels == NOISE, p, min_top)
+    prisms = []
+    for w in found:
+        lo, hi = w.box(p.wall_thickness, top)
+        labels[(labels == NOISE) & _inside(P, lo, hi, 2 * band)] = len(prisms)
+        side = ("-" if w.outward < 0 else "+") + "xy"[w.axis]
+        prisms.append(_prism(f"wall {len(prisms) + 1} ({side})", lo, hi))
+    on_wall = walls.wall_mask(P, found, thickness=p.wall_thickness, margin=3 * band)
+    labels[on_wall & (labels == NOISE)] = WALL_OR_OUTSIDE
+    tick("walls")
+
+    if p.objects:
+        for k, (members, lo, hi) in enumerate(_objects(P, labels, ceiling, p)):
+            labels[members[_inside(P[members], lo, hi, 1e-9)]] = len(prisms)
+            prisms.append(_prism(f"object {k + 1}", lo, hi))
+    tick("objects")
+
+    back = np.eye(4)
+    back[:3, :3] = rot.T
+    back[:3, 3] = -rot.T @ shift
+    room = RoomSpec(h_max=h_max, clearance=float(p.clearance), prisms=tuple(prisms),
+                    path=str(path) if path else "")
+    up_scan = rot.T @ np.array([0.0, 0.0, 1.0])
+    return ScanResult(room, back, P, labels, ceiling, len(found), up_scan, timings)
+
+
+def _level(pts, nrm, p: ScanParams, path):
+    """Levelled, wall-aligned ``(points, normals, rotation, shift)``; ScanError without floor."""
+    floor = None
+    for up in _priors(p, path):
+        floor = level.find_floor(pts, nrm, up, dist=p.plane_dist, max_tilt_deg=p.max_tilt_deg,
+                                 min_points=max(int(0.5 / p.voxel**2), 20), seed=p.seed)
+        if floor is not None:
+            break
+    if floor is None:
+        raise ScanError("no floor found: no large plane with (almost) every point above it; "
+                        "check the cloud or give the up direction (up='z', '-y', ...)")
+    rot, dz = level.level_transform(floor)
+    shift = np.array([0.0, 0.0, dz])
+    P, N = level.rotate(pts, rot) + shift, level.rotate(nrm, rot)
+    yaw = level.rot_z(-level.wall_angle(P, N, dist=p.plane_dist, seed=p.seed))
+    return level.rotate(P, yaw), level.rotate(N, yaw), yaw @ rot, shift
+
+
+def _walls(P, N, rot, rest, p: ScanParams, min_top: float):
+    """Wall faces among the ``rest`` points, after refining the yaw on their fitted lines."""
+    kw = dict(dist=p.plane_dist, voxel=p.voxel, min_length=p.min_wall_length,
+              min_height=p.min_wall_height, min_top=min_top, behind_frac=p.behind_frac,
+              max_normal_deg=p.max_normal_deg)
+    found = walls.find_walls(P[rest], N[rest], **kw)
+    delta = walls.refine_angle(found)
+    if abs(delta) > 1e-5:
+        turn = level.rot_z(-delta)
+        P, N, rot = level.rotate(P, turn), level.rotate(N, turn), turn @ rot
+        found = walls.find_walls(P[rest], N[rest], **kw)
+    found = walls.merge_parallel(found, gap=3 * p.plane_dist)
+    found = walls.join_corners(found, p.wall_thickness, join=max(0.5, 5 * p.voxel))
+    return found, P, N, rot
+
+
+def _objects(P, labels, ceiling, p: ScanParams):
+    """``[(member indices, lo, hi), ...]``: boxes of the DBSCAN clusters of unlabelled points."""
+    idx = np.flatnonzero(labels == NOISE)
+    if idx.size == 0:
+        return []
+    cl = boxes.cluster(P[idx], eps=p.cluster_eps or 2.5 * p.voxel, min_points=5)
+    fmap = boxes.FloorMap.from_points(P[labels == FLOOR], p.cell)
+    ids, counts = np.unique(cl[cl >= 0], return_counts=True)
+    out = []
+    for c in ids[np.argsort(-counts, kind="stable")]:
+        members = idx[cl == c]
+        if members.size < p.min_cluster_points:
+            continue
+        for lo, hi in boxes.cluster_boxes(P[members], cell=p.cell, floor_map=fmap,
+                                          min_fill=p.min_fill, ceiling=ceiling,
+                                          floor_snap=max(0.15, 3 * p.plane_dist)):
+            out.append((members, *_thicken(lo, hi, p.voxel)))
+    return out
+
+
+def _thicken(lo, hi, size):
+    """Grows a box to at least ``size`` per side (no paper-thin prisms), keeping z >= 0."""
+    pad = np.maximum(size - (hi - lo), 0.0) / 2
+    lo, hi = lo - pad, hi + pad
+    if lo[2] < 0:
+        lo[2], hi[2] = 0.0, hi[2] - lo[2]
+    return lo, hi
+
+
+def _inside(points, lo, hi, margin):
+    return np.all((points >= lo - margin) & (points <= hi + margin), axis=1)
+
+
+def _prism(name, lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return Prism(name=name, center=tuple(float(v) for v in (lo + hi) / 2),
+                 half=tuple(float(v) for v in (hi - lo) / 2))
