@@ -42,3 +42,24 @@ from .solution import (
 from .solver import solve as solve
 from .validate import check_problem as check_problem
 from .verify import VerifyReport as VerifyReport, verify as verify
+
+# Heavy optional parts (open3d, scipy) load on first use.
+_LAZY = {
+    "scan_to_room": "scan",
+    "ScanParams": "scan",
+    "ScanResult": "scan",
+    "read_cloud": "scan",
+    "write_cloud": "scan",
+    "detect_obstacles": "detect",
+    "Detection": "detect",
+    "plan_route": "route",
+    "PlannedRoute": "route",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'jaxavoid' has no attribute {name!r}")
