@@ -298,9 +298,9 @@ def initial_guess(problem: Problem, config: Config, tf=None):
 # --- Constraints between the points (Config.between_nodes) -------------------------------------
 
 
-def _sat_axes(d, horizontal_only: bool):
+def _sat_axes(d):
     """Candidate separating axes of a segment with direction ``d (3,)`` and an axis-aligned box:
-    the box normals and ``d x e_k``; ``(naxes, 3)``."""
+    the box normals and ``d x e_k``; ``(6, 3)``."""
     z = jnp.zeros((), d.dtype)
     cross = jnp.stack(
         [
@@ -309,10 +309,7 @@ def _sat_axes(d, horizontal_only: bool):
             jnp.stack([d[1], -d[0], z]),
         ]
     )
-    eye = jnp.eye(3, dtype=d.dtype)
-    if horizontal_only:
-        return jnp.concatenate([eye[:2], cross[2:]])
-    return jnp.concatenate([eye, cross])
+    return jnp.concatenate([jnp.eye(3, dtype=d.dtype), cross])
 
 
 def segment_prism_margin(pa, pb, room: Room, horizontal_only: bool = False, smoothing=None):
@@ -324,10 +321,16 @@ def segment_prism_margin(pa, pb, room: Room, horizontal_only: bool = False, smoo
     cross product vanishes) are skipped. With ``smoothing`` (metres) the max over axes and the
     absolute values are replaced by conservative smooth lower bounds, as in
     :func:`smooth_prism_margin`.
+
+    In horizontal-only mode the heights are fixed data, so the same exact 3D test applies (a
+    prism entirely below or above the segment is separated along z); the solver gives z no
+    freedom, so the optimizer cannot trade height for clearance. ``horizontal_only`` is kept
+    for a uniform signature.
     """
+    del horizontal_only
     d = pb - pa
     mid = 0.5 * (pa + pb)
-    axes = _sat_axes(d, horizontal_only)
+    axes = _sat_axes(d)
     norm2 = jnp.sum(axes * axes, axis=-1)
     usable = norm2 > 1e-12 * (1.0 + jnp.sum(d * d))
     norm = jnp.sqrt(jnp.where(usable, norm2, 1.0))
@@ -353,11 +356,7 @@ def segment_prism_margin(pa, pb, room: Room, horizontal_only: bool = False, smoo
     else:
         naxes = gaps.shape[-1]
         margin = s * jax.nn.logsumexp(gaps / s, axis=-1) - s * jnp.log(naxes)
-    mask = room.mask
-    if horizontal_only:
-        zgap = jnp.abs(mid[2] - room.centers[:, 2]) - inflated[:, 2]
-        mask = mask & (zgap < 0.0)
-    return jnp.where(mask, margin, INACTIVE)
+    return jnp.where(room.mask, margin, INACTIVE)
 
 
 def segment_obstacle_margin(pa, pb, ta, tb, obstacles: Obstacles):

@@ -5,7 +5,8 @@ independent check of the JAX solver. CasADi is an optional extra and is imported
 
     pip install jaxavoid[reference]
 
-The NLP is written in the paper's form, with the signs of Eqs. (8) and (11) corrected:
+Two NLPs, selected by ``Config.between_nodes`` exactly as in :mod:`jaxavoid.solver`. Common to
+both:
 
 * decision variables: the interior points ``X, Y, Z`` and ``tf`` (end points fixed and
   eliminated); in horizontal-only mode only ``X, Y`` and ``tf``, Z following
@@ -17,19 +18,41 @@ The NLP is written in the paper's form, with the signs of Eqs. (8) and (11) corr
 * acceleration, Eq. (7): ``|P[i+1] - 2 P[i] + P[i-1]|^2 - a_max^2 dt^4 <= 0``  (nstep)
   rows 0 and nstep-1 use the ghost nodes of the boundary velocities and are the constant -1
   unless ``leg.fix_v_start`` / ``leg.fix_v_end`` are set;
+* height, Eq. (9): ``0 <= Z <= h_max`` at the interior points, as variable bounds (not in
+  horizontal-only mode);
+* duration: ``tf >= 1e-3 tf_sched`` as a bound.
+
+``between_nodes=False``: the paper's node constraints, in the paper's form with the signs of
+Eqs. (8) and (11) corrected:
+
 * prisms, Eq. (8): ``max_axis |P - c| / (half + d_cl) >= 1``, either per interior point and
   prism (``prism_form="all"``, ``(nstep - 2) * P`` rows) or the paper's closest-prism selection
   ``min_prism max_axis ... >= 1`` (``"closest"``, ``nstep - 2`` rows). In horizontal-only mode
   only x and y enter the max and a prism counts only where the fixed height lies strictly inside
   its inflated z range (:func:`jaxavoid.nlp._axis_margins`);
-* height, Eq. (9): ``0 <= Z <= h_max`` as variable bounds (not in horizontal-only mode);
 * obstacles, Eq. (11): ``|P_i - O_k(t_i)|^2 - d_k(t_i)^2 >= 0`` at the interior points,
-  ``d_k(t) = d_safety + inflation * sigma_k(t)`` (:func:`jaxavoid.nlp.obstacle_safety`);
-* duration: ``tf >= 1e-3 tf_sched`` as a bound.
+  ``d_k(t) = d_safety + inflation * sigma_k(t)`` (:func:`jaxavoid.nlp.obstacle_safety`).
+
+``between_nodes=True`` (the default of :class:`~jaxavoid.problem.Config`): the prism and
+obstacle constraints hold on every one of the ``nstep - 1`` straight segments ``P_i -> P_i+1``
+(those touching the fixed end points included), in metres, with the formulas of
+:func:`jaxavoid.nlp.segment_prism_margin` and :func:`jaxavoid.nlp.segment_obstacle_margin`
+(``prism_form`` plays no part, as in the JAX solver):
+
+* prisms: separating-axis margin ``max_L (|L.(m - c)| - sum_j H_j |L_j| - |L.d| / 2) / |L| >= 0``
+  per segment and prism (``(nstep - 1) * P`` rows), with ``m`` the segment midpoint, ``d`` its
+  direction, ``H = half + d_cl``, over the axes ``L`` in ``e_x, e_y, e_z, d x e_x, d x e_y,
+  d x e_z`` (also in horizontal-only mode, where Z is fixed data). An axis with
+  ``|L|^2 <= 1e-12 (1 + |d|^2)`` is degenerate for the segment and gives ``-1e6`` (``if_else``);
+* obstacles: ``|r0 + s* (r1 - r0)| - max(d_k(t_i), d_k(t_i+1)) - |O_k''(t_mid)| dt^2 / 8 >= 0``
+  (``(nstep - 1) * K`` rows), with ``r0 = P_i - O_k(t_i)``, ``r1 = P_i+1 - O_k(t_i+1)`` and
+  ``s*`` the closest-approach fraction clipped to ``[0, 1]`` (``fmin``/``fmax``; 0 where
+  ``|r1 - r0|^2 <= 1e-18``), norms as :func:`jaxavoid.nlp._safe_norm`.
 
 All problem data are CasADi parameters, so one :class:`IpoptReference` serves every problem of
-the same static shape (nstep, horizontal_only, prism_form, P, K, D). Padding prisms and
-obstacles (``mask`` False) are multiplied out: their rows are constants that always hold.
+the same static shape (nstep, horizontal_only, prism_form, between_nodes, P, K, D). Padding
+prisms and obstacles (``mask`` False) are multiplied out: their rows are constants that always
+hold.
 """
 
 from __future__ import annotations
@@ -47,6 +70,9 @@ _INSTALL_HINT = (
 )
 _BIG = 1.0e6  # ratio given to masked prisms in the closest-prism minimum
 _EPS = 1e-9  # as nlp._safe_norm
+_SKIP_AXIS = -1.0e6  # gap of a separating axis degenerate for the segment (nlp._sat_axes)
+_AXIS_TOL = 1e-12  # axis L usable iff |L|^2 > _AXIS_TOL (1 + |d|^2), as nlp.segment_prism_margin
+_DENOM_TOL = 1e-18  # closest-approach fraction 0 iff |r1 - r0|^2 <= this, as nlp
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 GROUPS = ("speed", "accel", "prism", "height", "obstacle", "duration")
 
@@ -96,12 +122,20 @@ class CrossCheck(NamedTuple):
 
     Attributes:
       objective_nlp, objective_reference: Eq. (5) from :mod:`jaxavoid.nlp` and from CasADi.
-      nlp: margins of :func:`jaxavoid.nlp.constraints` per group (numpy, feasible where >= 0).
-      reference: the CasADi constraint values per group in the paper's form (see the module
-        docstring; ``height`` stacks ``(Z, h_max - Z)`` from the bounds, ``duration`` is
-        ``tf - 1e-3 tf_sched``).
+      nlp: margins per group from :mod:`jaxavoid.nlp` (numpy, feasible where >= 0): those of
+        :func:`jaxavoid.nlp.constraints`, except that with ``between_nodes`` ``prism`` and
+        ``obstacle`` are :func:`jaxavoid.nlp.segment_prism_margin` and
+        :func:`jaxavoid.nlp.segment_obstacle_margin` on every segment, ``(nstep - 1, P)`` and
+        ``(nstep - 1, K)``.
+      reference: the CasADi constraint values per group (see the module docstring; ``height``
+        stacks ``(Z, h_max - Z)`` from the bounds, ``duration`` is ``tf - 1e-3 tf_sched``).
       feasible_nlp, feasible_reference: per group, boolean arrays of the same shape: is each
         entry satisfied?
+      between_nodes: which NLP was compared (``config.between_nodes``).
+      jacobian_nlp, jacobian_reference: with ``jacobians=True``, the Jacobians of the groups of
+        :attr:`comparable_groups` that depend on ``x`` (``prism`` and ``obstacle`` with
+        ``between_nodes``), ``(rows, 3 (nstep - 2) + 1)`` in the nlp layout (z columns zero in
+        horizontal-only mode); else None.
     """
 
     objective_nlp: float
@@ -110,6 +144,35 @@ class CrossCheck(NamedTuple):
     reference: dict
     feasible_nlp: dict
     feasible_reference: dict
+    between_nodes: bool = False
+    jacobian_nlp: dict | None = None
+    jacobian_reference: dict | None = None
+
+    @property
+    def comparable_groups(self) -> tuple:
+        """Groups whose two codes compute the same quantity in the same unit (not only the same
+        feasible set): ``height`` and ``duration``, and with ``between_nodes`` the segment
+        ``prism`` and ``obstacle`` groups (metres)."""
+        if self.between_nodes:
+            return ("prism", "height", "obstacle", "duration")
+        return ("height", "duration")
+
+    def value_errors(self) -> dict:
+        """Largest absolute difference per group of :attr:`comparable_groups`."""
+        return {
+            k: float(np.max(np.abs(self.nlp[k] - self.reference[k]), initial=0.0))
+            for k in self.comparable_groups
+        }
+
+    def jacobian_errors(self) -> dict:
+        """Largest absolute difference of the Jacobians per group (needs ``jacobians=True``)."""
+        if self.jacobian_nlp is None:
+            raise ValueError("check_against_nlp(..., jacobians=True) computes the Jacobians")
+        return {
+            k: float(np.max(np.abs(self.jacobian_nlp[k] - self.jacobian_reference[k]),
+                            initial=0.0))
+            for k in self.jacobian_nlp
+        }
 
     @property
     def objective_rel_error(self) -> float:
@@ -124,10 +187,12 @@ class CrossCheck(NamedTuple):
 
 
 def static_shape(problem: Problem, config: Config) -> tuple:
-    """``(nstep, horizontal_only, prism_form, P, K, D)`` of a problem (the cache key)."""
+    """``(nstep, horizontal_only, prism_form, between_nodes, P, K, D)`` of a problem (the cache
+    key)."""
     P = int(np.shape(problem.room.centers)[0])
     K, _, D = (int(v) for v in np.shape(problem.obstacles.coeffs))
-    return (config.nstep, bool(config.horizontal_only), config.prism_form, P, K, D)
+    return (config.nstep, bool(config.horizontal_only), config.prism_form,
+            bool(config.between_nodes), P, K, D)
 
 
 def _f64(value, shape, field):
@@ -202,8 +267,8 @@ class IpoptReference:
     """The CasADi NLP for one static shape, with all problem data as parameters.
 
     Args:
-      config: static configuration (``nstep``, ``horizontal_only``, ``prism_form``; the dtype is
-        ignored: CasADi computes in float64).
+      config: static configuration (``nstep``, ``horizontal_only``, ``prism_form``,
+        ``between_nodes``; the dtype is ignored: CasADi computes in float64).
       P, K, D: number of (padded) prisms, obstacles and polynomial coefficients per axis.
 
     The symbolic graph is built once, in the constructor; an IPOPT instance is created lazily
@@ -267,6 +332,61 @@ class IpoptReference:
             fe * (ca.sumsqr(last) - acc_lim) - (1 - fe),
         )
 
+        if config.between_nodes:
+            g_prism, g_obstacle = self._segment_rows(ca, q, pos, tf)
+            rows = n - 1
+        else:
+            g_prism, g_obstacle = self._node_rows(ca, q, interior, z_sched, tf * s)
+            rows = m
+        self.rows = rows  # points or segments carrying the prism and obstacle rows
+
+        self.sizes = {
+            "speed": n - 1,
+            "accel": n,
+            "prism": int(g_prism.numel()),
+            "obstacle": int(g_obstacle.numel()),
+        }
+        # Node form: ratio >= 1, squared distance >= 0; segment form: margins (metres) >= 0.
+        prism_lb = 0.0 if config.between_nodes else 1.0
+        self._w, self._p, self._f = w, p, f
+        self._g_prism, self._g_obstacle = g_prism, g_obstacle
+        self._g = ca.vertcat(g_speed, g_accel, g_prism, g_obstacle)
+        inf = np.inf
+        self._lbg = np.concatenate(
+            [np.full(n - 1, -inf), np.full(n, -inf), np.full(self.sizes["prism"], prism_lb),
+             np.zeros(self.sizes["obstacle"])]
+        )
+        self._ubg = np.concatenate(
+            [np.zeros(n - 1), np.zeros(n), np.full(self.sizes["prism"], inf),
+             np.full(self.sizes["obstacle"], inf)]
+        )
+        self.evaluate_fn = ca.Function(
+            "jaxavoid_reference", [w, p], [f, g_speed, g_accel, g_prism, g_obstacle],
+            ["w", "p"], ["f", "speed", "accel", "prism", "obstacle"],
+        )
+        self._jacobian_fn = None
+        self._solvers = {}
+        self.build_time_s = time.perf_counter() - t0
+
+    # -- constraint rows ------------------------------------------------------------------------
+
+    def _obstacle_centre(self, q, k, a, powers):
+        base = (k * 3 + a) * self.D
+        return sum(q["coeffs"][base + i] * powers[i] for i in range(self.D))
+
+    def _obstacle_safety(self, ca, q, k, powers):
+        """``d_k(t)`` of :func:`jaxavoid.nlp.obstacle_safety` for time powers ``powers``."""
+        var = 0
+        for a in range(3):
+            cbase = (k * 3 + a) * self.D * self.D
+            for i in range(self.D):
+                for jj in range(self.D):
+                    var = var + q["cov"][cbase + i * self.D + jj] * powers[i] * powers[jj]
+        sigma = ca.sqrt(ca.fmax(var, 0) + 1e-18) - 1e-9
+        return q["d_safety"][k] + q["inflation"][k] * sigma
+
+    def _node_rows(self, ca, q, interior, z_sched, t):
+        """The paper's Eqs. (8) and (11) at the interior points (``between_nodes=False``)."""
         # Eq. (8)
         cl = q["clearance"][0]
         ratios = []
@@ -281,7 +401,7 @@ class IpoptReference:
             else:
                 ratio = ca.fmax(ca.fmax(axes[0], axes[1]), axes[2])
             ratios.append((ratio, mask))
-        if config.prism_form == "all":
+        if self.config.prism_form == "all":
             cols = [mask * r + (1 - mask) * 2.0 for r, mask in ratios]
             g_prism = ca.vec(ca.horzcat(*cols).T)  # row-major (m, P)
         else:
@@ -290,50 +410,89 @@ class IpoptReference:
                 term = mask * r + (1 - mask) * _BIG
                 g_prism = term if g_prism is None else ca.fmin(g_prism, term)
 
-        # Eq. (10)-(11)
-        t = tf * s  # (m, 1) interior times
+        # Eq. (10)-(11), t: (m, 1) interior times
         powers = [t**i for i in range(self.D)]
         cols = []
         for k in range(self.K):
             dist2 = 0
-            var = 0
             for a in range(3):
-                base = (k * 3 + a) * self.D
-                centre = sum(q["coeffs"][base + i] * powers[i] for i in range(self.D))
-                dist2 = dist2 + (interior[:, a] - centre) ** 2
-                cbase = (k * 3 + a) * self.D * self.D
-                for i in range(self.D):
-                    for jj in range(self.D):
-                        var = var + q["cov"][cbase + i * self.D + jj] * powers[i] * powers[jj]
-            sigma = ca.sqrt(ca.fmax(var, 0) + 1e-18) - 1e-9
-            dk = q["d_safety"][k] + q["inflation"][k] * sigma
+                dist2 = dist2 + (interior[:, a] - self._obstacle_centre(q, k, a, powers)) ** 2
+            dk = self._obstacle_safety(ca, q, k, powers)
             mask = q["obs_mask"][k]
             cols.append(mask * (dist2 - dk**2) + (1 - mask) * 1.0)
         g_obstacle = ca.vec(ca.horzcat(*cols).T)  # row-major (m, K)
+        return g_prism, g_obstacle
 
-        self.sizes = {
-            "speed": n - 1,
-            "accel": n,
-            "prism": int(g_prism.numel()),
-            "obstacle": int(g_obstacle.numel()),
-        }
-        self._w, self._p, self._f = w, p, f
-        self._g = ca.vertcat(g_speed, g_accel, g_prism, g_obstacle)
-        inf = np.inf
-        self._lbg = np.concatenate(
-            [np.full(n - 1, -inf), np.full(n, -inf), np.full(self.sizes["prism"], 1.0),
-             np.zeros(self.sizes["obstacle"])]
-        )
-        self._ubg = np.concatenate(
-            [np.zeros(n - 1), np.zeros(n), np.full(self.sizes["prism"], inf),
-             np.full(self.sizes["obstacle"], inf)]
-        )
-        self.evaluate_fn = ca.Function(
-            "jaxavoid_reference", [w, p], [f, g_speed, g_accel, g_prism, g_obstacle],
-            ["w", "p"], ["f", "speed", "accel", "prism", "obstacle"],
-        )
-        self._solvers = {}
-        self.build_time_s = time.perf_counter() - t0
+    def _segment_rows(self, ca, q, pos, tf):
+        """Prism and obstacle margins on every segment ``pos[i] -> pos[i+1]``, metres
+        (``between_nodes=True``; :func:`jaxavoid.nlp.segment_margins`)."""
+        n = self.config.nstep
+        pa, pb = pos[:-1, :], pos[1:, :]  # (n - 1, 3)
+        d = [pb[:, a] - pa[:, a] for a in range(3)]
+        mid = [0.5 * (pa[:, a] + pb[:, a]) for a in range(3)]
+        dd = d[0] ** 2 + d[1] ** 2 + d[2] ** 2
+        zero = ca.SX.zeros(n - 1, 1)
+        # Candidate separating axes (nlp._sat_axes): box normals, then d x e_x, d x e_y, d x e_z.
+        normals = [[zero + 1.0, zero, zero], [zero, zero + 1.0, zero], [zero, zero, zero + 1.0]]
+        cross = [[zero, d[2], -d[1]], [-d[2], zero, d[0]], [d[1], -d[0], zero]]
+        # All six axes also in horizontal-only mode: Z is fixed data there, and the full 3D test
+        # stays exact for a sloped leg (nlp.segment_prism_margin).
+        axes = normals + cross
+        prepared = []
+        for L in axes:
+            norm2 = L[0] ** 2 + L[1] ** 2 + L[2] ** 2
+            usable = norm2 > _AXIS_TOL * (1.0 + dd)
+            inv = 1.0 / ca.sqrt(ca.if_else(usable, norm2, 1.0))
+            along_d = L[0] * d[0] + L[1] * d[1] + L[2] * d[2]  # 0 for d x e_k (simplified away)
+            prepared.append((L, usable, inv, 0.5 * ca.fabs(along_d)))
+
+        cl = q["clearance"][0]
+        cols = []
+        for j in range(self.P):
+            c = q["centers"][3 * j : 3 * j + 3]
+            h = [q["halves"][3 * j + a] + cl for a in range(3)]
+            rel = [mid[a] - c[a] for a in range(3)]
+            margin = None
+            for L, usable, inv, seg_radius in prepared:
+                proj = L[0] * rel[0] + L[1] * rel[1] + L[2] * rel[2]
+                box_radius = h[0] * ca.fabs(L[0]) + h[1] * ca.fabs(L[1]) + h[2] * ca.fabs(L[2])
+                gap = ca.if_else(usable, (ca.fabs(proj) - box_radius - seg_radius) * inv,
+                                 _SKIP_AXIS)
+                margin = gap if margin is None else ca.fmax(margin, gap)
+            mask = q["room_mask"][j]
+            cols.append(mask * margin + (1 - mask) * 1.0)
+        g_prism = ca.vec(ca.horzcat(*cols).T)  # row-major (n - 1, P)
+
+        t = tf * ca.DM(np.linspace(0.0, 1.0, n).reshape(n, 1))  # as nlp.times
+        ta, tb = t[:-1], t[1:]
+        tm = 0.5 * (ta + tb)
+        pow_a = [ta**i for i in range(self.D)]
+        pow_b = [tb**i for i in range(self.D)]
+        pow_m = [tm**i for i in range(self.D)]
+        cols = []
+        for k in range(self.K):
+            r0 = [pa[:, a] - self._obstacle_centre(q, k, a, pow_a) for a in range(3)]
+            r1 = [pb[:, a] - self._obstacle_centre(q, k, a, pow_b) for a in range(3)]
+            dr = [r1[a] - r0[a] for a in range(3)]
+            denom = dr[0] ** 2 + dr[1] ** 2 + dr[2] ** 2
+            ok = denom > _DENOM_TOL
+            raw = -(r0[0] * dr[0] + r0[1] * dr[1] + r0[2] * dr[2]) / ca.if_else(ok, denom, 1.0)
+            frac = ca.if_else(ok, ca.fmin(ca.fmax(raw, 0.0), 1.0), 0.0)
+            closest2 = sum((r0[a] + frac * dr[a]) ** 2 for a in range(3))
+            dist = ca.sqrt(closest2 + _EPS * _EPS) - _EPS
+            safety = ca.fmax(self._obstacle_safety(ca, q, k, pow_a),
+                             self._obstacle_safety(ca, q, k, pow_b))
+            accel2 = 0
+            for a in range(3):
+                base = (k * 3 + a) * self.D
+                acc = sum(i * (i - 1) * q["coeffs"][base + i] * pow_m[i - 2]
+                          for i in range(2, self.D))
+                accel2 = accel2 + acc**2
+            bow = (ca.sqrt(accel2 + _EPS * _EPS) - _EPS) * (tb - ta) ** 2 / 8.0
+            mask = q["obs_mask"][k]
+            cols.append(mask * (dist - safety - bow) + (1 - mask) * 1.0)
+        g_obstacle = ca.vec(ca.horzcat(*cols).T)  # row-major (n - 1, K)
+        return g_prism, g_obstacle
 
     # -- layout -------------------------------------------------------------------------------
 
@@ -378,18 +537,42 @@ class IpoptReference:
 
     # -- evaluation and solve -----------------------------------------------------------------
 
+    def jacobian(self, problem: Problem, x) -> dict:
+        """Jacobians of the ``prism`` and ``obstacle`` rows at nlp ``x``, in the nlp layout:
+        ``(rows, 3 (nstep - 2) + 1)`` per group (z columns zero in horizontal-only mode)."""
+        ca = _casadi()
+        if self._jacobian_fn is None:
+            self._jacobian_fn = ca.Function(
+                "jaxavoid_reference_jac", [self._w, self._p],
+                [ca.jacobian(self._g_prism, self._w), ca.jacobian(self._g_obstacle, self._w)],
+                ["w", "p"], ["prism", "obstacle"],
+            )
+        out = self._jacobian_fn(w=self.to_casadi(x), p=self.params.pack(problem))
+        m = self.config.nstep - 2
+        cols = np.arange(3 * m + 1)
+        if self.horizontal:
+            cols = np.concatenate([cols[:-1].reshape(m, 3)[:, :2].reshape(-1), cols[-1:]])
+        res = {}
+        for k in ("prism", "obstacle"):
+            jac = np.asarray(ca.DM(out[k]).full(), dtype=np.float64)
+            full = np.zeros((jac.shape[0], 3 * m + 1))
+            full[:, cols] = jac
+            res[k] = full
+        return res
+
     def evaluate(self, problem: Problem, x) -> dict:
-        """Objective and constraint groups (paper form, see the module docstring) at nlp ``x``."""
+        """Objective and constraint groups (see the module docstring) at nlp ``x``.
+
+        ``prism`` and ``obstacle`` have one row per interior point (node form) or per segment
+        (``between_nodes``).
+        """
         w = self.to_casadi(x)
         out = self.evaluate_fn(w=w, p=self.params.pack(problem))
         res = {k: np.asarray(out[k].full(), dtype=np.float64).reshape(-1) for k in out.keys()}
         res["f"] = float(res["f"][0])
         n = self.config.nstep
-        if self.config.prism_form == "all":
-            res["prism"] = res["prism"].reshape(n - 2, self.P)
-        else:
-            res["prism"] = res["prism"].reshape(n - 2, 1)
-        res["obstacle"] = res["obstacle"].reshape(n - 2, self.K)
+        res["prism"] = res["prism"].reshape(self.rows, -1)
+        res["obstacle"] = res["obstacle"].reshape(self.rows, self.K)
         lbx, ubx = self.bounds(problem)
         if self.horizontal:
             res["height"] = np.ones((n - 2, 2))  # no height rows: Z is fixed
@@ -440,9 +623,9 @@ class IpoptReference:
           warm: a :class:`ReferenceSolution` of a problem of the same shape: its multipliers
             warm-start IPOPT (``warm_start_init_point``).
         """
-        if static_shape(problem, self.config)[3:] != (self.P, self.K, self.D):
+        if static_shape(problem, self.config)[-3:] != (self.P, self.K, self.D):
             raise ValueError(
-                f"problem has (P, K, D) = {static_shape(problem, self.config)[3:]}, this solver "
+                f"problem has (P, K, D) = {static_shape(problem, self.config)[-3:]}, this solver "
                 f"was built for {(self.P, self.K, self.D)}"
             )
         if init is None:
@@ -488,8 +671,11 @@ def reference_for(problem: Problem, config: Config) -> tuple[IpoptReference, flo
     ref = _CACHE.get(key)
     if ref is not None:
         return ref, 0.0
-    nstep, horizontal, form, P, K, D = key
-    ref = IpoptReference(Config(nstep=nstep, horizontal_only=horizontal, prism_form=form), P, K, D)
+    nstep, horizontal, form, between, P, K, D = key
+    ref = IpoptReference(
+        Config(nstep=nstep, horizontal_only=horizontal, prism_form=form, between_nodes=between),
+        P, K, D,
+    )
     _CACHE[key] = ref
     return ref, ref.build_time_s
 
@@ -512,26 +698,61 @@ def solve_ipopt(problem: Problem, config: Config, init=None, *, max_iter=3000, t
     return sol._replace(build_time_s=build + sol.build_time_s)
 
 
-_NLP_EVAL = []
+_NLP_EVAL: dict = {}
 
 
-def _nlp_eval():
-    """``jit`` of ``(nlp.objective, nlp.constraints)``, created on first use."""
-    if not _NLP_EVAL:
+def _nlp_segment_groups(x, problem: Problem, config: Config):
+    """:func:`jaxavoid.nlp.segment_prism_margin` and :func:`~jaxavoid.nlp.segment_obstacle_margin`
+    on every segment ``i -> i+1`` of ``x``: ``(nstep - 1, P)`` and ``(nstep - 1, K)``."""
+    import jax
+
+    positions, tf = nlp.unpack(x, problem, config)
+    t = nlp.times(tf, config.nstep)
+    pa, pb, ta, tb = positions[:-1], positions[1:], t[:-1], t[1:]
+    prism = jax.vmap(
+        lambda a, b: nlp.segment_prism_margin(a, b, problem.room, config.horizontal_only)
+    )(pa, pb)
+    obstacle = jax.vmap(
+        lambda a, b, s, e: nlp.segment_obstacle_margin(a, b, s, e, problem.obstacles)
+    )(pa, pb, ta, tb)
+    return prism, obstacle
+
+
+def _nlp_eval(kind: str):
+    """jitted :mod:`jaxavoid.nlp` evaluations, created on first use: ``"both"`` gives
+    ``(objective, constraints, segment groups or None)``, ``"jac"`` the Jacobians of the segment groups."""
+    if kind not in _NLP_EVAL:
         import jax
 
-        def both(x, problem, config):
-            return nlp.objective(x, problem, config), nlp.constraints(x, problem, config)
+        if kind == "both":
+            def fn(x, problem, config):
+                objective = nlp.objective(x, problem, config)
+                margins = nlp.constraints(x, problem, config)
+                if not config.between_nodes:
+                    return objective, margins, None
+                return objective, margins, _nlp_segment_groups(x, problem, config)
+        else:
+            def fn(x, problem, config):
+                return jax.jacfwd(_nlp_segment_groups)(x, problem, config)
 
-        _NLP_EVAL.append(jax.jit(both, static_argnums=2))
-    return _NLP_EVAL[0]
+        _NLP_EVAL[kind] = jax.jit(fn, static_argnums=2)
+    return _NLP_EVAL[kind]
 
 
-def check_against_nlp(problem: Problem, config: Config, x) -> CrossCheck:
+def check_against_nlp(problem: Problem, config: Config, x, *, jacobians=False) -> CrossCheck:
     """Evaluates the objective and every constraint group with :mod:`jaxavoid.nlp` and CasADi.
 
-    Feasibility of each entry: nlp margin ``>= 0``; CasADi speed/accel ``<= 0``, prism ``>= 1``,
-    obstacle/height/duration ``>= 0``.
+    With ``config.between_nodes`` the ``prism`` and ``obstacle`` groups on the JAX side are the
+    segment margins of :func:`jaxavoid.nlp.segment_prism_margin` and
+    :func:`jaxavoid.nlp.segment_obstacle_margin` on every segment (what :mod:`jaxavoid.solver`
+    constrains), else the node margins of :func:`jaxavoid.nlp.constraints`.
+
+    Feasibility of each entry: nlp margin ``>= 0``; CasADi speed/accel ``<= 0``, prism ``>= 1``
+    (node form) or ``>= 0`` (segment form), obstacle/height/duration ``>= 0``.
+
+    Args:
+      jacobians: also compute the Jacobians of the segment groups with both codes (only with
+        ``between_nodes``; see :attr:`CrossCheck.jacobian_nlp`).
     """
     ref, _ = reference_for(problem, config)
     x = np.asarray(x, dtype=np.float64)
@@ -539,17 +760,34 @@ def check_against_nlp(problem: Problem, config: Config, x) -> CrossCheck:
     import jax.numpy as jnp
 
     xj = jnp.asarray(x)
-    objective_nlp, margins = _nlp_eval()(xj, problem, config)
+    objective_nlp, margins, segments = _nlp_eval("both")(xj, problem, config)
     theirs = {k: np.asarray(getattr(margins, k), dtype=np.float64) for k in GROUPS}
+    between = bool(config.between_nodes)
+    if between:
+        theirs["prism"] = np.asarray(segments[0], dtype=np.float64)
+        theirs["obstacle"] = np.asarray(segments[1], dtype=np.float64)
     feasible_nlp = {k: theirs[k] >= 0 for k in GROUPS}
     feasible_ref = {
         "speed": ours["speed"] <= 0,
         "accel": ours["accel"] <= 0,
-        "prism": ours["prism"] >= 1,
+        "prism": ours["prism"] >= (0.0 if between else 1.0),
         "height": ours["height"] >= 0,
         "obstacle": ours["obstacle"] >= 0,
         "duration": ours["duration"] >= 0,
     }
+    jac_nlp = jac_ref = None
+    if jacobians:
+        if not between:
+            raise ValueError("jacobians=True compares the segment groups (config.between_nodes)")
+        jp, jo = _nlp_eval("jac")(xj, problem, config)
+        jac_nlp = {
+            "prism": np.array(jp, dtype=np.float64).reshape(-1, x.size),
+            "obstacle": np.array(jo, dtype=np.float64).reshape(-1, x.size),
+        }
+        if config.horizontal_only:  # z entries of x are ignored by nlp.unpack
+            for v in jac_nlp.values():
+                v[:, 2:-1:3] = 0.0
+        jac_ref = ref.jacobian(problem, x)
     return CrossCheck(
         objective_nlp=float(objective_nlp),
         objective_reference=float(ours["f"]),
@@ -557,4 +795,7 @@ def check_against_nlp(problem: Problem, config: Config, x) -> CrossCheck:
         reference={k: ours[k] for k in GROUPS},
         feasible_nlp=feasible_nlp,
         feasible_reference=feasible_ref,
+        between_nodes=between,
+        jacobian_nlp=jac_nlp,
+        jacobian_reference=jac_ref,
     )

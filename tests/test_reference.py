@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxavoid import nlp, reference
+from jaxavoid import nlp, reference, solver
 from jaxavoid.problem import Config, make_leg, make_obstacles, make_problem, make_room
 from jaxavoid.scenario import PAPER_CASES, paper_scenarios
 from jaxavoid.verify import verify
@@ -56,15 +56,23 @@ def _random_points(problem, config, rng, count):
     return out
 
 
-def _assert_agrees(problem, config, points):
+VALUE_TOL = 1e-9  # same formula in both codes: values agree to rounding
+
+
+def _assert_agrees(problem, config, points, jacobians=False):
     seen = {k: set() for k in reference.GROUPS}
     for x in points:
-        cc = reference.check_against_nlp(problem, config, x)
+        cc = reference.check_against_nlp(problem, config, x, jacobians=jacobians)
         assert cc.objective_rel_error <= 1e-10, (cc.objective_nlp, cc.objective_reference)
         assert cc.mismatches() == dict.fromkeys(reference.GROUPS, 0)
         for k in reference.GROUPS:
             assert cc.feasible_nlp[k].shape == cc.feasible_reference[k].shape
             seen[k].update(np.unique(cc.feasible_nlp[k]).tolist())
+        errors = cc.value_errors()
+        assert max(errors.values()) <= VALUE_TOL, errors
+        if jacobians:  # random points: no ties in the max over axes, off the clip kinks
+            errors = cc.jacobian_errors()
+            assert max(errors.values()) <= VALUE_TOL, errors
     return seen
 
 
@@ -74,13 +82,72 @@ def _assert_agrees(problem, config, points):
 def test_matches_nlp_at_random_points(name, form):
     sc = SCENARIOS[name]
     problem = sc.problem(a=1.3, b=2.7)  # b > 0 so the deviation term is compared too
-    config = sc.config(25, prism_form=form)
+    config = sc.config(25, prism_form=form, between_nodes=False)
     rng = np.random.default_rng(PAPER_CASES.index(name))
     seen = _assert_agrees(problem, config, _random_points(problem, config, rng, 9))
     # the samples exercise both signs of every inequality group
     for k in ("speed", "accel", "prism", "obstacle"):
         assert seen[k] == {False, True}, k
     assert seen["height"] == ({True} if sc.horizontal_only else {False, True})
+
+
+@needs_casadi
+@pytest.mark.parametrize("name", PAPER_CASES)
+def test_segments_match_nlp_at_random_points(name):
+    """between_nodes: the segment prism (SAT) and obstacle (closest approach) rows of CasADi are
+    nlp.segment_prism_margin / nlp.segment_obstacle_margin, value for value, with the same
+    Jacobians; feasibility of every group agrees."""
+    sc = SCENARIOS[name]
+    problem = sc.problem(a=1.3, b=2.7)
+    config = sc.config(25, between_nodes=True)
+    rng = np.random.default_rng(100 + PAPER_CASES.index(name))
+    points = _random_points(problem, config, rng, 9)
+    seen = _assert_agrees(problem, config, points, jacobians=True)
+    # the straight line: segments along a coordinate axis (degenerate SAT axes, ties between
+    # axes, so no Jacobian comparison there)
+    _assert_agrees(problem, config, [np.asarray(nlp.initial_guess(problem, config))])
+    for k in ("speed", "accel", "prism", "obstacle"):
+        assert seen[k] == {False, True}, k
+    assert seen["height"] == ({True} if sc.horizontal_only else {False, True})
+    cc = reference.check_against_nlp(problem, config, points[0])
+    n, P, K = config.nstep, problem.room.centers.shape[0], problem.obstacles.coeffs.shape[0]
+    assert cc.reference["prism"].shape == (n - 1, P)  # every segment, end segments included
+    assert cc.reference["obstacle"].shape == (n - 1, K)
+
+
+def _reference_rows_as_margins(ours, problem, config, x):
+    """Every CasADi row and bound at ``x`` in jaxavoid.nlp's margin units, flattened."""
+    n = config.nstep
+    dt = float(x[-1]) / (n - 1)
+    v_max, a_max = float(problem.limits.v_max), float(problem.limits.a_max)
+    speed = -ours["speed"] / (v_max * dt) ** 2
+    accel = -ours["accel"] / (a_max * dt * dt) ** 2
+    accel[0] = accel[0] if bool(problem.leg.fix_v_start) else nlp.INACTIVE
+    accel[-1] = accel[-1] if bool(problem.leg.fix_v_end) else nlp.INACTIVE
+    return np.concatenate([speed, accel, ours["prism"].ravel(), ours["height"].ravel(),
+                           ours["obstacle"].ravel(), ours["duration"]])
+
+
+@needs_casadi
+@pytest.mark.parametrize("name", ["hall_static", "mti_vertical"])
+def test_segments_are_the_jax_solvers_constraint_set(name):
+    """The rows IPOPT sees with between_nodes are those jaxavoid.solver constrains (exact form):
+    prisms and obstacles on all nstep - 1 segments, height at the interior points, speed,
+    acceleration and duration. Compared as multisets of margins (the solver's row layout is its
+    own), leaving out the rows that are exactly inactive on either side."""
+    sc = SCENARIOS[name]
+    problem = sc.problem(a=1.0, b=1.0)
+    config = sc.config(25, between_nodes=True)
+    ref, _ = reference.reference_for(problem, config)
+    rows = jax.jit(solver._all_constraints, static_argnums=(2, 3))
+    rng = np.random.default_rng(5)
+    for x in _random_points(problem, config, rng, 6):
+        theirs = np.asarray(rows(jnp.asarray(x), problem, config, None))
+        ours = _reference_rows_as_margins(ref.evaluate(problem, x), problem, config, x)
+        theirs = np.sort(theirs[theirs != nlp.INACTIVE])
+        ours = np.sort(ours[ours != nlp.INACTIVE])
+        assert theirs.shape == ours.shape
+        np.testing.assert_allclose(theirs, ours, atol=VALUE_TOL, rtol=1e-12)
 
 
 def _synthetic_problem(vertical: bool, horizontal_only: bool):
@@ -104,15 +171,20 @@ def _synthetic_problem(vertical: bool, horizontal_only: bool):
 
 
 @needs_casadi
-@pytest.mark.parametrize("form", ["all", "closest"])
+@pytest.mark.parametrize("form,between", [("all", False), ("closest", False), ("all", True)],
+                         ids=["nodes-all", "nodes-closest", "segments"])
 @pytest.mark.parametrize("horizontal_only", [False, True])
 @pytest.mark.parametrize("vertical", [False, True])
-def test_matches_nlp_padding_covariance_vertical_leg(vertical, horizontal_only, form):
+def test_matches_nlp_padding_covariance_vertical_leg(vertical, horizontal_only, form, between):
+    """Padding prisms and obstacles, a curved obstacle with prediction covariance (the segment
+    form's chord bow and the larger end safety distance), boundary velocities, vertical leg."""
     problem, config = _synthetic_problem(vertical, horizontal_only)
-    config = Config(nstep=config.nstep, horizontal_only=horizontal_only, prism_form=form)
+    config = Config(nstep=config.nstep, horizontal_only=horizontal_only, prism_form=form,
+                    between_nodes=between)
     rng = np.random.default_rng(7)
     points = _random_points(problem, config, rng, 9)
-    _assert_agrees(problem, config, points)
+    # Jacobians in 3D only (the hall scenarios cover horizontal-only), to save a compilation
+    _assert_agrees(problem, config, points, jacobians=between and not horizontal_only)
 
 
 # ------------------------------------------------------------------------------------------
@@ -121,10 +193,11 @@ def test_matches_nlp_padding_covariance_vertical_leg(vertical, horizontal_only, 
 
 
 @functools.lru_cache(maxsize=None)
-def _solved(name, nstep, a, b, form="all"):
+def _solved(name, nstep, a, b, form="all", between=False):
+    """IPOPT on a paper scenario; the paper's node NLP unless ``between``."""
     sc = SCENARIOS[name]
     problem = sc.problem(a=a, b=b)
-    config = sc.config(nstep, prism_form=form)
+    config = sc.config(nstep, prism_form=form, between_nodes=between)
     sol = reference.solve_ipopt(problem, config)
     rep = _verify(problem, jnp.asarray(sol.positions), jnp.asarray(sol.tf))
     rep = {k: np.asarray(v).item() for k, v in rep._asdict().items()}
@@ -158,6 +231,7 @@ def _cases(nsteps):
 
 
 CASES = _cases((25, 50))  # the whole sweep takes about 15 s, so it stays in the default run
+SEGMENT_CASES = _cases((25,))
 
 # Diagnosed: every paper case fails verify(tol=1e-4) on obstacle_intrusion only. The NLP (Eq. 11,
 # as in jaxavoid.nlp) constrains the distance at the collocation nodes; verify checks the
@@ -204,6 +278,25 @@ def test_ipopt_solves_scenario(name, nstep, a, b):
 def test_ipopt_answer_passes_verify(name, nstep, a, b):
     _, _, sol, rep = _solved(name, nstep, a, b)
     assert sol.success, sol.status
+    assert rep["passed"], rep
+
+
+@needs_casadi
+@pytest.mark.parametrize("name,nstep,a,b", SEGMENT_CASES)
+def test_ipopt_segment_nlp_passes_verify(name, nstep, a, b):
+    """between_nodes=True: IPOPT converges on the max/abs segment constraints and, unlike the
+    node form above, its answer passes the exact continuous-time verifier."""
+    problem, config, sol, rep = _solved(name, nstep, a, b, between=True)
+    assert config.between_nodes
+    assert sol.success, (sol.status, sol.iterations)
+    assert sol.iterations <= 200, sol.iterations  # 18 to 81 iterations when written
+    cc = reference.check_against_nlp(problem, config, sol.x)
+    margins = cc.nlp
+    assert np.min(margins["speed"]) >= -1e-4
+    assert np.min(margins["accel"]) >= -1e-4
+    for k in ("prism", "height", "obstacle"):
+        assert np.min(margins[k]) >= -1e-6, k
+    np.testing.assert_allclose(cc.objective_nlp, sol.objective, rtol=1e-9)
     assert rep["passed"], rep
 
 
@@ -276,7 +369,7 @@ def test_closest_form_from_straight_line_symmetric_hall():
 def test_closest_form_symmetric_hall_from_shifted_start():
     sc = SCENARIOS["hall_static"]
     problem = sc.problem(a=1.0, b=1.0)
-    config = sc.config(50, prism_form="closest")
+    config = sc.config(50, prism_form="closest", between_nodes=False)
     x0 = np.array(nlp.initial_guess(problem, config))
     x0[1:-1:3] += 1e-3
     sol = reference.solve_ipopt(problem, config, init=x0)
@@ -296,8 +389,8 @@ def test_builder_is_reused_across_problems_of_one_shape():
     config = sc1.config(25)
     p1, p2 = sc1.problem(a=1.0, b=1.0), sc2.problem(a=1.0, b=1.0)
     key = reference.static_shape(p1, config)
-    assert key == reference.static_shape(p2, config) == (25, True, "all", 16, 1, 3)
-    ref = reference.IpoptReference(config, *key[3:])
+    assert key == reference.static_shape(p2, config) == (25, True, "all", True, 16, 1, 3)
+    ref = reference.IpoptReference(config, *key[-3:])
     first = ref.solve(p1)
     second = ref.solve(p2)
     assert first.build_time_s > 0 and second.build_time_s == 0.0
@@ -312,10 +405,26 @@ def test_builder_is_reused_across_problems_of_one_shape():
 
 
 @needs_casadi
+def test_cache_key_separates_node_and_segment_nlps():
+    sc = SCENARIOS["hall_static"]
+    problem = sc.problem(a=1.0, b=1.0)
+    nodes = sc.config(25, between_nodes=False)
+    segments = sc.config(25, between_nodes=True)
+    assert reference.static_shape(problem, nodes) != reference.static_shape(problem, segments)
+    ref_n, _ = reference.reference_for(problem, nodes)
+    ref_s, _ = reference.reference_for(problem, segments)
+    assert ref_n is not ref_s
+    assert not ref_n.config.between_nodes and ref_s.config.between_nodes
+    assert reference.reference_for(problem, segments)[0] is ref_s
+    assert ref_n.sizes["prism"] == 23 * 16 and ref_s.sizes["prism"] == 24 * 16
+    assert ref_n.sizes["obstacle"] == 23 and ref_s.sizes["obstacle"] == 24
+
+
+@needs_casadi
 def test_warm_start_and_solution_layout():
-    _, _, cold, _ = _solved("hall_colinear", 25, 1.0, 1.0)
+    _, _, cold, _ = _solved("hall_colinear", 25, 1.0, 1.0, between=True)
     sc = SCENARIOS["hall_colinear"]
-    problem, config = sc.problem(a=1.0, b=1.0), sc.config(25)
+    problem, config = sc.problem(a=1.0, b=1.0), sc.config(25, between_nodes=True)
     warm = reference.solve_ipopt(problem, config, warm=cold)
     assert warm.success and warm.iterations < cold.iterations
     np.testing.assert_allclose(warm.objective, cold.objective, rtol=1e-6)
