@@ -54,6 +54,23 @@ _LAZY = {
     "Detection": "detect",
     "plan_route": "route",
     "PlannedRoute": "route",
+    "Motion": "motion",
+    "motion_from_spec": "motion",
+    "SensorModel": "sensor",
+    "make_sensor": "sensor",
+    "simulate": "sensor",
+    "TrackFit": "tracking",
+    "fit_track": "tracking",
+    "fit_samples": "tracking",
+    "predict": "tracking",
+    "SafetyParams": "safety",
+    "safety_distance": "safety",
+    "obstacles_from_tracks": "safety",
+    "Conflict": "safety",
+    "detect_conflict": "safety",
+    "find_conflict": "perception",
+    "perceive": "perception",
+    "scenario_perception": "perception",
 }
 
 
