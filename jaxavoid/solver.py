@@ -81,14 +81,16 @@ def _max_step(v, dv, tau):
     return jnp.minimum(1.0, jnp.min(ratio))
 
 
-def _kkt_error(lin, grad, s, lam, mu_target):
+def _kkt_error(lin, grad, s, lam):
+    """Scaled KKT error of ``(x, lambda)``, with the slacks only as an algorithmic device:
+    dual residual, true constraint violation ``max(-c, 0)`` and complementarity ``c lambda``."""
     rd = grad - stencil.vjp(lin, lam)
     rp = lin.c - s
     m = s.shape[0]
     sd = jnp.maximum(100.0, jnp.sum(jnp.abs(lam)) / m) / 100.0
     err_d = jnp.max(jnp.abs(rd)) / sd
-    err_p = jnp.max(jnp.abs(rp))
-    err_c = jnp.max(jnp.abs(s * lam - mu_target)) / sd
+    err_p = jnp.max(jnp.maximum(-lin.c, 0.0))
+    err_c = jnp.max(jnp.maximum(lin.c, 0.0) * lam) / sd
     return jnp.maximum(jnp.maximum(err_d, err_p), err_c), rd, rp
 
 
@@ -110,7 +112,7 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         smoothing = _smoothing_for(mu, options)
         lin = stencil.linearize(x, problem, config, smoothing)
         grad = jax.grad(nlp.objective)(x, problem, config)
-        kkt, rd, rp = _kkt_error(lin, grad, s, lam, 0.0)
+        kkt, rd, rp = _kkt_error(lin, grad, s, lam)
         sigma = lam / s
         cost_nodes, cost_tf = _cost_hessian(x, problem, config)
         kmat = stencil.newton_matrix(
@@ -167,7 +169,7 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
         alpha = steps[first]
         x_new = x + alpha * dx
         s_new = s + alpha * ds
-        lam_new = lam + jnp.minimum(ad_max, jnp.maximum(alpha, ad_max * alphas[first])) * dlam
+        lam_new = lam + ad_max * dlam
         lam_new = jnp.maximum(lam_new, jnp.finfo(dtype).tiny)
         # Safeguard: a slack never lags far behind its constraint value.
         c_new = trial_c[first]
