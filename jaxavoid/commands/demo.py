@@ -1,0 +1,156 @@
+"""``jaxavoid demo --out DIR``: the six paper cases in closed loop for b in {0, 1, 10}.
+
+Prints a summary table (status, solve times, avoidance tf, deviations, true clearances) and
+writes per-case figures (``DIR/<case>.png``), an animated GIF of one maneuver, one JSON report
+per run (``DIR/reports/``) and ``DIR/summary.json``.
+
+To stay fast, every run of a room type shares one compiled solver shape (nstep, P = 16 prisms,
+K = 4 obstacle slots, quadratic tracks); the two shapes (Hall: horizontal only, MTI: 3D) compile
+in parallel threads at the start, and JAX's persistent compilation cache makes later demos skip
+compilation altogether.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from .run import add_common, setup_jax
+
+B_VALUES = (0.0, 1.0, 10.0)
+
+
+def register(subparsers):
+    p = subparsers.add_parser("demo", help="the six paper cases for b in {0, 1, 10}: table, "
+                                           "figures, GIF", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, help="output directory")
+    add_common(p)
+    p.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
+    p.add_argument("--gif-case", default="hall_perpendicular",
+                   help="case animated in the GIF (b = 0)")
+    p.add_argument("--jobs", type=int, default=2, help="threads (default 2: one per room type)")
+    p.set_defaults(func=main)
+
+
+def _row(result, b):
+    leg = result.avoidance_leg() or {}
+    solves = result.solves
+    wall = [s["wall_time_s"] for s in solves]
+    first = solves[0] if solves else {}
+    obs = result.obstacle_distances
+    dmin = min((o["min_distance"] for o in obs), default=float("nan"))
+    dsafe = min((o["d_safety_spec"] for o in obs), default=float("nan"))
+    prism = min((p["min_clearance_distance"] for p in result.prism_distances),
+                default=float("nan"))
+    events = [e["event"] for e in result.events]
+    return {
+        "case": result.scenario.name, "b": b, "status": result.status, "safe": result.safe,
+        "solves": len(solves), "first_solve_status": first.get("status"),
+        "first_solve_s": first.get("wall_time_s"), "solve_s_total": sum(wall),
+        "solve_s_max": max(wall, default=0.0),
+        "starts": sum(len(s["attempts"]) for s in solves),
+        "tf": leg.get("avoidance_tf"), "max_lateral_deviation": leg.get("max_lateral_deviation"),
+        "max_rise": leg.get("max_vertical_deviation"), "max_dip": leg.get("min_vertical_deviation"),
+        "min_obstacle_distance": dmin, "d_safety": dsafe, "min_prism_clearance": prism,
+        "replans": sum(1 for s in solves if s["reason"] == "replan"),
+        "fallbacks": sum(1 for e in events if e.startswith("fallback")),
+        "mission_s": result.path.end, "sim_wall_s": result.wall_time,
+    }
+
+
+def table(rows):
+    head = (f"{'case':20} {'b':>4} {'status':9} {'safe':5} {'solve':>10} {'solve s':>8} "
+            f"{'tf s':>6} {'lat m':>6} {'rise m':>6} {'d_min m':>7} {'prism m':>7} {'replan':>6}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        first = r["first_solve_status"] or "-"
+        lines.append(
+            f"{r['case']:20} {r['b']:4g} {r['status']:9} {str(r['safe']):5} {first:>10} "
+            f"{r['solve_s_total']:8.3f} {_n(r['tf']):>6} {_n(r['max_lateral_deviation']):>6} "
+            f"{_n(r['max_rise']):>6} {_n(r['min_obstacle_distance']):>7} "
+            f"{_n(r['min_prism_clearance']):>7} {r['replans']:6d}")
+    return "\n".join(lines)
+
+
+def _n(v, fmt="{:.3f}"):
+    return "-" if v is None else fmt.format(v)
+
+
+def main(args) -> int:
+    t_start = time.perf_counter()
+    setup_jax(args.cache_dir, not args.no_cache)
+    from .. import mission, mission_track, plot
+    from ..mission import MissionOptions, run_mission
+    from ..scenario import paper_scenarios
+
+    out = Path(args.out)
+    (out / "reports").mkdir(parents=True, exist_ok=True)
+    scenarios = paper_scenarios()
+    groups = {}
+    for sc in scenarios:
+        groups.setdefault(sc.horizontal_only, []).append(sc)
+    base = MissionOptions(nstep=args.nstep, seed=args.seed)
+    t_warm = {}
+
+    def warm_solver(sc):
+        t0 = time.perf_counter()
+        mission.warmup(sc, base)
+        t_warm["hall" if sc.horizontal_only else "mti"] = time.perf_counter() - t0
+
+    def warm_tracks():
+        t0 = time.perf_counter()
+        sim = mission._Simulation(scenarios[0], base)  # shapes of the missions' fits
+        mission_track.warmup(slots=sim.slots, max_samples=sim.max_samples)
+        t_warm["tracks"] = time.perf_counter() - t0
+
+    def fly(cases, waits):
+        for w in waits:
+            w.result()
+        out_ = []
+        for sc in cases:
+            for b in B_VALUES:
+                out_.append((sc, b, run_mission(sc, MissionOptions(nstep=args.nstep, b=b,
+                                                                  seed=args.seed))))
+        return out_
+
+    jobs = max(1, args.jobs)
+    with ThreadPoolExecutor(max(jobs, 1) + 1) as ex:
+        w_tracks = ex.submit(warm_tracks)
+        w_solver = {k: ex.submit(warm_solver, v[0]) for k, v in groups.items()}
+        if jobs >= 2:
+            flights = {k: ex.submit(fly, v, [w_tracks, w_solver[k]]) for k, v in groups.items()}
+        else:
+            flights = {}
+            for k, v in groups.items():
+                flights[k] = ex.submit(fly, v, [w_tracks, *w_solver.values()])
+        rows, results = [], {}
+        gif_result = None
+        for key in sorted(flights, key=lambda k: not k):  # Hall (horizontal) first
+            for sc, b, res in flights[key].result():
+                rows.append(_row(res, b))
+                results.setdefault(sc.name, []).append(res)
+                with open(out / "reports" / f"{sc.name}_b{b:g}.json", "w") as f:
+                    json.dump(res.report(), f, indent=1, allow_nan=False)
+                if sc.name == args.gif_case and b == 0.0:
+                    gif_result = res
+            for sc in groups[key]:
+                plot.scenario_figure(results[sc.name], out / f"{sc.name}.png")
+        if gif_result is not None and not args.no_gif:
+            plot.animate(gif_result, out / f"{args.gif_case}_b0.gif")
+    order = {sc.name: i for i, sc in enumerate(scenarios)}
+    rows.sort(key=lambda r: (order[r["case"]], r["b"]))
+    wall = time.perf_counter() - t_start
+    print(table(rows))
+    solve_times = [s["wall_time_s"] for rs in results.values() for r in rs for s in r.solves]
+    warm = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(t_warm.items()))
+    print(f"\n{len(rows)} missions, {len(solve_times)} solves "
+          f"(median {sorted(solve_times)[len(solve_times) // 2]:.3f} s per decision, all starts); "
+          f"compile/warm-up: {warm}")
+    ok = all(r["safe"] for r in rows) and all(r["status"] == "completed" for r in rows)
+    print(f"all completed and safe: {ok}; figures in {out}; demo wall time {wall:.1f} s")
+    with open(out / "summary.json", "w") as f:
+        json.dump(mission._clean({"rows": rows, "wall_time_s": wall, "warmup_s": t_warm,
+                                  "nstep": args.nstep}), f, indent=1, allow_nan=False)
+    return 0 if ok else 1

@@ -1,0 +1,237 @@
+"""Export of flown trajectories: CSV samples and QGroundControl ``.plan`` missions.
+
+* :func:`trajectory_rows` / :func:`write_csv`: ``t, x, y, z, vx, vy, vz`` (seconds, metres, m/s)
+  sampled along a piecewise-linear path (the velocity of the segment being flown);
+* :func:`mission_waypoints`: the path's nodes as waypoints (repeated nodes of a hover merged
+  into one waypoint with a hold time);
+* :func:`plan_document` / :func:`write_plan`: a QGroundControl plan (``fileType "Plan"``,
+  ``version 1``; PX4 or ArduPilot) whose ``mission.items`` are ``SimpleItem`` waypoints
+  (``command`` 16 = MAV_CMD_NAV_WAYPOINT, ``frame`` 3 = MAV_FRAME_GLOBAL_RELATIVE_ALT, params
+  ``[hold s, acceptance radius m, pass radius 0, yaw (NaN, written as null), lat, lon, alt]``),
+  with ``geoFence`` (the room's outline as an inclusion polygon) and ``rallyPoints``.
+
+The room is in local metres (x east, y north, z up); positions are converted to latitude and
+longitude about a configurable home by the flat-earth approximation (metres per degree from
+the WGS-84 radii of curvature at the home latitude), optionally with the room's x axis rotated
+``heading_deg`` counter-clockwise from east (see :func:`local_to_geodetic`). Good to
+centimetres over a building.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from .errors import JaxavoidError
+from .mission_geom import Path
+
+WGS84_A = 6378137.0
+WGS84_E2 = 6.69437999014e-3
+FIRMWARE = {"px4": 12, "ardupilot": 3}  # MAV_AUTOPILOT
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_TYPE_QUADROTOR = 2
+
+
+class ExportError(JaxavoidError, ValueError):
+    """Bad export settings (home position, firmware, ...)."""
+
+
+# ----------------------------------------------------------------------------- CSV
+
+
+def trajectory_rows(path: Path, dt: float | None = 0.05):
+    """``(n, 7)`` array of ``t, x, y, z, vx, vy, vz``.
+
+    With ``dt`` the path is sampled every ``dt`` seconds (plus its last node); with ``None`` at
+    its nodes. The velocity is that of the segment starting at each time (the last row repeats
+    the last segment's velocity; a hover has zero velocity).
+    """
+    if dt is None:
+        t = np.unique(path.times)
+    else:
+        if not dt > 0:
+            raise ExportError(f"dt = {dt!r}: must be > 0 seconds")
+        t = np.arange(path.start, path.end, dt)
+        t = np.unique(np.concatenate([t, [path.end]]))
+    pos = path.at(t)
+    vel = _forward_velocity(path, t)
+    return np.concatenate([t[:, None], pos, vel], axis=1)
+
+
+def _forward_velocity(path: Path, t):
+    times, p = path.times, path.positions
+    out = np.zeros((len(t), 3))
+    if len(times) < 2:
+        return out
+    dt = np.diff(times)
+    v = np.where(dt[:, None] > 1e-12, np.diff(p, axis=0) / np.where(dt > 1e-12, dt, 1.0)[:, None],
+                 0.0)
+    idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(dt) - 1)
+    # a zero-length segment (junction) never carries the velocity: take the next real one
+    out[:] = v[idx]
+    return out
+
+
+def write_csv(path: Path, file, dt: float | None = 0.05) -> int:
+    """Writes the trajectory CSV (header ``t,x,y,z,vx,vy,vz``); returns the row count."""
+    rows = trajectory_rows(path, dt)
+    FsPath(file).parent.mkdir(parents=True, exist_ok=True)
+    with open(file, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "x", "y", "z", "vx", "vy", "vz"])
+        for r in rows:
+            w.writerow([f"{v:.6f}" for v in r])
+    return len(rows)
+
+
+# ----------------------------------------------------------------------------- geodesy
+
+
+def local_to_geodetic(xyz, home_lat, home_lon, home_alt=0.0, heading_deg=0.0):
+    """Local metres to ``(lat, lon, alt)`` degrees/metres (flat earth about the home).
+
+    ``heading_deg`` rotates the room: its x axis points ``heading_deg`` degrees counter-clockwise
+    from east (0: x east, y north). ``alt`` is ``home_alt + z`` (relative to home).
+    """
+    lat0, lon0 = float(home_lat), float(home_lon)
+    if not (-90.0 < lat0 < 90.0) or not math.isfinite(lat0):
+        raise ExportError(f"home_lat = {home_lat!r}: must lie in (-90, 90) degrees")
+    if not (-180.0 <= lon0 <= 180.0) or not math.isfinite(lon0):
+        raise ExportError(f"home_lon = {home_lon!r}: must lie in [-180, 180] degrees")
+    xyz = np.asarray(xyz, float).reshape(-1, 3)
+    h = math.radians(heading_deg)
+    east = math.cos(h) * xyz[:, 0] - math.sin(h) * xyz[:, 1]
+    north = math.sin(h) * xyz[:, 0] + math.cos(h) * xyz[:, 1]
+    phi = math.radians(lat0)
+    s2 = math.sin(phi) ** 2
+    r_meridian = WGS84_A * (1 - WGS84_E2) / (1 - WGS84_E2 * s2) ** 1.5
+    r_normal = WGS84_A / math.sqrt(1 - WGS84_E2 * s2)
+    lat = lat0 + np.degrees(north / r_meridian)
+    lon = lon0 + np.degrees(east / (r_normal * math.cos(phi)))
+    return np.stack([lat, lon, home_alt + xyz[:, 2]], axis=1)
+
+
+# ----------------------------------------------------------------------------- plan
+
+
+def mission_waypoints(path: Path, min_spacing=1e-3):
+    """Waypoints ``(n, 3)`` and hold times ``(n,)`` s from a flown path's nodes.
+
+    Consecutive nodes closer than ``min_spacing`` metres are one waypoint whose hold time is the
+    time spent there (a hover).
+    """
+    pts, holds = [path.positions[0]], [0.0]
+    t_arrive = path.times[0]
+    for t, p in zip(path.times[1:], path.positions[1:]):
+        if np.linalg.norm(p - pts[-1]) < min_spacing:
+            holds[-1] = float(t - t_arrive)
+        else:
+            pts.append(p)
+            holds.append(0.0)
+            t_arrive = t
+    return np.asarray(pts), np.asarray(holds)
+
+
+def plan_document(waypoints, *, home_lat, home_lon, home_alt=0.0, heading_deg=0.0, holds=None,
+                  acceptance_radius=0.2, firmware="px4", cruise_speed=2.0, hover_speed=2.0,
+                  fence=None):
+    """A QGroundControl plan (dict) flying ``waypoints`` ``(n, 3)`` local metres in order.
+
+    Args:
+      holds: ``(n,)`` hold times at the waypoints, s (default 0).
+      acceptance_radius: metres (param 2 of each waypoint).
+      firmware: ``"px4"`` or ``"ardupilot"``.
+      fence: optional ``(m, 2)`` local x/y polygon written as an inclusion geofence.
+    """
+    if firmware not in FIRMWARE:
+        raise ExportError(f"firmware = {firmware!r}: must be one of {sorted(FIRMWARE)}")
+    wp = np.asarray(waypoints, float).reshape(-1, 3)
+    if wp.shape[0] == 0:
+        raise ExportError("waypoints: at least one waypoint is needed")
+    if not np.all(np.isfinite(wp)):
+        raise ExportError("waypoints: must be finite")
+    if not acceptance_radius > 0:
+        raise ExportError(f"acceptance_radius = {acceptance_radius!r}: must be > 0 metres")
+    holds = np.zeros(len(wp)) if holds is None else np.asarray(holds, float).reshape(-1)
+    geo = local_to_geodetic(wp, home_lat, home_lon, 0.0, heading_deg)
+    items = []
+    for i, (g, hold) in enumerate(zip(geo, holds)):
+        lat, lon, alt = (float(v) for v in g)
+        items.append({
+            "AMSLAltAboveTerrain": None,
+            "Altitude": round(alt, 3),
+            "AltitudeMode": 1,
+            "autoContinue": True,
+            "command": MAV_CMD_NAV_WAYPOINT,
+            "doJumpId": i + 1,
+            "frame": MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            "params": [round(float(hold), 3), float(acceptance_radius), 0, None,
+                       round(lat, 9), round(lon, 9), round(alt, 3)],
+            "type": "SimpleItem",
+        })
+    polygons = []
+    if fence is not None:
+        f = np.asarray(fence, float).reshape(-1, 2)
+        g = local_to_geodetic(np.concatenate([f, np.zeros((len(f), 1))], axis=1), home_lat,
+                              home_lon, 0.0, heading_deg)
+        polygons.append({"inclusion": True, "polygon": [[round(float(a), 9), round(float(b), 9)]
+                                                         for a, b, _ in g], "version": 1})
+    return {
+        "fileType": "Plan",
+        "version": 1,
+        "groundStation": "QGroundControl",
+        "geoFence": {"circles": [], "polygons": polygons, "version": 2},
+        "rallyPoints": {"points": [], "version": 2},
+        "mission": {
+            "cruiseSpeed": float(cruise_speed),
+            "firmwareType": FIRMWARE[firmware],
+            "globalPlanAltitudeMode": 1,
+            "hoverSpeed": float(hover_speed),
+            "items": items,
+            "plannedHomePosition": [float(home_lat), float(home_lon), float(home_alt)],
+            "vehicleType": MAV_TYPE_QUADROTOR,
+            "version": 2,
+        },
+    }
+
+
+def room_outline(scenario):
+    """The x/y bounding rectangle of the room's prisms (local metres), ``(4, 2)``."""
+    c = np.reshape([p.center for p in scenario.room.prisms], (-1, 3))
+    h = np.reshape([p.half for p in scenario.room.prisms], (-1, 3))
+    if c.shape[0] == 0:
+        return None
+    lo, hi = (c - h).min(axis=0), (c + h).max(axis=0)
+    return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+
+
+def result_plan(result, *, home_lat=42.1699, home_lon=-8.6874, home_alt=0.0, heading_deg=0.0,
+                acceptance_radius=0.2, firmware="px4", avoidance_only=False):
+    """The plan of a :class:`~jaxavoid.mission.MissionResult`: its flown path's waypoints.
+
+    With ``avoidance_only`` only the avoidance leg (from the maneuver start to its arrival).
+    The default home is the University of Vigo campus (the paper's site).
+    """
+    path = result.path
+    if avoidance_only:
+        leg = result.avoidance_leg()
+        if leg is not None:
+            path = path.slice(min(result.t_origin, leg["t_end"]), leg["t_end"])
+    wp, holds = mission_waypoints(path)
+    return plan_document(wp, home_lat=home_lat, home_lon=home_lon, home_alt=home_alt,
+                         heading_deg=heading_deg, holds=holds,
+                         acceptance_radius=acceptance_radius, firmware=firmware,
+                         cruise_speed=result.scenario.v_max, hover_speed=result.scenario.v_max,
+                         fence=room_outline(result.scenario))
+
+
+def write_plan(document: dict, file) -> None:
+    """Writes a plan as JSON (NaN yaw already written as null)."""
+    FsPath(file).parent.mkdir(parents=True, exist_ok=True)
+    with open(file, "w") as f:
+        json.dump(document, f, indent=2, allow_nan=False)

@@ -1,0 +1,342 @@
+"""Figures of flown missions in the paper's style (matplotlib, Agg, object-oriented API only).
+
+* :func:`plot_top_view`: flight paths of several runs (e.g. several ``b``) over the room's
+  prisms, the obstacle's true path and, at the moment the obstacle reaches the predicted
+  collision point, the obstacle (with its safety circle) and the UAV on each path;
+* :func:`plot_side_view` / :func:`plot_3d`: the same for vertical maneuvers;
+* :func:`plot_speed`: speed profiles;
+* :func:`scenario_figure`: one PNG per scenario combining them;
+* :func:`animate`: a small GIF of one maneuver (``matplotlib.animation`` + ``PillowWriter``).
+
+No pyplot state is used, so figures can be drawn from any thread.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path as FsPath
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+
+COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
+OBSTACLE_COLORS = ("#555555", "#e377c2", "#17becf", "#bcbd22")
+
+
+def _legend_below(ax):
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.36), ncol=3,
+              frameon=False)
+
+
+def _figure(width, height):
+    fig = Figure(figsize=(width, height), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _label(result, label=None):
+    if label is not None:
+        return label
+    return f"b = {result.options.b if result.options.b is not None else result.scenario.b:g}"
+
+
+def _collision_time(result):
+    """Mission time at which the obstacle (ground truth) reaches the first predicted collision
+    point (the UAV's scheduled position at the predicted closest approach), and its index."""
+    if not result.conflicts:
+        return None, None
+    c = result.conflicts[0]
+    k = c.get("obstacle")
+    if k is None:
+        return c["conflict_time"], None
+    point = np.asarray(c["uav_position"], float)
+    T = np.linspace(c["time"], result.path.end, 2001)
+    d = np.linalg.norm(result.obstacle_position(k, T) - point, axis=-1)
+    return float(T[int(np.argmin(d))]), k
+
+
+def _window(results, pad=1.5, min_aspect=0.0):
+    """x/y limits around the avoidance leg and the flown paths (y extent at least
+    ``min_aspect`` times the x extent)."""
+    sc = results[0].scenario
+    wp = np.asarray(sc.route.waypoints if sc.route else (sc.start, sc.end), float)
+    i = sc.avoid_leg
+    pts = [wp[i : i + 2]]
+    for r in results:
+        pts.append(r.path.slice(r.t_origin - 0.5, r.path.end).positions)
+    pts = np.concatenate(pts)
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    need = min_aspect * (hi[0] - lo[0]) - (hi[1] - lo[1])
+    if need > 0:
+        lo[1] -= need / 2
+        hi[1] += need / 2
+    return lo, hi
+
+
+def _draw_prisms_xy(ax, scenario, lo, hi):
+    clear = scenario.room.clearance
+    for p in scenario.room.prisms:
+        c, h = np.asarray(p.center), np.asarray(p.half)
+        if np.any(c[:2] + h[:2] + clear < lo[:2]) or np.any(c[:2] - h[:2] - clear > hi[:2]):
+            continue
+        low = scenario.horizontal_only and (c[2] + h[2] + clear < scenario.start[2])
+        ax.add_patch(Rectangle(tuple(c[:2] - h[:2]), *(2 * h[:2]), facecolor="#bbbbbb" if not low
+                               else "#e4e4e4", edgecolor="#777777", lw=0.6, zorder=1))
+        ax.add_patch(Rectangle(tuple(c[:2] - h[:2] - clear), *(2 * (h[:2] + clear)),
+                               fill=False, edgecolor="#999999", lw=0.5, ls=":", zorder=1))
+
+
+def _draw_prisms_xz(ax, scenario, lo, hi, y):
+    clear = scenario.room.clearance
+    for p in scenario.room.prisms:
+        c, h = np.asarray(p.center), np.asarray(p.half)
+        if abs(y - c[1]) > h[1] + clear:  # only prisms across the leg's line
+            continue
+        if c[0] + h[0] < lo[0] or c[0] - h[0] > hi[0]:
+            continue
+        ax.add_patch(Rectangle((c[0] - h[0], c[2] - h[2]), 2 * h[0], 2 * h[2],
+                               facecolor="#dddddd", edgecolor="#888888", lw=0.6, zorder=1,
+                               alpha=0.8))
+
+
+def _obstacle_span(result):
+    t0 = result.t_origin - result.scenario.sensing.window_s
+    return np.linspace(t0, result.path.end, 200)
+
+
+def plot_top_view(ax, results, labels=None, title=None):
+    """Top view (x-y) of the flown paths of ``results`` (same scenario)."""
+    sc = results[0].scenario
+    lo, hi = _window(results, min_aspect=0.3)
+    _draw_prisms_xy(ax, sc, lo, hi)
+    wp = np.asarray(sc.route.waypoints, float)
+    ax.plot(wp[:, 0], wp[:, 1], ls=":", color="k", lw=0.8, zorder=2, label="scheduled route")
+    ax.scatter(wp[:, 0], wp[:, 1], marker="s", color="k", s=18, zorder=5)
+    for i, w in enumerate(wp):
+        if lo[0] <= w[0] <= hi[0] and lo[1] <= w[1] <= hi[1]:
+            ax.annotate(f"WP{i + 1}", w[:2], xytext=(3, 4), textcoords="offset points",
+                        fontsize=7)
+    ref = results[0]
+    t_c, k_c = _collision_time(ref)
+    T = _obstacle_span(ref)
+    for k, spec in enumerate(sc.obstacles):
+        o = ref.obstacle_position(k, T)
+        col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
+        ax.plot(o[:, 0], o[:, 1], color=col, lw=1.2, ls="--", zorder=3,
+                label=f"{spec.name} (true path)")
+        if np.linalg.norm(o[-1] - o[0]) > 0.2:
+            ax.annotate("", xy=o[-1, :2], xytext=o[-8, :2],
+                        arrowprops=dict(arrowstyle="->", color=col, lw=1.0))
+        if t_c is not None:
+            oc = ref.obstacle_position(k, t_c)[0]
+            ax.add_patch(Circle(oc[:2], spec.d_safety, fill=False, ls="--", lw=0.8,
+                                edgecolor=col, zorder=3))
+            ax.scatter(*oc[:2], color=col, s=30, marker="o", zorder=6)
+    for i, r in enumerate(results):
+        col = COLORS[i % len(COLORS)]
+        p = r.path.positions
+        ax.plot(p[:, 0], p[:, 1], color=col, lw=1.6, zorder=4,
+                label=_label(r, None if labels is None else labels[i]))
+        if t_c is not None:
+            u = r.path.at(t_c)[0]
+            ax.scatter(*u[:2], color=col, s=40, marker="^", edgecolor="k", lw=0.5, zorder=7)
+    if t_c is not None:
+        when = t_c - ref.t_origin
+        ax.scatter([], [], marker="^", color="w", edgecolor="k", label=(
+            f"UAV when obstacle reaches the\npredicted collision point (t = {when:.1f} s)"))
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3, lw=0.5)
+    ax.set_title(title or f"{sc.name}: top view", fontsize=9)
+    _legend_below(ax)
+
+
+def plot_side_view(ax, results, labels=None, title=None):
+    """Side view (x-z) of the flown paths, with the prisms near the leg."""
+    sc = results[0].scenario
+    lo, hi = _window(results)
+    y = sc.start[1]
+    _draw_prisms_xz(ax, sc, lo, hi, y)
+    ref = results[0]
+    t_c, _ = _collision_time(ref)
+    T = _obstacle_span(ref)
+    for k, spec in enumerate(sc.obstacles):
+        o = ref.obstacle_position(k, T)
+        col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
+        ax.plot(o[:, 0], o[:, 2], color=col, lw=1.2, ls="--", label=f"{spec.name} (true path)")
+        if t_c is not None:
+            oc = ref.obstacle_position(k, t_c)[0]
+            ax.add_patch(Circle((oc[0], oc[2]), spec.d_safety, fill=False, ls="--", lw=0.8,
+                                edgecolor=col))
+            ax.scatter(oc[0], oc[2], color=col, s=30)
+    for i, r in enumerate(results):
+        col = COLORS[i % len(COLORS)]
+        p = r.path.positions
+        ax.plot(p[:, 0], p[:, 2], color=col, lw=1.6,
+                label=_label(r, None if labels is None else labels[i]))
+        if t_c is not None:
+            u = r.path.at(t_c)[0]
+            ax.scatter(u[0], u[2], color=col, s=40, marker="^", edgecolor="k", lw=0.5, zorder=7)
+    ax.axhline(sc.room.h_max, color="k", lw=0.6, ls="-.")
+    ax.text(lo[0] + 0.2, sc.room.h_max - 0.25, "h_max", fontsize=6)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(0.0, sc.room.h_max + 0.3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.grid(alpha=0.3, lw=0.5)
+    ax.set_title(title or f"{sc.name}: side view", fontsize=9)
+    _legend_below(ax)
+
+
+def _box_faces(c, h):
+    x0, y0, z0 = c - h
+    x1, y1, z1 = c + h
+    v = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
+                  [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]])
+    idx = [[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 3, 7, 4]]
+    return [v[i] for i in idx]
+
+
+def plot_3d(ax, results, labels=None, title=None):
+    """3D view of the flown paths, the obstacles' true paths and the prisms near the leg."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    sc = results[0].scenario
+    lo, hi = _window(results, pad=1.0)
+    for p in sc.room.prisms:
+        c, h = np.asarray(p.center), np.asarray(p.half)
+        if np.any(c[:2] + h[:2] < lo[:2]) or np.any(c[:2] - h[:2] > hi[:2]):
+            continue
+        cl, ch = np.maximum(c - h, [lo[0], lo[1], 0]), np.minimum(c + h, [hi[0], hi[1], 9e9])
+        if np.any(ch <= cl):
+            continue
+        ax.add_collection3d(Poly3DCollection(_box_faces(0.5 * (cl + ch), 0.5 * (ch - cl)),
+                                             facecolor="#bbbbbb", edgecolor="#888888",
+                                             lw=0.3, alpha=0.25))
+    ref = results[0]
+    T = _obstacle_span(ref)
+    t_c, _ = _collision_time(ref)
+    for k, spec in enumerate(sc.obstacles):
+        o = ref.obstacle_position(k, T)
+        col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
+        ax.plot(o[:, 0], o[:, 1], o[:, 2], color=col, ls="--", lw=1.2,
+                label=f"{spec.name} (true path)")
+        if t_c is not None:
+            oc = ref.obstacle_position(k, t_c)[0]
+            ax.scatter(*oc, color=col, s=30)
+    for i, r in enumerate(results):
+        col = COLORS[i % len(COLORS)]
+        p = r.path.positions
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=col, lw=1.6,
+                label=_label(r, None if labels is None else labels[i]))
+        if t_c is not None:
+            u = r.path.at(t_c)[0]
+            ax.scatter(*u, color=col, s=30, marker="^")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(0.0, sc.room.h_max)
+    ax.set_xlabel("x (m)", fontsize=7)
+    ax.set_ylabel("y (m)", fontsize=7)
+    ax.set_zlabel("z (m)", fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.view_init(elev=22, azim=-60)
+    ax.set_title(title or f"{sc.name}: 3D view", fontsize=9)
+    ax.legend(fontsize=6, loc="upper left")
+
+
+def plot_speed(ax, results, labels=None, title=None):
+    """Speed profiles (m/s) against maneuver time (0 = the scenario's maneuver start)."""
+    sc = results[0].scenario
+    for i, r in enumerate(results):
+        t, v = r.path.speed_profile()
+        t = t - r.t_origin
+        ax.step(np.concatenate([[t[0]], t]), np.concatenate([[v[0]], v]), where="mid",
+                color=COLORS[i % len(COLORS)], lw=1.3,
+                label=_label(r, None if labels is None else labels[i]))
+    ax.axhline(sc.v_max, color="k", lw=0.6, ls="-.")
+    ax.axvline(0.0, color="k", lw=0.6, ls=":")
+    ax.set_xlabel("maneuver time t (s)")
+    ax.set_ylabel("speed (m/s)")
+    ax.set_ylim(0.0, sc.v_max * 1.15)
+    ax.grid(alpha=0.3, lw=0.5)
+    ax.set_xlim(left=-1.0)
+    ax.set_title(title or "speed profiles", fontsize=9)
+    ax.legend(fontsize=6, loc="lower right")
+
+
+def scenario_figure(results, path, labels=None):
+    """Writes one PNG for a scenario: top view (or 3D + side view) and speed profiles."""
+    sc = results[0].scenario
+    if sc.horizontal_only:
+        fig = _figure(10.0, 4.6)
+        gs = fig.add_gridspec(1, 5)
+        plot_top_view(fig.add_subplot(gs[0, :3]), results, labels)
+        plot_speed(fig.add_subplot(gs[0, 3:]), results, labels)
+        fig.subplots_adjust(left=0.06, right=0.98, bottom=0.28, top=0.88, wspace=0.6)
+    else:
+        fig = _figure(11.0, 8.4)
+        gs = fig.add_gridspec(2, 2)
+        plot_3d(fig.add_subplot(gs[0, 0], projection="3d"), results, labels)
+        plot_side_view(fig.add_subplot(gs[0, 1]), results, labels)
+        plot_top_view(fig.add_subplot(gs[1, 0]), results, labels)
+        plot_speed(fig.add_subplot(gs[1, 1]), results, labels)
+        fig.subplots_adjust(left=0.06, right=0.98, bottom=0.12, top=0.92, wspace=0.25,
+                            hspace=0.45)
+    fig.suptitle(sc.description, fontsize=8)
+    FsPath(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+def animate(result, path, *, fps=8, step=0.25, width=5.0, height=3.0, dpi=80):
+    """Writes an animated GIF of the maneuver: UAV and obstacles from above, with the safety
+    circles and the path flown so far. Kept small (few frames, low resolution)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    sc = result.scenario
+    fig = Figure(figsize=(width, height), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    lo, hi = _window([result], pad=1.2, min_aspect=0.45)
+    _draw_prisms_xy(ax, sc, lo, hi)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=6)
+    p_all = result.path.positions
+    ax.plot(p_all[:, 0], p_all[:, 1], color="#cccccc", lw=0.8)
+    trail, = ax.plot([], [], color=COLORS[0], lw=1.6)
+    uav = ax.scatter([0], [0], color=COLORS[0], s=30, marker="^", zorder=5)
+    obs_pts, rings = [], []
+    for k, spec in enumerate(sc.obstacles):
+        col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
+        obs_pts.append(ax.scatter([0], [0], color=col, s=25, zorder=5))
+        ring = Circle((0, 0), spec.d_safety, fill=False, ls="--", lw=0.8, edgecolor=col)
+        ax.add_patch(ring)
+        rings.append(ring)
+    text = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=7, va="top")
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.97)
+    t0 = result.t_origin - 0.5
+    times = np.arange(t0, result.path.end + 1e-9, step)
+
+    def update(T):
+        seg = result.path.slice(result.path.start, T).positions
+        trail.set_data(seg[:, 0], seg[:, 1])
+        u = result.path.at(T)[0]
+        uav.set_offsets([u[:2]])
+        for k in range(len(sc.obstacles)):
+            o = result.obstacle_position(k, T)[0]
+            obs_pts[k].set_offsets([o[:2]])
+            rings[k].center = (o[0], o[1])
+        text.set_text(f"{sc.name}  t = {T - result.t_origin:4.1f} s")
+        return [trail, uav, text, *obs_pts, *rings]
+
+    anim = FuncAnimation(fig, update, frames=times, blit=False)
+    FsPath(path).parent.mkdir(parents=True, exist_ok=True)
+    anim.save(str(path), writer=PillowWriter(fps=fps))
+    return path
