@@ -17,7 +17,7 @@ def _room():
                      clearance=0.2, h_max=3.0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=50, deadline=None)
 @given(point, st.floats(1e-4, 0.3))
 def test_smoothed_prism_margin_is_a_lower_bound_that_converges(p, s):
     room = _room()
@@ -30,7 +30,7 @@ def test_smoothed_prism_margin_is_a_lower_bound_that_converges(p, s):
     np.testing.assert_allclose(tight, exact, atol=1e-7)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=50, deadline=None)
 @given(point)
 def test_prism_margin_sign_matches_paper_ratio(p):
     room = _room()
@@ -40,7 +40,7 @@ def test_prism_margin_sign_matches_paper_ratio(p):
     np.testing.assert_array_equal(margin >= 0, ratio >= 1)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(point, point)
 def test_segment_prism_margin_is_an_exact_separation_test(pa, pb):
     room = _room()

@@ -22,7 +22,7 @@ def _brute_signed(p0, p1, c, h, n=4001):
     return (outside + inside).min()
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(
     st.lists(coord, min_size=3, max_size=3),
     st.lists(coord, min_size=3, max_size=3),

@@ -1,0 +1,335 @@
+"""Batched solves: sweeps, Monte Carlo, multi-start, sharding, the iteration policy and the CLI.
+
+Compilation dominates on a CPU, so the tests share a few static shapes: the hall scenario at
+nstep 20 in lanes of 4 (one compiled program per batch function), reused through module-scoped
+fixtures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxavoid import batch, batch_sweep, motion, nlp
+from jaxavoid.batch_core import MODE_DEFAULT, IterationPolicy
+from jaxavoid.errors import InvalidProblemError
+from jaxavoid.scenario import load_scenario
+from jaxavoid.solution import SolverOptions, Status
+from jaxavoid.solver import solve
+from jaxavoid.verify import obstacle_clearance
+
+ROOT = Path(__file__).resolve().parent.parent
+NSTEP = 20
+SLICE = 20
+POLICY = IterationPolicy(chunk_size=4, slice_iters=SLICE, compact_below=0.25, min_lanes=1)
+FLAT = IterationPolicy(chunk_size=4, slice_iters=SLICE)  # one pool of 4 (as the CLI's)
+A_VALUES = (1.0, 2.0)
+B_VALUES = (0.0, 3.0, 10.0)
+
+
+@pytest.fixture(scope="module")
+def hall():
+    return load_scenario("hall_perpendicular")
+
+
+@pytest.fixture(scope="module")
+def swept(hall):
+    return batch.sweep(hall, A_VALUES, B_VALUES, nstep=NSTEP, policy=POLICY)
+
+
+@pytest.fixture(scope="module")
+def singles(hall):
+    config = hall.config(NSTEP)
+    return [solve(hall.problem(a=a, b=b), config) for a in A_VALUES for b in B_VALUES]
+
+
+# ----------------------------------------------------------------------------- sweeps
+
+
+def test_sweep_equals_loop_of_single_solves(swept, singles):
+    table = swept.table
+    assert len(table["a"]) == len(singles) == len(A_VALUES) * len(B_VALUES)
+    np.testing.assert_array_equal(table["a"], np.repeat(A_VALUES, len(B_VALUES)))
+    np.testing.assert_array_equal(table["b"], np.tile(B_VALUES, len(A_VALUES)))
+    continued = 0
+    for i, single in enumerate(singles):
+        status = int(single.status)
+        assert table["status"][i] == status, i
+        if status != Status.CONVERGED:
+            continue
+        it = int(single.iterations)
+        if it < SLICE:  # converged within the first slice: the very same iterates
+            assert table["iterations"][i] == it, i
+            atol = 1e-9
+        else:  # continued warm-started: the same optimum
+            continued += 1
+            atol = 1e-5
+        np.testing.assert_allclose(swept.positions[i], np.asarray(single.positions), atol=atol)
+        np.testing.assert_allclose(table["tf"][i], float(single.tf), atol=atol)
+        np.testing.assert_allclose(table["objective"][i], float(single.objective), rtol=1e-6,
+                                   atol=atol)
+        np.testing.assert_allclose(table["min_obstacle_clearance"][i],
+                                   float(single.min_obstacle_clearance), atol=1e-5)
+    assert continued > 0, "the grid should exercise the continuation of slow members"
+    assert swept.batch.stats.calls > 1
+    assert swept.batch.stats.useful_iterations <= swept.batch.stats.lane_iterations
+
+
+def test_sweep_table_columns_and_files(swept, tmp_path):
+    table = swept.table
+    assert tuple(table) == batch_sweep.TABLE_COLUMNS
+    ok = table["converged"]
+    assert ok.all()
+    dev = np.asarray(table["max_lateral_deviation"])
+    # b penalises the summed squared deviation: along each a-row it does not grow with b.
+    hall_leg = load_scenario("hall_perpendicular").problem().leg
+    sq = np.array([float(jnp.sum(nlp.horizontal_deviation(jnp.asarray(p), hall_leg) ** 2))
+                   for p in swept.positions]).reshape(len(A_VALUES), len(B_VALUES))
+    assert np.all(np.diff(sq, axis=1) <= 1e-6)
+    assert np.all(dev >= 0) and np.all(dev <= np.sqrt(sq.max()) + 1e-9)
+    assert np.all(table["path_length"] >= 12.0 - 1e-9)  # the leg is 12 m long
+    paths = batch.save_sweep(swept, tmp_path)
+    back = batch_sweep.read_csv(paths["csv"])
+    for name in table:
+        if table[name].dtype.kind == "f":
+            np.testing.assert_allclose(back[name], table[name])
+        else:
+            np.testing.assert_array_equal(back[name], table[name])
+    npz = np.load(paths["npz"])
+    np.testing.assert_array_equal(npz["positions"], swept.positions)
+    figs = batch.save_sweep_figures(swept, tmp_path)
+    assert all(p.stat().st_size > 1000 for p in figs.values())
+
+
+def test_unconverged_members_are_never_results(hall, swept):
+    # One slice of budget: members needing more stop at the cap and must not carry a plan.
+    tight = IterationPolicy(chunk_size=4, slice_iters=SLICE, max_iter=SLICE, compact_below=0.25,
+                            min_lanes=1)
+    res = batch.sweep(hall, A_VALUES, B_VALUES, nstep=NSTEP, policy=tight)
+    t = res.table
+    slow = swept.table["iterations"] >= SLICE
+    assert slow.any() and (~slow).any()
+    assert np.all(t["status"][slow] != Status.CONVERGED)
+    assert np.all(t["status"][~slow] == Status.CONVERGED)
+    for name in ("tf", "objective", "max_lateral_deviation", "path_length"):
+        assert np.all(np.isnan(t[name][slow])), name
+    assert np.all(np.isnan(res.positions[slow]))
+    assert np.all(np.isfinite(res.batch.last_x[slow]))  # the raw iterate is kept apart
+
+
+def test_parse_values_and_pairs():
+    np.testing.assert_allclose(batch.parse_values("0:10:11"), np.arange(11.0))
+    np.testing.assert_allclose(batch.parse_values("1,2.5"), [1.0, 2.5])
+    np.testing.assert_allclose(batch.parse_values("3"), [3.0])
+    with pytest.raises(InvalidProblemError):
+        batch.parse_values("0:1")
+    a, b = batch.weight_pairs([1, 2], [0, 5], grid=False)
+    np.testing.assert_array_equal(a, [1, 2])
+    np.testing.assert_array_equal(b, [0, 5])
+
+
+def test_policy_ladder():
+    assert IterationPolicy(chunk_size=64, compact_below=0.25).ladder() == (64, 16, 4)
+    assert IterationPolicy(chunk_size=64).ladder() == (64, 32, 16, 8, 4)
+    assert IterationPolicy(chunk_size=10, compact_below=0).ladder(4) == (12,)
+    assert IterationPolicy(slice_iters=40).total_budget(SolverOptions()) == 160
+    assert IterationPolicy().total_budget(SolverOptions()) == 150
+
+
+# ----------------------------------------------------------------------------- Monte Carlo
+
+
+@pytest.fixture(scope="module")
+def carlo(hall):
+    return batch.collision_curve(hall, [0.0, 0.1], [0.0, 3.0], 10, seed=3, nstep=NSTEP,
+                                 policy=FLAT)
+
+
+def test_montecarlo_sigma_zero_gives_the_exact_plan(carlo, singles):
+    d = carlo.draws
+    zero = d["sigma"] == 0.0
+    assert np.all(d["converged"][zero])
+    assert not d["violation"][zero].any() and not d["collision"][zero].any()
+    plans = carlo.positions[zero & (d["inflation"] == 0.0)]
+    assert np.max(np.abs(plans - plans[0])) == 0.0  # identical plans
+    # ... and the plan of the true obstacle (singles[0] is a = 1, b = 0, the scenario's weights)
+    np.testing.assert_allclose(plans[0], np.asarray(singles[0].positions), atol=1e-5)
+    np.testing.assert_allclose(d["true_distance"][zero], 1.0, atol=1e-4)
+
+
+def test_montecarlo_inflation_lowers_the_violation_probability(carlo):
+    s = carlo.summary
+    at = {(float(sg), float(k)): g for g, (sg, k) in enumerate(zip(s["sigma"], s["inflation"]))}
+    off, on = at[(0.1, 0.0)], at[(0.1, 3.0)]
+    assert s["n_violation"][off] > 0  # the noise matters without inflation
+    assert s["p_violation"][on] <= s["p_violation"][off]
+    assert s["p_collision"][on] <= s["p_collision"][off]
+    for g in (off, on):
+        assert s["p_violation_lo"][g] <= s["p_violation"][g] <= s["p_violation_hi"][g]
+    # Common random numbers: the same draw has the same noise, so inflated plans keep more room.
+    d = carlo.draws
+    both = d["converged"] & (d["sigma"] == 0.1)
+    m_off = d["safety_margin"][both & (d["inflation"] == 0.0)]
+    m_on = d["safety_margin"][both & (d["inflation"] == 3.0)]
+    assert np.nanmean(m_on) > np.nanmean(m_off)
+
+
+def test_montecarlo_files_and_figure(carlo, tmp_path):
+    paths = batch.save_montecarlo(carlo, tmp_path)
+    summary = batch_sweep.read_csv(paths["summary"])
+    np.testing.assert_allclose(summary["p_violation"], carlo.summary["p_violation"])
+    fig = tmp_path / "p.png"
+    batch.collision_plot(carlo.summary, fig)
+    assert fig.stat().st_size > 1000
+
+
+def test_true_distance_matches_the_verifier(hall):
+    """Against jaxavoid.verify on a polynomial obstacle (d_safety 0 gives the centre distance)."""
+    problem = hall.problem()
+    config = hall.config(NSTEP)
+    rng = np.random.default_rng(0)
+    line = np.linspace(np.asarray(problem.leg.start), np.asarray(problem.leg.end), NSTEP)
+    positions = jnp.asarray(line + rng.normal(0, 0.3, line.shape) * [1, 1, 0])
+    tf = 6.5
+    obstacles = problem.obstacles._replace(d_safety=jnp.zeros(1))
+    expected = obstacle_clearance(problem._replace(obstacles=obstacles), positions, tf)
+    m = motion.stack_motions([motion.polynomial(np.asarray(problem.obstacles.coeffs[0]))])
+    got = jax.jit(batch.true_distance)(positions, tf, m)
+    np.testing.assert_allclose(got[0], jnp.min(expected), atol=1e-7)
+    del config
+
+
+def test_warp_motion_is_a_time_warp():
+    m = motion.kinematic([1.0, 2.0, 1.0], [0.5, -0.3, 0.0], [0.1, 0.2, 0.0],
+                         changes=[(1.5, [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]),
+                                  (3.0, [-1.0, 0.0, 0.0], [0.2, 0.0, 0.0])])
+    f, delay = 1.3, 0.4
+    w = batch.warp_motion(m, f, delay)
+    t = jnp.linspace(-2.0, 6.0, 41)
+    np.testing.assert_allclose(motion.position(w, t), motion.position(m, f * (t - delay)),
+                               atol=1e-12)
+
+
+def test_binomial_intervals():
+    lo, hi = batch.binomial_ci(0, 16)
+    assert lo == 0.0 and abs(hi - 3.8415 / (16 + 3.8415)) < 1e-3
+    lo, hi = batch.binomial_ci(5, 20, method="clopper-pearson")
+    assert lo < 0.25 < hi and abs(lo - 0.0866) < 1e-3 and abs(hi - 0.4910) < 1e-3
+    lo, hi = batch.binomial_ci([3, 0], [10, 0])
+    assert hi[1] == 1.0 and lo[1] == 0.0
+
+
+# ----------------------------------------------------------------------------- multi-start
+
+
+def test_multistart_never_worse_than_the_straight_line_seed(hall, singles):
+    problem = hall.problem(b=3.0)
+    res = batch.multistart(problem, hall.config(NSTEP), policy=FLAT)
+    assert res.seeds == ("line", "left", "right", "slow")
+    assert res.converged[0]
+    line = res.line_objective[0]
+    best = float(res.best.objective[0])
+    assert np.isfinite(line) and best <= line + 1e-12
+    np.testing.assert_allclose(line, float(singles[1].objective), rtol=1e-6)  # a = 1, b = 3
+    assert res.status[0, res.best_seed[0]] == Status.CONVERGED
+    ok = res.status[0] == Status.CONVERGED
+    assert best == np.min(res.objective[0][ok])
+
+
+def test_seed_guesses_shapes(hall):
+    problem = hall.problem()
+    config = hall.config(NSTEP)
+    g = batch.seed_guesses(batch.broadcast(problem, 2), config)
+    assert g.shape == (2, 4, 3 * (NSTEP - 2) + 1)
+    with pytest.raises(InvalidProblemError):
+        batch.seed_guesses(batch.broadcast(problem, 1), config, ("over",))
+
+
+def test_random_problems_are_valid_and_seeded():
+    p1, config, scenes = batch.random_problems(3, seed=7, nstep=25)
+    p2, _, _ = batch.random_problems(3, seed=7, nstep=25)
+    for x, y in zip(jax.tree_util.tree_leaves(p1), jax.tree_util.tree_leaves(p2), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert len(scenes) == 3 and np.shape(p1.room.centers) == (3, 9, 3)
+    assert not config.horizontal_only
+
+
+# ----------------------------------------------------------------------------- sharding
+
+
+def test_sharded_run_equals_single_device(swept, tmp_path):
+    script = textwrap.dedent(
+        f"""
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        import numpy as np
+        from jaxavoid import batch
+        from jaxavoid.batch_core import IterationPolicy
+        assert len(jax.local_devices()) == 4, jax.local_devices()
+        pol = IterationPolicy(chunk_size=4, slice_iters={SLICE}, compact_below=0.25, min_lanes=1)
+        res = batch.sweep("hall_perpendicular", {A_VALUES!r}, {B_VALUES!r}, nstep={NSTEP},
+                          policy=pol)
+        np.savez({str(tmp_path / "sharded.npz")!r}, positions=res.positions,
+                 **{{k: v for k, v in res.table.items() if k != "status_name"}})
+        print("pools", res.batch.stats.pools)
+        """
+    )
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = ("--xla_force_host_platform_device_count=4 "
+                        "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    out = subprocess.run([sys.executable, "-c", script], env=env, cwd=ROOT, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    got = np.load(tmp_path / "sharded.npz")
+    t = swept.table
+    np.testing.assert_array_equal(got["status"], t["status"])
+    # Members done within the first slice follow the same iterates on 1 or 4 devices; members
+    # continued after it may differ by an iteration (the lanes are vmapped in groups of other
+    # widths, which changes the rounding) but reach the same plan.
+    first = t["iterations"] < SLICE
+    np.testing.assert_array_equal(got["iterations"][first], t["iterations"][first])
+    assert np.all(np.abs(got["iterations"] - t["iterations"]) <= 2)
+    np.testing.assert_allclose(got["positions"], swept.positions, atol=1e-6)
+    np.testing.assert_allclose(got["objective"], t["objective"], rtol=1e-8)
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def test_cli_sweep_and_montecarlo(tmp_path, swept, carlo, capsys):
+    from jaxavoid.cli import main
+
+    rc = main(["sweep", "hall_perpendicular", "--a", "1:2:2", "--b", "0,3,10", "--nstep",
+               str(NSTEP), "--chunk", "4", "--slice", str(SLICE), "--out", str(tmp_path / "s"),
+               "--no-progress"])
+    assert rc == 0
+    for name in ("sweep.csv", "sweep.npz", "sweep_tf.png", "sweep_deviation.png"):
+        assert (tmp_path / "s" / name).exists(), name
+    back = batch_sweep.read_csv(tmp_path / "s" / "sweep.csv")
+    np.testing.assert_allclose(back["tf"], swept.table["tf"])
+    rc = main(["montecarlo", "hall_perpendicular", "--draws", "10", "--sigma", "0,0.1",
+               "--inflation", "0,3", "--seed", "3", "--nstep", str(NSTEP), "--chunk", "4",
+               "--slice", str(SLICE), "--out", str(tmp_path / "m"), "--no-progress"])
+    assert rc == 0
+    summary = batch_sweep.read_csv(tmp_path / "m" / "montecarlo_summary.csv")
+    np.testing.assert_array_equal(summary["n_violation"], carlo.summary["n_violation"])
+    assert (tmp_path / "m" / "collision_probability.png").exists()
+    assert "P(violation)" in capsys.readouterr().out
+
+
+def test_solve_batch_checks_problems(hall):
+    problems = batch.with_weights(hall.problem(), np.array([1.0, 1.0]), np.array([0.0, -1.0]))
+    with pytest.raises(InvalidProblemError, match=r"weights.b\[batch \(1,\)\]"):
+        batch.solve_batch(problems, hall.config(NSTEP), policy=POLICY)
+    assert MODE_DEFAULT == 0
+    json.dumps(POLICY.ladder())
