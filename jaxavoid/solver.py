@@ -157,22 +157,38 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
 
         theta0, phi0 = merit_of(lin.c, x, s)
         steps = alphas * ap_max
-        thetas, phis, trial_c = jax.vmap(lambda a: merit(x + a * dx, s + a * ds))(steps)
-        finite = jnp.isfinite(thetas) & jnp.isfinite(phis)
         gamma = 1e-5
-        ok = finite & (
-            (thetas <= (1.0 - gamma) * theta0) | (phis <= phi0 - gamma * theta0)
+
+        def acceptable_step(theta, phi):
+            finite = jnp.isfinite(theta) & jnp.isfinite(phi)
+            better = (theta <= (1.0 - gamma) * theta0) | (phi <= phi0 - gamma * theta0)
+            return finite & better & (theta <= jnp.maximum(1e4, 10.0 * theta0))
+
+        # Backtracking over the fixed list of step lengths, one trial at a time: most
+        # iterations accept the first, so this costs one constraint evaluation on average.
+        def trial(k):
+            a = steps[k]
+            return merit(x + a * dx, s + a * ds)
+
+        def search_cond(carry):
+            k, ok, _ = carry
+            return ~ok & (k < len(_ALPHAS) - 1)
+
+        def search_body(carry):
+            k, _, _ = carry
+            theta, phi, ct = trial(k + 1)
+            return k + 1, acceptable_step(theta, phi), ct
+
+        theta_1, phi_1, c_1 = trial(0)
+        first, accepted, c_new = jax.lax.while_loop(
+            search_cond, search_body, (jnp.asarray(0), acceptable_step(theta_1, phi_1), c_1)
         )
-        ok = ok & (thetas <= jnp.maximum(1e4, 10.0 * theta0))
-        accepted = jnp.any(ok)
-        first = jnp.where(accepted, jnp.argmax(ok), len(_ALPHAS) - 1)
         alpha = steps[first]
         x_new = x + alpha * dx
         s_new = s + alpha * ds
         lam_new = lam + ad_max * dlam
         lam_new = jnp.maximum(lam_new, jnp.finfo(dtype).tiny)
         # Safeguard: a slack never lags far behind its constraint value.
-        c_new = trial_c[first]
         s_new = jnp.maximum(s_new, jnp.minimum(c_new, s_new + 10.0 * jnp.abs(ds) + 1.0))
         good = jnp.all(jnp.isfinite(x_new)) & jnp.all(jnp.isfinite(s_new)) & jnp.all(
             jnp.isfinite(lam_new)
