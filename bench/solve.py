@@ -55,8 +55,8 @@ def _time_jaxavoid(problem, config, options, repeats):
     return sol, statistics.median(times), first
 
 
-def _time_ipopt(reference, problem, config, repeats):
-    sols = [reference.solve_ipopt(problem, config) for _ in range(repeats)]
+def _time_ipopt(reference, problem, config, repeats, max_iter):
+    sols = [reference.solve_ipopt(problem, config, max_iter=max_iter) for _ in range(repeats)]
     return sols[-1], statistics.median(s.solve_time_s for s in sols)
 
 
@@ -65,6 +65,7 @@ def main(argv=None):
     parser.add_argument("--nstep", type=int, nargs="+", default=[25, 50, 100])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--nlp", choices=["segments", "paper"], default="segments")
+    parser.add_argument("--ipopt-max-iter", type=int, default=1000)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     from jaxavoid import reference
@@ -79,7 +80,9 @@ def main(argv=None):
             for a, b in WEIGHTS:
                 problem = scenario.problem(a=a, b=b)
                 sol, ms, first = _time_jaxavoid(problem, config, options, args.repeats)
-                ref, ref_s = _time_ipopt(reference, problem, config, max(1, args.repeats // 2))
+                ref, ref_s = _time_ipopt(
+                    reference, problem, config, max(1, args.repeats // 2), args.ipopt_max_iter
+                )
                 ours_obj, ref_obj = float(sol.objective), float(ref.objective)
                 row = dict(
                     scenario=scenario.name, nstep=nstep, a=a, b=b, nlp=args.nlp,
