@@ -7,7 +7,6 @@ fixtures.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -20,7 +19,7 @@ import numpy as np
 import pytest
 
 from jaxavoid import batch, batch_sweep, motion, nlp
-from jaxavoid.batch_core import MODE_DEFAULT, IterationPolicy
+from jaxavoid.batch_core import IterationPolicy
 from jaxavoid.errors import InvalidProblemError
 from jaxavoid.scenario import load_scenario
 from jaxavoid.solution import SolverOptions, Status
@@ -331,5 +330,6 @@ def test_solve_batch_checks_problems(hall):
     problems = batch.with_weights(hall.problem(), np.array([1.0, 1.0]), np.array([0.0, -1.0]))
     with pytest.raises(InvalidProblemError, match=r"weights.b\[batch \(1,\)\]"):
         batch.solve_batch(problems, hall.config(NSTEP), policy=POLICY)
-    assert MODE_DEFAULT == 0
-    json.dumps(POLICY.ladder())
+    with pytest.raises(InvalidProblemError, match="acceptable_iter"):
+        batch.solve_batch(batch.take(problems, [0]), hall.config(NSTEP),
+                          policy=IterationPolicy(chunk_size=4, slice_iters=5))

@@ -1,0 +1,119 @@
+"""Batches of solves: parametric sweeps, Monte Carlo, multi-start, over every local device.
+
+Public surface (implementation in ``batch_core``, ``batch_sweep``, ``batch_montecarlo``,
+``batch_multistart``, ``batch_plots``):
+
+* :func:`solve_batch` ``(problems, config, options=None, init=None, *, policy, devices)`` solves
+  a :class:`~jaxavoid.problem.Problem` whose leaves carry a leading axis N and returns a
+  :class:`BatchResult` (a stacked :class:`~jaxavoid.solution.Solution` in numpy);
+* :func:`sweep` ``(scenario, a_values, b_values)`` solves one scenario for a grid of Eq. (5)
+  weights and returns a :class:`SweepResult` whose ``table`` (dict of numpy arrays:
+  ``pandas.DataFrame(result.table)``) holds weights, status, tf, objective, max lateral
+  deviation, path length, clearances and iterations; :func:`save_sweep` writes CSV and NPZ;
+* :func:`collision_curve` / :func:`montecarlo` sample the sensor window N times (seeded), fit
+  tracks, solve and score each plan against the obstacle's true motion (violation of the safety
+  distance, physical collision), with binomial confidence intervals;
+* :func:`multistart` solves from the straight line, left/right/over detours and a slowed-down
+  profile, keeping the best verified plan; :func:`random_problems` makes seeded test problems;
+* figures: :func:`save_sweep_figures`, :func:`collision_plot`.
+
+Iteration policy
+----------------
+Under ``vmap`` a ``while_loop`` runs until its slowest member is done, so one straggler keeps
+the whole batch iterating, while a fixed iteration cap reports the stragglers unconverged. The
+batch functions therefore run a *lane scheduler* (:func:`jaxavoid.batch_core.run_lanes`,
+:class:`IterationPolicy`):
+
+1. ``chunk_size`` lanes are in flight; one call of the compiled, vmapped *iterate* program
+   advances every lane by at most ``slice_iters`` iterations;
+2. after the call, lanes whose member ended (CONVERGED; NONFINITE; INFEASIBLE by stalling,
+   i.e. no 10 % drop of the violation for ``stall_iters`` iterations, counted across slices;
+   or out of its total budget) are refilled with waiting members; members stopped only by the
+   slice cap continue in the next call warm-started from their iterate, slacks and
+   multipliers, as ``solve(..., init=Solution)`` does;
+3. when no member waits and at most ``compact_below`` of the lanes are busy, the busy ones move
+   to a smaller lane pool (one more compiled shape per level), so the tail is cheap;
+4. ended members pass once through the *finish* program: the exact verification (a plan that
+   fails it becomes UNVERIFIED), objective and clearances, in batches of ``chunk_size``.
+
+A member's budget is ``options.max_iter`` (as a single solve) rounded up to whole slices, and
+a member that converges within its first slice follows exactly the iterates of
+:func:`jaxavoid.solver.solve`. Only CONVERGED members carry a plan in the results: the plan
+fields of the others are NaN and their ``status`` says why. :class:`BatchStats` records the
+lane-iterations spent against the iterations the members needed.
+
+Devices and sharding
+--------------------
+``devices=None`` spreads the lanes over every local device (``jax.local_devices()``): a 1-D
+:class:`jax.sharding.Mesh` with axis ``"lanes"`` and :func:`jax.shard_map`, so each device runs
+its own ``while_loop`` over its share of the lanes and finishes as soon as its own members are
+done. ``chunk_size`` is rounded up to a multiple of the device count. On a CPU, several devices
+can be simulated with ``XLA_FLAGS=--xla_force_host_platform_device_count=4`` (set before JAX is
+imported); results equal the single-device run.
+
+Several hosts: every process calls :func:`jax.distributed.initialize` (coordinator address,
+process count and id, or the cluster's auto-detection) before using JAX, then solves its own
+share of the members on its local devices and the results are gathered::
+
+    import jax
+    jax.distributed.initialize()                      # one call per process
+    from jaxavoid import batch
+    mine = batch.local_members(n)                     # i with i % process_count == process_index
+    res = batch.solve_batch(batch.take(problems, mine), config)
+    from jax.experimental import multihost_utils
+    status = multihost_utils.process_allgather(res.solution.status)   # (process_count, n_local)
+
+Members are independent, so no cross-host communication is needed while solving; the lanes
+of a process are sharded over its local devices as above. (A single global mesh over
+``jax.devices()`` would force every process through the same slice schedule, which the
+scheduler avoids.)
+"""
+
+from __future__ import annotations
+
+from .batch_core import (
+    BatchResult as BatchResult,
+    BatchStats as BatchStats,
+    IterationPolicy as IterationPolicy,
+    broadcast as broadcast,
+    local_members as local_members,
+    local_mesh as local_mesh,
+    run_lanes as run_lanes,
+    solve_batch as solve_batch,
+    stack as stack,
+    take as take,
+)
+from .batch_montecarlo import (
+    MonteCarloResult as MonteCarloResult,
+    binomial_ci as binomial_ci,
+    collision_curve as collision_curve,
+    draw_problem as draw_problem,
+    montecarlo as montecarlo,
+    save_montecarlo as save_montecarlo,
+    true_distance as true_distance,
+    warp_motion as warp_motion,
+)
+from .batch_multistart import (
+    MultiStartResult as MultiStartResult,
+    default_seeds as default_seeds,
+    multistart as multistart,
+    random_problems as random_problems,
+    seed_guesses as seed_guesses,
+)
+from .batch_plots import (
+    collision_plot as collision_plot,
+    save_sweep_figures as save_sweep_figures,
+    sweep_heatmap as sweep_heatmap,
+)
+from .batch_sweep import (
+    SweepResult as SweepResult,
+    parse_values as parse_values,
+    plan_metrics as plan_metrics,
+    read_csv as read_csv,
+    save_sweep as save_sweep,
+    save_table as save_table,
+    sweep as sweep,
+    weight_pairs as weight_pairs,
+    with_weights as with_weights,
+    write_csv as write_csv,
+)

@@ -1,0 +1,538 @@
+"""Monte Carlo over obstacle hypotheses: sense, fit, plan, and score each plan against the truth.
+
+One draw i (seeded by ``fold_in(PRNGKey(seed), i)``, so a draw does not depend on the chunking
+or on the other settings) goes through, inside the compiled lane program:
+
+1. the *true* motion of each obstacle: the scenario's motion, optionally time-warped and
+   delayed, ``p_true(t) = p(f (t - delay))`` with ``f = 1 + speed_sd * N(0, 1)`` (the obstacle
+   walks the same path faster or slower) and ``delay = delay_sd * N(0, 1)`` seconds (it starts
+   late or early), and a true radius ``r (1 + size_sd * N(0, 1))``;
+2. the sensor window of :mod:`jaxavoid.sensor` (noise ``sigma`` per axis, the scenario's rate,
+   window and range; the UAV hovers at, or flies through, the leg start while sensing);
+3. the track fit of :mod:`jaxavoid.tracking` (order test, outlier rejection, covariance), with
+   the fit's noise level ``max(sigma, sigma_floor)`` so ``sigma = 0`` (exact samples) recovers the
+   true polynomial;
+4. :class:`~jaxavoid.problem.Obstacles` from the fit: safety distance ``d`` (see ``safety``
+   below) plus ``k * sigma_pred(t)`` with the fit's covariance (``inflation = k``); a track that
+   could not be fitted (too few samples in range) leaves its obstacle unknown to the planner;
+5. the solve (under the batch :class:`~jaxavoid.batch_core.IterationPolicy`);
+6. the score: the true minimum centre distance between the plan and each obstacle's true
+   motion over continuous time ``0 <= t <= tf`` (the plan flown straight at constant speed
+   between its points; 16 samples per step refined by golden-section search, as
+   :func:`jaxavoid.verify.obstacle_clearance` does for a polynomial).
+
+Two outcomes are counted for every converged plan (a member that did not converge has no plan
+and is counted apart, in ``n_failed``):
+
+* **violation**: the true distance falls below the true safety distance ``d_true`` by more than
+  ``tol`` (1e-4 m, above the solver's verification tolerance), i.e. the plan breaks the margin
+  the planner meant to keep. ``d_true`` is ``d`` computed from the true obstacle: the
+  scenario's ``d_safety`` (plus the radius perturbation) with ``safety="spec"``, or the
+  formula of :func:`jaxavoid.safety.safety_distance` with the true radius and the true peak
+  speed over ``[0, tf_sched]`` with ``safety="formula"``;
+* **collision**: the true distance falls below the sum of the physical radii,
+  ``SafetyParams.uav_radius + r_true``: the bodies touch.
+
+Probabilities come with a binomial confidence interval, Wilson's score interval by default or
+Clopper-Pearson's exact one. Draws of different ``sigma`` and ``k`` share their random numbers
+(common random numbers), so comparisons between settings are paired.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import motion as motion_mod
+from .batch_core import IterationPolicy, default_options, run_lanes, take
+from .errors import InvalidProblemError
+from .motion import Motion
+from .problem import Config
+from .safety import SafetyParams, obstacles_from_tracks, safety_distance
+from .scenario import Scenario, load_scenario
+from .sensor import SensorModel, sample_times, sense
+from .solution import Status
+from .tracking import fit_track
+from .validate import check_problem
+
+_GOLDEN = 0.6180339887498949
+SAFETY_MODES = ("spec", "formula")
+CI_METHODS = ("wilson", "clopper-pearson")
+
+
+# ----------------------------------------------------------------------------- truth
+
+
+def warp_motion(motion: Motion, speed_factor, delay) -> Motion:
+    """The motion ``p(f (t - delay))``: the same path, ``f`` times as fast, ``delay`` s later.
+
+    Works on one :class:`~jaxavoid.motion.Motion` (``breaks (S,)``, ``coeffs (S, 3, D)``),
+    jittable. Segment 0 (maneuver time) is re-expanded around the shifted origin; later segments
+    (local time) have their coefficients scaled by ``f**i`` and their start moved to
+    ``breaks / f + delay``.
+    """
+    coeffs = motion.coeffs
+    d = coeffs.shape[-1]
+    dtype = coeffs.dtype
+    f = jnp.asarray(speed_factor, dtype)
+    delay = jnp.asarray(delay, dtype)
+    i = jnp.arange(d)
+    fpow = f ** i.astype(dtype)
+    scaled = coeffs * fpow
+    # q_j = sum_{i >= j} c_i f^i C(i, j) (-delay)^(i - j)
+    binom = np.array([[math.comb(a, b) if a >= b else 0 for b in range(d)] for a in range(d)],
+                     float)
+    shift = jnp.where(
+        i[:, None] >= i[None, :],
+        (-delay) ** jnp.maximum(i[:, None] - i[None, :], 0).astype(dtype),
+        0.0,
+    )
+    mat = jnp.asarray(binom, dtype) * shift  # (i, j)
+    first = jnp.einsum("ai,ij->aj", scaled[0], mat)
+    coeffs = scaled.at[0].set(first)
+    later = motion.breaks[1:]
+    moved = jnp.where(jnp.isfinite(later), later / f + delay, later)
+    breaks = motion.breaks.at[1:].set(moved)
+    return Motion(breaks=breaks, coeffs=coeffs)
+
+
+def _golden_min(fun, lo, hi, iterations):
+    def body(_, ab):
+        a, b = ab
+        c = b - _GOLDEN * (b - a)
+        e = a + _GOLDEN * (b - a)
+        left = fun(c) < fun(e)
+        return jnp.where(left, a, c), jnp.where(left, e, b)
+
+    a, b = jax.lax.fori_loop(0, iterations, body, (lo, hi))
+    mid = 0.5 * (a + b)
+    return jnp.minimum(jnp.minimum(fun(lo), fun(hi)), fun(mid))
+
+
+def true_distance(positions, tf, motions: Motion, samples: int = 16, iterations: int = 40):
+    """Smallest centre distance between a plan and each true obstacle motion, ``(K,)`` metres.
+
+    The plan flies straight at constant speed between its ``(nstep, 3)`` points over
+    ``0 <= t <= tf``; ``motions`` are K stacked true motions (piecewise polynomials). Each step is
+    sampled at ``samples`` times and the best sample refined by golden-section search over the
+    neighbouring sample intervals.
+    """
+    nstep = positions.shape[0]
+    dtype = positions.dtype
+    t = jnp.linspace(0.0, 1.0, nstep, dtype=dtype) * tf
+    p0, p1, t0, t1 = positions[:-1], positions[1:], t[:-1], t[1:]
+    span = jnp.where(t1 > t0, t1 - t0, 1.0)
+
+    def gap(tq):
+        """Distances for query times ``tq (nseg, K, ...)``."""
+        s = jnp.clip((tq - t0.reshape((-1,) + (1,) * (tq.ndim - 1))) /
+                     span.reshape((-1,) + (1,) * (tq.ndim - 1)), 0.0, 1.0)
+        shape = (-1,) + (1,) * (tq.ndim - 1) + (3,)
+        uav = p0.reshape(shape) + s[..., None] * (p1 - p0).reshape(shape)
+        obs = jax.vmap(lambda m, tt: motion_mod.position(m, tt), in_axes=(0, 1), out_axes=1)(
+            motions, tq
+        )
+        return jnp.sqrt(jnp.sum((uav - obs) ** 2, axis=-1))
+
+    k = motions.coeffs.shape[0]
+    frac = jnp.linspace(0.0, 1.0, samples, dtype=dtype)
+    grid = t0[:, None] + frac[None] * (t1 - t0)[:, None]
+    grid = jnp.broadcast_to(grid[:, None, :], (nstep - 1, k, samples))
+    dist = gap(grid)
+    best = jnp.argmin(dist, axis=-1)
+    step = (t1 - t0)[:, None] / (samples - 1)
+    centre = jnp.take_along_axis(grid, best[..., None], axis=-1)[..., 0]
+    lo = jnp.maximum(centre - step, t0[:, None])
+    hi = jnp.minimum(centre + step, t1[:, None])
+    refined = _golden_min(gap, lo, hi, iterations)
+    return jnp.min(jnp.minimum(refined, jnp.min(dist, axis=-1)), axis=0)
+
+
+def peak_speed(motion: Motion, horizon, samples: int = 16):
+    """Largest speed of a motion over ``[0, horizon]`` (``samples`` points), m/s."""
+    t = jnp.linspace(0.0, 1.0, samples, dtype=motion.coeffs.dtype) * horizon
+    return jnp.max(jnp.linalg.norm(motion_mod.velocity(motion, t), axis=-1))
+
+
+# ----------------------------------------------------------------------------- pipeline
+
+
+class _Context(NamedTuple):
+    base: object  # unbatched Problem (its obstacles are replaced per draw)
+    motions: Motion  # K stacked nominal true motions
+    radius: jnp.ndarray  # (K,) nominal radii, m
+    d_spec: jnp.ndarray  # (K,) scenario safety distances, m
+    mask: jnp.ndarray  # (K,) real obstacles
+    times: jnp.ndarray  # (M,) sample times, s
+    uav: jnp.ndarray  # (M, 3) UAV position while sensing, m
+    key: jnp.ndarray  # base PRNG key (uint32[2])
+    size_sd: jnp.ndarray
+    speed_sd: jnp.ndarray
+    delay_sd: jnp.ndarray
+    use_spec: jnp.ndarray  # bool: spec d_safety (True) or the formula (False)
+    sensor: SensorModel  # dropout/outlier/range (its sigma is replaced per draw)
+    params: SafetyParams
+    sigma_floor: jnp.ndarray
+
+
+def _draw(context: _Context, member):
+    """True motions, radii and sensed Obstacles of one draw (pure)."""
+    c = context
+    dtype = c.base.leg.start.dtype
+    key = jax.random.fold_in(c.key, member["index"])
+    k_size, k_speed, k_delay, k_sense = jax.random.split(key, 4)
+    kk = c.radius.shape[0]
+    radius = c.radius * jnp.maximum(1.0 + c.size_sd * jax.random.normal(k_size, (kk,), dtype), 0.0)
+    factor = jnp.maximum(1.0 + c.speed_sd * jax.random.normal(k_speed, (kk,), dtype), 0.05)
+    delay = c.delay_sd * jax.random.normal(k_delay, (kk,), dtype)
+    truth = jax.vmap(warp_motion)(c.motions, factor, delay)
+    sigma = jnp.asarray(member["sigma"], dtype)
+    sensor = c.sensor._replace(sigma=jnp.broadcast_to(sigma, (3,)))
+    keys = jax.vmap(lambda j: jax.random.fold_in(k_sense, j))(jnp.arange(kk))
+    samples = jax.vmap(lambda kj, m: sense(kj, m, c.times, sensor, c.uav))(keys, truth)
+    fit_sigma = jnp.maximum(sigma, c.sigma_floor)
+    fits = jax.vmap(lambda s: fit_track(s.times, s.positions, s.valid, fit_sigma))(samples)
+    horizon = c.base.leg.tf_sched
+    obstacles = obstacles_from_tracks(
+        fits, radius, mask=c.mask & fits.ok, params=c.params, inflation=member["inflation"],
+        horizon=horizon,
+    )
+    d_spec = c.d_spec + (radius - c.radius)
+    obstacles = obstacles._replace(
+        d_safety=jnp.where(c.use_spec & obstacles.mask, d_spec, obstacles.d_safety)
+    )
+    speeds = jax.vmap(lambda m: peak_speed(m, horizon))(truth)
+    d_true = jnp.where(c.use_spec, d_spec, safety_distance(radius, speeds, c.params))
+    problem = c.base._replace(obstacles=obstacles)
+    aux = dict(truth=truth, radius=radius, d_true=d_true, fit_ok=fits.ok, order=fits.order,
+               factor=factor, delay=delay)
+    return problem, aux
+
+
+def _build(context, member):
+    problem, aux = _draw(context, member)
+    return problem, None, aux
+
+
+def _evaluate(context, member, aux, problem, sol):
+    dist = true_distance(sol.positions, sol.tf, aux["truth"])
+    dist = jnp.where(context.mask, dist, jnp.inf)
+    return dict(
+        true_distance=dist,
+        d_true=aux["d_true"],
+        radius=aux["radius"],
+        fit_ok=aux["fit_ok"],
+        order=aux["order"],
+        speed_factor=aux["factor"],
+        delay=aux["delay"],
+        d_plan=problem.obstacles.d_safety,
+        coeffs=problem.obstacles.coeffs,
+    )
+
+
+def _context(scenario: Scenario, *, seed, nstep, size_sd, speed_sd, delay_sd, safety, params,
+             sigma_floor, dropout_prob, outlier_prob, outlier_magnitude, a, b, dtype):
+    specs = scenario.obstacles
+    if not specs:
+        raise InvalidProblemError("scenario.obstacles", [], "Monte Carlo needs an obstacle")
+    if safety not in SAFETY_MODES:
+        raise InvalidProblemError("safety", safety, f"must be one of {SAFETY_MODES}")
+    for name, v in (("size_sd", size_sd), ("speed_sd", speed_sd), ("delay_sd", delay_sd),
+                    ("sigma_floor", sigma_floor)):
+        if not (np.isfinite(v) and v >= 0):
+            raise InvalidProblemError(name, v, "must be finite and >= 0")
+    base = scenario.problem(a=a, b=b, dtype=dtype)
+    config = scenario.config(nstep)
+    check_problem(base, config)
+    size = max(1 + len(o.changes) for o in specs)
+    motions = motion_mod.stack_motions(
+        [motion_mod.motion_from_spec(o, max_segments=size, dtype=dtype) for o in specs]
+    )
+    sens = scenario.sensing
+    times = np.asarray(sample_times(sens.rate_hz, sens.window_s, dtype=dtype))
+    v0 = np.zeros(3) if scenario.v_start is None else np.asarray(scenario.v_start, float)
+    uav = np.asarray(scenario.start, float)[None] + times[:, None] * v0[None]
+    f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
+    sensor = SensorModel(
+        sigma=f(np.zeros(3)), dropout_prob=f(dropout_prob), outlier_prob=f(outlier_prob),
+        outlier_magnitude=f(outlier_magnitude), range_m=f(sens.range_m),
+    )
+    context = _Context(
+        base=base,
+        motions=motions,
+        radius=f([o.radius for o in specs]),
+        d_spec=f([o.d_safety for o in specs]),
+        mask=jnp.ones(len(specs), bool),
+        times=f(times),
+        uav=f(uav),
+        key=jax.random.PRNGKey(seed),
+        size_sd=f(size_sd),
+        speed_sd=f(speed_sd),
+        delay_sd=f(delay_sd),
+        use_spec=jnp.asarray(safety == "spec"),
+        sensor=sensor,
+        params=SafetyParams(*(f(p) for p in params)),
+        sigma_floor=f(sigma_floor),
+    )
+    return context, config, base
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def binomial_ci(k, n, level=0.95, method="wilson"):
+    """Confidence interval ``(lo, hi)`` of a binomial proportion ``k / n`` (arrays broadcast).
+
+    ``"wilson"``: the score interval; ``"clopper-pearson"``: the exact (conservative) interval
+    from beta quantiles. ``n = 0`` gives ``(0, 1)``.
+    """
+    if method not in CI_METHODS:
+        raise InvalidProblemError("ci", method, f"must be one of {CI_METHODS}")
+    k = np.asarray(k, float)
+    n = np.asarray(n, float)
+    from scipy import stats
+
+    if method == "wilson":
+        z = stats.norm.ppf(0.5 + level / 2)
+        nn = np.maximum(n, 1.0)
+        p = k / nn
+        denom = 1.0 + z * z / nn
+        centre = (p + z * z / (2 * nn)) / denom
+        half = z * np.sqrt(p * (1 - p) / nn + z * z / (4 * nn * nn)) / denom
+        lo, hi = np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
+    else:
+        alpha = 1.0 - level
+        with np.errstate(invalid="ignore"):
+            lo = np.where(k > 0, stats.beta.ppf(alpha / 2, k, n - k + 1), 0.0)
+            hi = np.where(k < n, stats.beta.ppf(1 - alpha / 2, k + 1, n - k), 1.0)
+    empty = n <= 0
+    return np.where(empty, 0.0, lo), np.where(empty, 1.0, hi)
+
+
+# ----------------------------------------------------------------------------- API
+
+
+class MonteCarloResult(NamedTuple):
+    """Per-draw table and per-setting summary of :func:`collision_curve` / :func:`montecarlo`.
+
+    Attributes:
+      draws: dict of ``(N,)`` numpy arrays, one row per draw (``setting``, ``draw``, ``sigma``,
+        ``inflation``, ``status``, ``converged``, ``tf``, ``objective``, ``iterations``,
+        ``true_distance`` (min over obstacles, m), ``safety_margin`` (``true_distance - d_true``
+        of the worst obstacle, m), ``body_margin`` (distance minus the radius sum, m),
+        ``violation``, ``collision``, ``fit_ok``, ``fit_order`` (highest polynomial order the
+        track fit chose), ``predicted_clearance``); plan values are NaN and flags False for
+        members that did not converge.
+      summary: dict of ``(G,)`` arrays, one row per (sigma, inflation) setting: ``sigma``,
+        ``inflation``, ``n``, ``n_converged``, ``n_failed``, ``n_violation``, ``p_violation``,
+        ``p_violation_lo``, ``p_violation_hi``, ``n_collision``, ``p_collision`` (+ ``_lo``,
+        ``_hi``), ``mean_true_distance``, ``min_true_distance``.
+      positions: ``(N, nstep, 3)`` plans (NaN where not converged), or None.
+      config: the :class:`~jaxavoid.problem.Config` used.
+      stats: the scheduler's :class:`~jaxavoid.batch_core.BatchStats`.
+    """
+
+    draws: dict
+    summary: dict
+    positions: np.ndarray | None
+    config: Config
+    stats: object
+
+
+def _as_scenario(scenario) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+
+
+def collision_curve(
+    scenario,
+    sigmas,
+    inflations=(0.0,),
+    draws: int = 1000,
+    *,
+    seed: int = 0,
+    nstep: int = 50,
+    size_sd: float = 0.0,
+    speed_sd: float = 0.0,
+    delay_sd: float = 0.0,
+    safety: str = "spec",
+    params: SafetyParams = SafetyParams(),
+    sigma_floor: float = 1e-6,
+    dropout_prob: float = 0.0,
+    outlier_prob: float = 0.0,
+    outlier_magnitude: float = 1.0,
+    a=None,
+    b=None,
+    dtype: str = "float64",
+    options=None,
+    policy: IterationPolicy = IterationPolicy(),
+    devices=None,
+    tol: float = 1e-4,
+    ci: str = "wilson",
+    level: float = 0.95,
+    keep_plans: bool = True,
+    progress=None,
+) -> MonteCarloResult:
+    """Monte Carlo of the collision probability over a grid of noise levels and inflations.
+
+    Every (sigma, k) setting gets the same ``draws`` draws (common random numbers); all
+    ``len(sigmas) * len(inflations) * draws`` members run through one scheduler, in lanes of
+    ``policy.chunk_size`` (which bounds the memory). See the module docstring for the pipeline
+    and the definitions of violation and collision.
+
+    Args:
+      scenario: a :class:`~jaxavoid.scenario.Scenario` or a scenario name/path.
+      sigmas: sensor noise standard deviations per axis, metres (>= 0).
+      inflations: multipliers k of the prediction's standard deviation (>= 0).
+      draws: draws per setting.
+      size_sd, speed_sd, delay_sd: relative size and speed perturbation, start delay (s).
+      safety: ``"spec"`` (the scenario's d_safety) or ``"formula"`` (perception's formula).
+      tol: distance tolerance of the violation test, metres.
+    """
+    scenario = _as_scenario(scenario)
+    sigmas = np.atleast_1d(np.asarray(sigmas, float))
+    inflations = np.atleast_1d(np.asarray(inflations, float))
+    if not (np.all(np.isfinite(sigmas)) and np.all(sigmas >= 0)):
+        raise InvalidProblemError("sigma", sigmas.tolist(), "must be finite and >= 0 (metres)")
+    if not (np.all(np.isfinite(inflations)) and np.all(inflations >= 0)):
+        raise InvalidProblemError("inflation", inflations.tolist(), "must be finite and >= 0")
+    if not isinstance(draws, int | np.integer) or draws < 1:
+        raise InvalidProblemError("draws", draws, "must be an integer >= 1")
+    context, config, base = _context(
+        scenario, seed=seed, nstep=nstep, size_sd=size_sd, speed_sd=speed_sd, delay_sd=delay_sd,
+        safety=safety, params=params, sigma_floor=sigma_floor, dropout_prob=dropout_prob,
+        outlier_prob=outlier_prob, outlier_magnitude=outlier_magnitude, a=a, b=b, dtype=dtype,
+    )
+    if options is None:
+        options = default_options(base)
+    g_sigma, g_infl = np.meshgrid(sigmas, inflations, indexing="ij")
+    g_sigma, g_infl = g_sigma.ravel(), g_infl.ravel()
+    ng = g_sigma.size
+    setting = np.repeat(np.arange(ng), draws)
+    draw = np.tile(np.arange(draws), ng)
+    members = dict(
+        index=draw.astype(np.int32),
+        sigma=g_sigma[setting].astype(dtype),
+        inflation=g_infl[setting].astype(dtype),
+    )
+    run = run_lanes(
+        context, members, _build, config, options, policy, evaluate=_evaluate, devices=devices,
+        progress=progress, desc="montecarlo",
+    )
+    return _tabulate(run, members, setting, draw, g_sigma, g_infl, params, tol, ci, level,
+                     keep_plans, config)
+
+
+def _tabulate(run, members, setting, draw, g_sigma, g_infl, params, tol, ci, level, keep_plans,
+              config):
+    sol, ex = run.solution, run.extras
+    status = np.asarray(sol.status)
+    ok = status == Status.CONVERGED
+    mask = np.isfinite(ex["true_distance"])
+    dist = np.where(mask, ex["true_distance"], np.inf)
+    safety_margin = np.min(np.where(mask, dist - ex["d_true"], np.inf), axis=1)
+    body = np.min(np.where(mask, dist - (float(params.uav_radius) + ex["radius"]), np.inf), axis=1)
+    nan = lambda v: np.where(ok, v, np.nan)  # noqa: E731
+    violation = ok & (safety_margin < -tol)
+    collision = ok & (body < 0.0)
+    table = dict(
+        setting=setting.astype(np.int64),
+        draw=draw.astype(np.int64),
+        sigma=members["sigma"].astype(float),
+        inflation=members["inflation"].astype(float),
+        status=status.astype(np.int64),
+        converged=ok,
+        tf=nan(sol.tf),
+        objective=nan(sol.objective),
+        iterations=np.asarray(sol.iterations, np.int64),
+        true_distance=nan(np.min(dist, axis=1)),
+        safety_margin=nan(safety_margin),
+        body_margin=nan(body),
+        violation=violation,
+        collision=collision,
+        fit_ok=np.all(ex["fit_ok"], axis=1),
+        fit_order=np.max(ex["order"], axis=(1, 2)).astype(np.int64),
+        predicted_clearance=nan(sol.min_obstacle_clearance),
+    )
+    ng = g_sigma.size
+    n = np.bincount(setting, minlength=ng)
+    n_ok = np.bincount(setting, weights=ok, minlength=ng).astype(np.int64)
+    n_v = np.bincount(setting, weights=violation, minlength=ng).astype(np.int64)
+    n_c = np.bincount(setting, weights=collision, minlength=ng).astype(np.int64)
+    v_lo, v_hi = binomial_ci(n_v, n_ok, level, ci)
+    c_lo, c_hi = binomial_ci(n_c, n_ok, level, ci)
+    td = table["true_distance"]
+    mean_td = np.array([np.nanmean(td[setting == g]) if n_ok[g] else np.nan for g in range(ng)])
+    min_td = np.array([np.nanmin(td[setting == g]) if n_ok[g] else np.nan for g in range(ng)])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        summary = dict(
+            sigma=g_sigma.astype(float),
+            inflation=g_infl.astype(float),
+            n=n.astype(np.int64),
+            n_converged=n_ok,
+            n_failed=(n - n_ok).astype(np.int64),
+            n_violation=n_v,
+            p_violation=np.where(n_ok > 0, n_v / np.maximum(n_ok, 1), np.nan),
+            p_violation_lo=v_lo,
+            p_violation_hi=v_hi,
+            n_collision=n_c,
+            p_collision=np.where(n_ok > 0, n_c / np.maximum(n_ok, 1), np.nan),
+            p_collision_lo=c_lo,
+            p_collision_hi=c_hi,
+            mean_true_distance=mean_td,
+            min_true_distance=min_td,
+        )
+    positions = None
+    if keep_plans:
+        positions = np.where(ok[:, None, None], np.asarray(sol.positions, float), np.nan)
+    return MonteCarloResult(table, summary, positions, config, run.stats)
+
+
+def montecarlo(scenario, draws: int = 1000, sigma: float = 0.05, *, inflation: float = 0.0,
+               **kw) -> MonteCarloResult:
+    """:func:`collision_curve` at one noise level ``sigma`` (m) and one inflation ``k``."""
+    return collision_curve(scenario, [sigma], [inflation], draws, **kw)
+
+
+def draw_problem(scenario, index: int, sigma: float, *, inflation: float = 0.0, seed: int = 0,
+                 nstep: int = 50, **kw):
+    """The Problem, true motions and true radii of draw ``index`` (host; for inspection)."""
+    scenario = _as_scenario(scenario)
+    defaults = dict(size_sd=0.0, speed_sd=0.0, delay_sd=0.0, safety="spec", params=SafetyParams(),
+                    sigma_floor=1e-6, dropout_prob=0.0, outlier_prob=0.0, outlier_magnitude=1.0,
+                    a=None, b=None, dtype="float64")
+    defaults.update(kw)
+    context, config, _ = _context(scenario, seed=seed, nstep=nstep, **defaults)
+    member = dict(index=jnp.asarray(index, jnp.int32), sigma=jnp.asarray(sigma),
+                  inflation=jnp.asarray(inflation))
+    problem, aux = jax.jit(_draw)(context, member)
+    return jax.device_get(problem), jax.device_get(aux), config
+
+
+def save_montecarlo(result: MonteCarloResult, out_dir, stem: str = "montecarlo") -> dict:
+    """``stem_draws.csv``, ``stem_summary.csv`` and ``stem.npz`` (both tables and the plans)."""
+    from .batch_sweep import write_csv
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "draws": write_csv(result.draws, out_dir / f"{stem}_draws.csv"),
+        "summary": write_csv(result.summary, out_dir / f"{stem}_summary.csv"),
+        "npz": out_dir / f"{stem}.npz",
+    }
+    arrays = {f"draws_{k}": v for k, v in result.draws.items()}
+    arrays.update({f"summary_{k}": v for k, v in result.summary.items()})
+    if result.positions is not None:
+        arrays["positions"] = result.positions
+    np.savez(paths["npz"], **arrays)
+    return paths
+
+
+__all__ = [
+    "MonteCarloResult", "binomial_ci", "collision_curve", "draw_problem", "montecarlo",
+    "peak_speed", "save_montecarlo", "take", "true_distance", "warp_motion",
+]
