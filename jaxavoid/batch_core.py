@@ -15,7 +15,7 @@ the others continue warm-started from their iterate, slacks and multipliers, exa
 ``solve(..., init=Solution)`` continues. When the queue is empty and few lanes are still
 busy, they are compacted into a smaller lane pool (one more compiled shape), so the tail does
 not keep a wide batch busy for one slow member. Ended members go through the *finish* program
-(:func:`finalize`: the exact verification and the tail of :func:`jaxavoid.solver._solve`)
+(:func:`finalize`: the exact verification of :func:`jaxavoid.solver.finish`)
 once, in batches of ``chunk_size``, instead of at every slice (a verification costs about
 1.3 iterations, measured by ``bench/batch.py``).
 """
@@ -31,12 +31,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import nlp, solver
+from . import solver
 from .errors import InvalidProblemError
 from .problem import Config, Problem
 from .solution import Solution, SolverOptions, Status
 from .validate import check_problem
-from .verify import verify
 
 # Lane modes passed to the compiled program.
 MODE_DEFAULT = 0  # start from the scheduled straight line (slightly perturbed), like solve()
@@ -252,33 +251,8 @@ def _lane_iterate(config, options, build, context, member, x, s, lam, mode):
 
 
 def finalize(problem, config, options, state: LaneState) -> Solution:
-    """The :class:`Solution` of a finished solver state: :func:`jaxavoid.solver._solve`'s tail.
-
-    Exact verification of the plan (only a verified plan stays CONVERGED, a failed check is
-    UNVERIFIED, a non-finite plan NONFINITE), objective and exact node violation.
-    """
-    positions, tf = nlp.unpack(state.x, problem, config)
-    report = verify(problem, positions, tf, tol=options.verify_tol, rel_tol=options.verify_tol)
-    status = jnp.where(
-        (state.status == Status.CONVERGED) & ~report.passed, Status.UNVERIFIED, state.status
-    )
-    status = jnp.where(report.finite, status, Status.NONFINITE).astype(jnp.int32)
-    return Solution(
-        positions=positions,
-        times=nlp.times(tf, config.nstep),
-        tf=tf,
-        objective=nlp.objective(state.x, problem, config),
-        violation=solver._exact_violation(state.x, problem, config),
-        min_prism_clearance=report.min_prism_clearance,
-        min_obstacle_clearance=report.min_obstacle_clearance,
-        iterations=state.iteration,
-        status=status,
-        kkt_error=state.kkt,
-        x=state.x,
-        slacks=state.s,
-        multipliers=state.lam,
-        report=report,
-    )
+    """The :class:`Solution` of a finished lane: :func:`jaxavoid.solver.finish`."""
+    return solver.finish(problem, config, options, state)
 
 
 def _lane_finish(config, options, build, evaluate, context, member, state):

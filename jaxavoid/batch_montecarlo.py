@@ -59,8 +59,8 @@ from .sensor import SensorModel, sample_times, sense
 from .solution import Status
 from .tracking import fit_track
 from .validate import check_problem
+from .verify import golden_min
 
-_GOLDEN = 0.6180339887498949
 SAFETY_MODES = ("spec", "formula")
 CI_METHODS = ("wilson", "clopper-pearson")
 
@@ -101,19 +101,6 @@ def warp_motion(motion: Motion, speed_factor, delay) -> Motion:
     return Motion(breaks=breaks, coeffs=coeffs)
 
 
-def _golden_min(fun, lo, hi, iterations):
-    def body(_, ab):
-        a, b = ab
-        c = b - _GOLDEN * (b - a)
-        e = a + _GOLDEN * (b - a)
-        left = fun(c) < fun(e)
-        return jnp.where(left, a, c), jnp.where(left, e, b)
-
-    a, b = jax.lax.fori_loop(0, iterations, body, (lo, hi))
-    mid = 0.5 * (a + b)
-    return jnp.minimum(jnp.minimum(fun(lo), fun(hi)), fun(mid))
-
-
 def true_distance(positions, tf, motions: Motion, samples: int = 16, iterations: int = 40):
     """Smallest centre distance between a plan and each true obstacle motion, ``(K,)`` metres.
 
@@ -149,7 +136,7 @@ def true_distance(positions, tf, motions: Motion, samples: int = 16, iterations:
     centre = jnp.take_along_axis(grid, best[..., None], axis=-1)[..., 0]
     lo = jnp.maximum(centre - step, t0[:, None])
     hi = jnp.minimum(centre + step, t1[:, None])
-    refined = _golden_min(gap, lo, hi, iterations)
+    refined = golden_min(gap, lo, hi, iterations)
     return jnp.min(jnp.minimum(refined, jnp.min(dist, axis=-1)), axis=0)
 
 

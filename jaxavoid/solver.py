@@ -300,9 +300,10 @@ def _exact_violation(x, problem, config):
     return functools.reduce(jnp.maximum, worst)
 
 
-def _solve(problem, config, options, init):
-    x0, s0, lam0 = _initial_point(problem, config, options, init)
-    state = _iterate(problem, config, options, x0, s0, lam0)
+def finish(problem, config, options, state) -> Solution:
+    """The :class:`Solution` of a finished solver state (any object with fields ``x, s, lam,
+    iteration, status, kkt``): exact verification (only a verified plan stays CONVERGED, a
+    failed check is UNVERIFIED, a non-finite plan NONFINITE), objective and node violation."""
     positions, tf = nlp.unpack(state.x, problem, config)
     report = verify(problem, positions, tf, tol=options.verify_tol, rel_tol=options.verify_tol)
     status = jnp.where(
@@ -325,6 +326,11 @@ def _solve(problem, config, options, init):
         multipliers=state.lam,
         report=report,
     )
+
+
+def _solve(problem, config, options, init):
+    x0, s0, lam0 = _initial_point(problem, config, options, init)
+    return finish(problem, config, options, _iterate(problem, config, options, x0, s0, lam0))
 
 
 _solve_jit = jax.jit(_solve, static_argnums=(1, 2))

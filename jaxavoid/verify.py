@@ -85,7 +85,7 @@ def segment_enters_box(p0, p1, center, half):
     return ok_parallel & (enter < leave)
 
 
-def _golden_min(fun, lo, hi, iterations):
+def golden_min(fun, lo, hi, iterations):
     """Minimum of a unimodal ``fun`` on ``[lo, hi]`` (elementwise arrays) by golden section."""
 
     def body(_, state):
@@ -113,7 +113,7 @@ def segment_box_signed_distance(p0, p1, center, half, iterations=64):
         return point_box_signed_distance(p0 + s[..., None] * (p1 - p0), center, half)
 
     zeros = jnp.zeros(p0.shape[:-1], p0.dtype)
-    return _golden_min(along, zeros, jnp.ones_like(zeros), iterations)
+    return golden_min(along, zeros, jnp.ones_like(zeros), iterations)
 
 
 def _poly(coeffs, t):
@@ -165,7 +165,7 @@ def obstacle_clearance(problem: Problem, positions, tf, samples=16, iterations=4
     def gap_at(tq):
         return _obstacle_gap(problem, p0, p1, t0, t1, tq[..., None])[..., 0]
 
-    refined = _golden_min(gap_at, lo, hi, iterations)
+    refined = golden_min(gap_at, lo, hi, iterations)
     sampled = jnp.min(gaps, axis=-1)
     return jnp.where(problem.obstacles.mask[None], jnp.minimum(refined, sampled), jnp.inf)
 
