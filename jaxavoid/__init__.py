@@ -71,6 +71,11 @@ _LAZY = {
     "find_conflict": "perception",
     "perceive": "perception",
     "scenario_perception": "perception",
+    "solve_batch": "batch",
+    "sweep": "batch",
+    "montecarlo": "batch",
+    "collision_curve": "batch",
+    "multistart": "batch",
 }
 
 

@@ -2,8 +2,8 @@
 
 Executed with nbclient on the ``python3`` kernel; jupyter_client starts it with this test's own
 interpreter (the venv), and ``JAXAVOID_SMALL=1`` shrinks the studies. Each notebook compiles
-its own solve programs in a fresh kernel, which takes minutes on a small CPU: marked slow
-(``pytest -m slow tests/test_notebooks.py``).
+its own solve programs in a fresh kernel: together they take about 1.5-3 minutes on two
+shared CPU cores.
 """
 
 from __future__ import annotations
