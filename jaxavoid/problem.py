@@ -265,9 +265,3 @@ def astype(problem: Problem, dtype) -> Problem:
         return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
 
     return jax.tree_util.tree_map(cast, problem)
-
-
-def scheduled_trajectory(leg: Leg, nstep: int, tf=None):
-    """Straight line at constant speed from ``leg.start`` to ``leg.end``: ``(nstep, 3)`` metres."""
-    s = jnp.linspace(0.0, 1.0, nstep, dtype=leg.start.dtype)[:, None]
-    return leg.start[None, :] + s * (leg.end - leg.start)[None, :]

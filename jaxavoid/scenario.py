@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioFileError
-from .problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
+from .problem import Config, make_leg, make_obstacles, make_problem, make_room
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -446,8 +446,3 @@ PAPER_CASES = (
 def paper_scenarios() -> list[Scenario]:
     """The six study cases of the paper, as shipped in ``scenarios/``."""
     return [load_scenario(SCENARIO_DIR / f"{name}.toml") for name in PAPER_CASES]
-
-
-def scenario_problem(scenario: Scenario, nstep=50, **kw) -> tuple[Problem, Config]:
-    """Shorthand: ``(scenario.problem(**kw), scenario.config(nstep))``."""
-    return scenario.problem(**kw), scenario.config(nstep)

@@ -255,7 +255,6 @@ def _iterate(problem: Problem, config: Config, options: SolverOptions, x0, s0, l
 
 def _initial_point(problem, config, options, init):
     """Decision vector, slacks and multipliers to start from."""
-    nstep = config.nstep
     dtype = problem.leg.start.dtype
     if init is None:
         x0 = nlp.initial_guess(problem, config)
@@ -277,7 +276,6 @@ def _initial_point(problem, config, options, init):
     else:
         s0 = jnp.maximum(jnp.asarray(s0, dtype), jnp.maximum(c0, 1e-8))
         lam0 = jnp.maximum(jnp.asarray(lam0, dtype), 1e-8)
-    del nstep
     return x0, s0, lam0
 
 
