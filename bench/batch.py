@@ -93,8 +93,9 @@ def _free(problems):
 
 
 def _ipopt_runs(problems, config, count):
-    from jaxavoid import batch, reference
-    from jaxavoid.verify import verify
+    from jaxavoid import batch
+    from jaxavoid.nlp.verifier import verify
+    from jaxavoid.solver import reference
 
     jax = _jax()
     check = jax.jit(lambda p, x, t: verify(p, x, t, tol=IPOPT_VERIFY_TOL,
@@ -166,8 +167,9 @@ def throughput_rows(nstep, batches, ipopt_count, seed, slice_iters, devices):
 def policy_study(nstep, count, lanes, slices, seed):
     import jax.numpy as jnp
 
-    from jaxavoid import batch, solver
-    from jaxavoid.solution import SolverOptions, Status
+    from jaxavoid import batch
+    from jaxavoid.solver import interior as solver
+    from jaxavoid.solver.solution import SolverOptions, Status
 
     jax = _jax()
     problems, config, _ = batch.random_problems(count, seed=seed, nstep=nstep)

@@ -22,9 +22,11 @@ import jax.numpy as jnp
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxavoid import motion as mo  # noqa: E402
-from jaxavoid import sensor as se  # noqa: E402
-from jaxavoid import tracking as tr  # noqa: E402
+from jaxavoid.perception import (
+    motion as mo,  # noqa: E402
+    sensor as se,  # noqa: E402
+    tracking as tr,  # noqa: E402
+)
 
 RESULTS = Path(__file__).resolve().parent / "results" / "perception.md"
 

@@ -20,15 +20,14 @@ import tempfile
 import time
 from pathlib import Path
 
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scenarios" / "scans"))
 
 import make_scans  # noqa: E402
 
-from jaxavoid.route import plan_route  # noqa: E402
 from jaxavoid.scan import scan_to_room, write_cloud  # noqa: E402
-from jaxavoid.scenario import load_room  # noqa: E402
+from jaxavoid.world.route import plan_route  # noqa: E402
+from jaxavoid.world.scenario import load_room  # noqa: E402
 
 REAL = ROOT.parent / "shared" / "data" / "real"
 

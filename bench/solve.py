@@ -34,8 +34,8 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 from jaxavoid import Config, paper_scenarios  # noqa: E402
-from jaxavoid.solution import SolverOptions, Status  # noqa: E402
-from jaxavoid.solver import solve  # noqa: E402
+from jaxavoid.solver.interior import solve  # noqa: E402
+from jaxavoid.solver.solution import SolverOptions, Status  # noqa: E402
 
 WEIGHTS = [(1.0, 0.0), (1.0, 1.0), (1.0, 10.0)]
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -68,7 +68,7 @@ def main(argv=None):
     parser.add_argument("--ipopt-max-iter", type=int, default=1000)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    from jaxavoid import reference
+    from jaxavoid.solver import reference
 
     between = args.nlp == "segments"
     rows = []

@@ -13,6 +13,7 @@ from .errors import (
     ScenarioFileError as ScenarioFileError,
     SolveError as SolveError,
 )
+from .nlp import VerifyReport as VerifyReport, verify as verify
 from .problem import (
     Config as Config,
     Leg as Leg,
@@ -26,22 +27,21 @@ from .problem import (
     make_problem as make_problem,
     make_room as make_room,
 )
-from .scenario import (
+from .solver import solve as solve
+from .solver.solution import (
+    STATUS_MESSAGES as STATUS_MESSAGES,
+    Solution as Solution,
+    SolverOptions as SolverOptions,
+    Status as Status,
+)
+from .validate import check_problem as check_problem
+from .world.scenario import (
     Scenario as Scenario,
     load_room as load_room,
     load_scenario as load_scenario,
     paper_scenarios as paper_scenarios,
     save_room as save_room,
 )
-from .solution import (
-    STATUS_MESSAGES as STATUS_MESSAGES,
-    Solution as Solution,
-    SolverOptions as SolverOptions,
-    Status as Status,
-)
-from .solver import solve as solve
-from .validate import check_problem as check_problem
-from .verify import VerifyReport as VerifyReport, verify as verify
 
 # Heavy optional parts (open3d, scipy) load on first use.
 _LAZY = {
@@ -50,36 +50,47 @@ _LAZY = {
     "ScanResult": "scan",
     "read_cloud": "scan",
     "write_cloud": "scan",
-    "detect_obstacles": "detect",
-    "Detection": "detect",
-    "plan_route": "route",
-    "PlannedRoute": "route",
-    "Motion": "motion",
-    "motion_from_spec": "motion",
-    "SensorModel": "sensor",
-    "make_sensor": "sensor",
-    "simulate": "sensor",
-    "TrackFit": "tracking",
-    "fit_track": "tracking",
-    "fit_samples": "tracking",
-    "predict": "tracking",
-    "SafetyParams": "safety",
-    "safety_distance": "safety",
-    "obstacles_from_tracks": "safety",
-    "Conflict": "safety",
-    "detect_conflict": "safety",
-    "find_conflict": "perception",
-    "perceive": "perception",
-    "scenario_perception": "perception",
+    "detect_obstacles": "scan.detect",
+    "Detection": "scan.detect",
+    "plan_route": "world.route",
+    "PlannedRoute": "world.route",
+    "Motion": "perception.motion",
+    "motion_from_spec": "perception.motion",
+    "SensorModel": "perception.sensor",
+    "make_sensor": "perception.sensor",
+    "simulate": "perception.sensor",
+    "TrackFit": "perception.tracking",
+    "fit_track": "perception.tracking",
+    "fit_samples": "perception.tracking",
+    "predict": "perception.tracking",
+    "SafetyParams": "perception.safety",
+    "safety_distance": "perception.safety",
+    "obstacles_from_tracks": "perception.safety",
+    "Conflict": "perception.safety",
+    "detect_conflict": "perception.safety",
+    "find_conflict": "perception.pipeline",
+    "perceive": "perception.pipeline",
+    "scenario_perception": "perception.pipeline",
     "solve_batch": "batch",
     "sweep": "batch",
     "montecarlo": "batch",
     "collision_curve": "batch",
     "multistart": "batch",
+    "run_mission": "mission",
+    "MissionOptions": "mission",
+    "MissionResult": "mission",
 }
 
 
+_LAZY_MODULES = {"reference": "solver.reference", "batch": "batch", "mission": "mission",
+                 "perception": "perception", "world": "world", "scan": "scan", "output": "output"}
+
+
 def __getattr__(name):
+    if name in _LAZY_MODULES:
+        import importlib
+
+        return importlib.import_module(f".{_LAZY_MODULES[name]}", __name__)
     if name in _LAZY:
         import importlib
 

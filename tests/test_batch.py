@@ -18,13 +18,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxavoid import batch, batch_sweep, motion, nlp
-from jaxavoid.batch_core import IterationPolicy
+from jaxavoid import batch, nlp
+from jaxavoid.batch import weight_sweep as batch_sweep
+from jaxavoid.batch.lanes import IterationPolicy
 from jaxavoid.errors import InvalidProblemError
-from jaxavoid.scenario import load_scenario
-from jaxavoid.solution import SolverOptions, Status
-from jaxavoid.solver import solve
-from jaxavoid.verify import obstacle_clearance
+from jaxavoid.nlp.verifier import obstacle_clearance
+from jaxavoid.perception import motion
+from jaxavoid.solver.interior import solve
+from jaxavoid.solver.solution import SolverOptions, Status
+from jaxavoid.world.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 NSTEP = 20
@@ -272,7 +274,7 @@ def test_sharded_run_equals_single_device(swept, tmp_path):
         jax.config.update("jax_enable_x64", True)
         import numpy as np
         from jaxavoid import batch
-        from jaxavoid.batch_core import IterationPolicy
+        from jaxavoid.batch.lanes import IterationPolicy
         assert len(jax.local_devices()) == 4, jax.local_devices()
         pol = IterationPolicy(chunk_size=4, slice_iters={SLICE}, compact_below=0.25, min_lanes=1)
         res = batch.sweep("hall_perpendicular", {A_VALUES!r}, {B_VALUES!r}, nstep={NSTEP},

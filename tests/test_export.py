@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from jaxavoid import export
-from jaxavoid.mission_geom import Path, concat, hover, straight
+from jaxavoid.mission.geometry import Path, concat, hover, straight
+from jaxavoid.output import export
 
 HOME = (42.1699, -8.6874)
 
@@ -98,8 +98,8 @@ def test_csv_columns_and_velocities(tmp_path):
 
 
 def test_plan_of_a_flown_mission_has_one_item_per_flown_node(tmp_path):
-    from jaxavoid.mission import MissionOptions, run_mission
-    from jaxavoid.scenario import load_scenario
+    from jaxavoid.mission.runner import MissionOptions, run_mission
+    from jaxavoid.world.scenario import load_scenario
 
     r = run_mission(load_scenario("hall_static"), MissionOptions(nstep=40))
     doc = export.result_plan(r, home_lat=HOME[0], home_lon=HOME[1])

@@ -19,7 +19,7 @@ from jaxavoid import (
     nlp,
     paper_scenarios,
 )
-from jaxavoid.scenario import PAPER_CASES, SCENARIO_DIR
+from jaxavoid.world.scenario import PAPER_CASES, SCENARIO_DIR
 
 
 def test_every_shipped_scenario_loads_and_validates():

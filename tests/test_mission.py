@@ -13,8 +13,7 @@ import warnings
 import numpy as np
 import pytest
 
-from jaxavoid.mission import MissionOptions, run_mission
-from jaxavoid.mission_geom import (
+from jaxavoid.mission.geometry import (
     Path,
     Prediction,
     brake_along,
@@ -24,7 +23,8 @@ from jaxavoid.mission_geom import (
     straight,
     true_min_distance,
 )
-from jaxavoid.scenario import PAPER_CASES, SCENARIO_DIR, load_scenario
+from jaxavoid.mission.runner import MissionOptions, run_mission
+from jaxavoid.world.scenario import PAPER_CASES, SCENARIO_DIR, load_scenario
 
 NSTEP = 40
 
@@ -242,7 +242,7 @@ def test_true_min_distance_and_prism_distance_are_exact_on_simple_cases():
 def test_figures_and_gif(tmp_path):
     from PIL import Image
 
-    from jaxavoid import plot
+    from jaxavoid.output import plot
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -4,12 +4,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
-from jaxavoid import motion as mo
 from jaxavoid.errors import PerceptionError
-from jaxavoid.scenario import MotionChange, ObstacleSpec, paper_scenarios
+from jaxavoid.perception import motion as mo
+from jaxavoid.world.scenario import MotionChange, ObstacleSpec, paper_scenarios
 
 T = np.linspace(-3.0, 10.0, 131)
 _position = jax.jit(mo.position)

@@ -3,11 +3,10 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from jaxavoid import Config, make_leg, make_obstacles, make_problem, make_room, nlp, paper_scenarios
-from jaxavoid.verify import segment_box_signed_distance
+from jaxavoid.nlp.verifier import segment_box_signed_distance
 
 point = st.lists(st.floats(-4.0, 4.0, allow_nan=False), min_size=3, max_size=3)
 

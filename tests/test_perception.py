@@ -9,18 +9,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
-from jaxavoid import motion as mo
 from jaxavoid import nlp
-from jaxavoid import perception as pe
-from jaxavoid import safety as sa
-from jaxavoid import sensor as se
-from jaxavoid import tracking as tr
 from jaxavoid.errors import PerceptionError
+from jaxavoid.perception import (
+    motion as mo,
+    pipeline as pe,
+    safety as sa,
+    sensor as se,
+    tracking as tr,
+)
 from jaxavoid.problem import make_leg, make_obstacles
-from jaxavoid.scenario import paper_scenarios
+from jaxavoid.world.scenario import paper_scenarios
 
 SIGMA = 0.05
 DRAWS = 1000

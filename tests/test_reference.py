@@ -11,10 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxavoid import nlp, reference, solver
+from jaxavoid import nlp
+from jaxavoid.nlp.verifier import verify
 from jaxavoid.problem import Config, make_leg, make_obstacles, make_problem, make_room
-from jaxavoid.scenario import PAPER_CASES, paper_scenarios
-from jaxavoid.verify import verify
+from jaxavoid.solver import interior as solver, reference
+from jaxavoid.world.scenario import PAPER_CASES, paper_scenarios
 
 needs_casadi = pytest.mark.skipif(
     importlib.util.find_spec("casadi") is None, reason="casadi (jaxavoid[reference]) missing"

@@ -3,18 +3,18 @@
 from __future__ import annotations
 
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from jaxavoid.cli import main
 from jaxavoid.errors import RouteError
-from jaxavoid.route import astar, lattice, path_length, plan_route, segments_hit
-from jaxavoid.scenario import Prism, RoomSpec, load_room
+from jaxavoid.world.route import astar, lattice, path_length, plan_route, segments_hit
+from jaxavoid.world.scenario import Prism, RoomSpec, load_room
 
 ROOMS = Path(__file__).resolve().parents[1] / "scenarios" / "rooms"
 

@@ -13,12 +13,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxavoid import synthetic
 from jaxavoid.cli import main
-from jaxavoid.detect import detect_obstacles, unexplained
 from jaxavoid.errors import ScanError
-from jaxavoid.scan import FLOOR, box_iou, is_organized, read_cloud, scan_to_room, write_cloud
-from jaxavoid.scenario import Prism, RoomSpec, load_room
+from jaxavoid.scan import (
+    FLOOR,
+    box_iou,
+    is_organized,
+    read_cloud,
+    scan_to_room,
+    synthetic,
+    write_cloud,
+)
+from jaxavoid.scan.detect import detect_obstacles, unexplained
+from jaxavoid.world.scenario import Prism, RoomSpec, load_room
 
 ROOT = Path(__file__).resolve().parents[1]
 ROOMS = ROOT / "scenarios" / "rooms"

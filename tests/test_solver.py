@@ -15,8 +15,8 @@ from jaxavoid import (
     nlp,
     paper_scenarios,
 )
-from jaxavoid.solution import SolverOptions, Status
-from jaxavoid.solver import _solve_jit, solve
+from jaxavoid.solver.interior import _solve_jit, solve
+from jaxavoid.solver.solution import SolverOptions, Status
 
 WEIGHTS = [(1.0, 0.0), (1.0, 1.0), (1.0, 10.0)]
 
@@ -55,7 +55,7 @@ def test_paper_cases_converge_and_verify(nstep):
 
 
 def test_objective_matches_ipopt_on_the_paper_nlp():
-    reference = pytest.importorskip("jaxavoid.reference")
+    reference = pytest.importorskip("jaxavoid.solver.reference")
     rows = []
     for scenario in paper_scenarios():
         for a, b in WEIGHTS:

@@ -3,11 +3,14 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from jaxavoid import make_leg, make_obstacles, make_problem, make_room, verify
-from jaxavoid.verify import obstacle_clearance, segment_box_signed_distance, segment_enters_box
+from jaxavoid.nlp.verifier import (
+    obstacle_clearance,
+    segment_box_signed_distance,
+    segment_enters_box,
+)
 
 coord = st.floats(-3.0, 3.0, allow_nan=False)
 size = st.floats(0.05, 2.0, allow_nan=False)

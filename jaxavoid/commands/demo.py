@@ -81,9 +81,10 @@ def _n(v, fmt="{:.3f}"):
 def main(args) -> int:
     t_start = time.perf_counter()
     setup_jax(args.cache_dir, not args.no_cache)
-    from .. import mission, mission_track, plot
-    from ..mission import MissionOptions, run_mission
-    from ..scenario import paper_scenarios
+    from ..mission import runner as mission, tracks as mission_track
+    from ..mission.runner import MissionOptions, run_mission
+    from ..output import plot
+    from ..world.scenario import paper_scenarios
 
     out = Path(args.out)
     (out / "reports").mkdir(parents=True, exist_ok=True)

@@ -35,9 +35,9 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ..batch_montecarlo import collision_curve, save_montecarlo
-    from ..batch_sweep import parse_values
-    from ..scenario import load_scenario
+    from ..batch.monte_carlo import collision_curve, save_montecarlo
+    from ..batch.weight_sweep import parse_values
+    from ..world.scenario import load_scenario
 
     setup_jax(args)
     scenario = load_scenario(args.scenario)
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     )
     paths = save_montecarlo(result, args.out)
     if not args.no_figures:
-        from ..batch_plots import collision_plot
+        from ..batch.plots import collision_plot
 
         paths["figure"] = Path(args.out) / "collision_probability.png"
         collision_plot(result.summary, paths["figure"])

@@ -30,8 +30,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..route import plan_route
-    from ..scenario import load_room
+    from ..world.route import plan_route
+    from ..world.scenario import load_room
 
     room = load_room(args.room)
     route = plan_route(room, args.start, args.goal, voxel=args.voxel, speed=args.speed)

@@ -113,7 +113,7 @@ def _fmt(v):
 
 def write_outputs(result, out, *, home=(42.1699, -8.6874), heading=0.0, firmware="px4",
                   gif=False, stem=""):
-    from .. import export, plot
+    from ..output import export, plot
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -140,8 +140,8 @@ def _b(result):
 def main(args) -> int:
     t0 = time.perf_counter()
     setup_jax(args.cache_dir, not args.no_cache)
-    from ..mission import MissionOptions, run_mission
-    from ..scenario import load_scenario
+    from ..mission.runner import MissionOptions, run_mission
+    from ..world.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     if scenario.route is None:

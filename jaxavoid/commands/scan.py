@@ -30,7 +30,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..scan import ScanParams, is_organized, scan_to_room
-    from ..scenario import save_room
+    from ..world.scenario import save_room
 
     camera = args.sensor == "camera" or (args.sensor == "auto" and is_organized(args.cloud))
     params = ScanParams.depth_camera() if camera else ScanParams()

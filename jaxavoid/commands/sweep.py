@@ -30,7 +30,7 @@ def setup_jax(args) -> None:
 
 
 def policy_from(args):
-    from ..batch_core import IterationPolicy
+    from ..batch.lanes import IterationPolicy
 
     return IterationPolicy(chunk_size=args.chunk, slice_iters=args.slice_iters,
                            max_iter=args.max_iter)
@@ -56,8 +56,8 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..batch_sweep import parse_values, save_sweep, sweep
-    from ..scenario import load_scenario
+    from ..batch.weight_sweep import parse_values, save_sweep, sweep
+    from ..world.scenario import load_scenario
 
     setup_jax(args)
     scenario = load_scenario(args.scenario)
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                    progress=not args.no_progress)
     paths = save_sweep(result, args.out)
     if not args.no_figures and not args.pairs:
-        from ..batch_plots import save_sweep_figures
+        from ..batch.plots import save_sweep_figures
 
         paths.update(save_sweep_figures(result, args.out))
     t = result.table

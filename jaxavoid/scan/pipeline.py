@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScanError
-from ..scenario import Prism, RoomSpec
+from ..world.scenario import Prism, RoomSpec
 from . import boxes, level, prep, walls
 from .io import is_organized, read_cloud
 

@@ -17,10 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxavoid import synthetic
-from jaxavoid.scan import write_cloud
+from jaxavoid.scan import synthetic, write_cloud
 from jaxavoid.scan.prep import voxel_downsample
-from jaxavoid.scenario import load_room
+from jaxavoid.world.scenario import load_room
 
 HERE = Path(__file__).resolve().parent
 ROOMS = HERE.parent / "rooms"

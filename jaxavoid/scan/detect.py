@@ -15,8 +15,8 @@ import dataclasses
 
 import numpy as np
 
-from .errors import PerceptionError
-from .scenario import RoomSpec
+from ..errors import PerceptionError
+from ..world.scenario import RoomSpec
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,7 +71,7 @@ def split_tops(points, *, eps: float, top_frac: float = 0.85, min_frac: float = 
     The points above ``top_frac`` of the cluster's height are DBSCAN-clustered (``eps`` m);
     tops with at least ``min_frac`` of the points each claim the points nearest to them in x, y.
     """
-    from .scan.boxes import cluster
+    from .boxes import cluster
 
     z_top = points[:, 2].max()
     upper = np.flatnonzero(points[:, 2] >= top_frac * z_top)
@@ -94,7 +94,7 @@ def detect_obstacles(points, room: RoomSpec, *, margin: float = 0.1, floor_margi
     divides clusters with several tops (:func:`split_tops`). A cluster whose lowest point is
     within ``floor_snap`` of the floor is taken to stand on it (its box extends to z = 0).
     """
-    from .scan.boxes import cluster
+    from .boxes import cluster
 
     p = _points(points)
     if margin < 0 or floor_margin < 0 or eps <= 0 or min_points < 1:

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .problem import Config, Leg, Obstacles, Problem, Room
+from ..problem import Config, Leg, Obstacles, Problem, Room
 
 INACTIVE = 1.0
 

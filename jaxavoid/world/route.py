@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .errors import RouteError
+from ..errors import RouteError
 from .scenario import RoomSpec
 
 SQRT2, SQRT3 = math.sqrt(2.0), math.sqrt(3.0)

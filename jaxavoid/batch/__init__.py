@@ -71,7 +71,8 @@ scheduler avoids.)
 
 from __future__ import annotations
 
-from .batch_core import (
+from ..nlp.seeds import default_seeds as default_seeds, seed_guesses as seed_guesses
+from .lanes import (
     BatchResult as BatchResult,
     BatchStats as BatchStats,
     IterationPolicy as IterationPolicy,
@@ -83,7 +84,7 @@ from .batch_core import (
     stack as stack,
     take as take,
 )
-from .batch_montecarlo import (
+from .monte_carlo import (
     MonteCarloResult as MonteCarloResult,
     binomial_ci as binomial_ci,
     collision_curve as collision_curve,
@@ -93,19 +94,17 @@ from .batch_montecarlo import (
     true_distance as true_distance,
     warp_motion as warp_motion,
 )
-from .batch_multistart import (
+from .multi_start import (
     MultiStartResult as MultiStartResult,
-    default_seeds as default_seeds,
     multistart as multistart,
     random_problems as random_problems,
-    seed_guesses as seed_guesses,
 )
-from .batch_plots import (
+from .plots import (
     collision_plot as collision_plot,
     save_sweep_figures as save_sweep_figures,
     sweep_heatmap as sweep_heatmap,
 )
-from .batch_sweep import (
+from .weight_sweep import (
     SweepResult as SweepResult,
     parse_values as parse_values,
     plan_metrics as plan_metrics,

@@ -31,11 +31,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import solver
-from .errors import InvalidProblemError
-from .problem import Config, Problem
-from .solution import Solution, SolverOptions, Status
-from .validate import check_problem
+from ..errors import InvalidProblemError
+from ..problem import Config, Problem
+from ..solver import interior as solver
+from ..solver.solution import Solution, SolverOptions, Status
+from ..validate import check_problem
 
 # Lane modes passed to the compiled program.
 MODE_DEFAULT = 0  # start from the scheduled straight line (slightly perturbed), like solve()

@@ -62,8 +62,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import nlp
-from .problem import Config, Problem
+from ..nlp import model as nlp
+from ..problem import Config, Problem
 
 _INSTALL_HINT = (
     "jaxavoid.reference needs CasADi (it ships IPOPT): pip install jaxavoid[reference]"

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import PerceptionError
+from ..errors import PerceptionError
 
 
 def perception_error(field: str, value, reason: str) -> PerceptionError:

@@ -48,18 +48,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import motion as motion_mod
-from .batch_core import IterationPolicy, default_options, run_lanes, take
-from .errors import InvalidProblemError
-from .motion import Motion
-from .problem import Config
-from .safety import SafetyParams, obstacles_from_tracks, safety_distance
-from .scenario import Scenario, load_scenario
-from .sensor import SensorModel, sample_times, sense
-from .solution import Status
-from .tracking import fit_track
-from .validate import check_problem
-from .verify import golden_min
+from ..errors import InvalidProblemError
+from ..nlp.verifier import golden_min
+from ..perception import motion as motion_mod
+from ..perception.motion import Motion
+from ..perception.safety import SafetyParams, obstacles_from_tracks, safety_distance
+from ..perception.sensor import SensorModel, sample_times, sense
+from ..perception.tracking import fit_track
+from ..problem import Config
+from ..solver.solution import Status
+from ..validate import check_problem
+from ..world.scenario import Scenario, load_scenario
+from .lanes import IterationPolicy, default_options, run_lanes, take
 
 SAFETY_MODES = ("spec", "formula")
 CI_METHODS = ("wilson", "clopper-pearson")
@@ -502,7 +502,7 @@ def draw_problem(scenario, index: int, sigma: float, *, inflation: float = 0.0, 
 
 def save_montecarlo(result: MonteCarloResult, out_dir, stem: str = "montecarlo") -> dict:
     """``stem_draws.csv``, ``stem_summary.csv`` and ``stem.npz`` (both tables and the plans)."""
-    from .batch_sweep import write_csv
+    from .weight_sweep import write_csv
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -21,8 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..problem import Leg, Obstacles
 from .motion import Motion, motion_from_spec, perception_error, stack_motions
-from .problem import Leg, Obstacles
 from .safety import (
     Conflict,
     SafetyParams,

@@ -20,15 +20,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
-from .errors import ScenarioFileError
-from .problem import Config, make_leg, make_obstacles, make_problem, make_room
+from ..errors import ScenarioFileError
+from ..problem import Config, make_leg, make_obstacles, make_problem, make_room
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
 
 @dataclasses.dataclass(frozen=True)

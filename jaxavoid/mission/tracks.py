@@ -26,12 +26,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import motion as motion_mod
-from . import safety as safety_mod
-from . import sensor as sensor_mod
-from . import tracking as tracking_mod
-from .mission_geom import segment_hits_box
-from .problem import Obstacles
+from ..perception import (
+    motion as motion_mod,
+    safety as safety_mod,
+    sensor as sensor_mod,
+    tracking as tracking_mod,
+)
+from ..problem import Obstacles
+from .geometry import segment_hits_box
 
 MAX_SEGMENTS = 4  # motion segments per obstacle (1 + changes), padded
 NUM_COEFFS = 3  # quadratic motions (D = 3): the sensing and the NLP share it
@@ -240,14 +242,14 @@ def fit_tracks(tracks, t_now, *, window_s, sigma, slots, max_samples, params, in
 
 def empty_obstacles(slots, dtype="float64") -> Obstacles:
     """K masked-out slots (no obstacle), shaped like :func:`fit_tracks`' output."""
-    from .problem import make_obstacles
+    from ..problem import make_obstacles
 
     return make_obstacles(pad_to=slots, degree=NUM_COEFFS - 1, dtype=dtype)
 
 
 def warmup(slots=4, max_samples=63, dtype="float64"):
     """Compiles the sensing and fitting functions for these shapes (for the demo's start)."""
-    from .scenario import ObstacleSpec
+    from ..world.scenario import ObstacleSpec
 
     spec = ObstacleSpec(name="w", coeffs=((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)))
     stream = SensorStream([spec], t_origin=0.0, t_first=0.0, period=0.1, sigma=0.05, pad_to=slots,

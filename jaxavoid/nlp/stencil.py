@@ -21,8 +21,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import nlp
-from .problem import Config, Problem
+from ..problem import Config, Problem
+from . import model as nlp
 
 
 class Layout(NamedTuple):

@@ -15,8 +15,8 @@ import dataclasses
 
 import numpy as np
 
-from .errors import ScanError
-from .scenario import RoomSpec
+from ..errors import ScanError
+from ..world.scenario import RoomSpec
 
 FLOOR, CEILING = -1, -2
 """Labels of floor and ceiling points (prism points carry their prism index)."""

@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .verify import VerifyReport
+from ..nlp.verifier import VerifyReport
 
 
 class Status(enum.IntEnum):

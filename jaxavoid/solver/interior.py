@@ -26,12 +26,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import nlp, stencil
-from .errors import SolveError
-from .problem import Config, Problem
+from ..errors import SolveError
+from ..nlp import model as nlp, stencil
+from ..nlp.verifier import verify
+from ..problem import Config, Problem
+from ..validate import check_problem
 from .solution import STATUS_MESSAGES, Solution, SolverOptions, Status
-from .validate import check_problem
-from .verify import verify
 
 _ALPHAS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.02, 0.005, 0.001)
 

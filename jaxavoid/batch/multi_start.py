@@ -1,18 +1,11 @@
 """Multi-start: several initial guesses per problem solved in parallel, the best verified kept.
 
-Seeds (decision vectors in the layout of :mod:`jaxavoid.nlp`), built by :func:`seed_guesses`:
-
-* ``line``: the scheduled straight line, exactly the start of :func:`jaxavoid.solver.solve`;
-* ``left`` / ``right``: the line bent sideways by ``detour * sin(pi s)`` (s = 0..1 along the
-  leg) to the left / right of the direction of travel, flown in ``tf_sched`` times the length
-  ratio (so the scheduled speed is kept);
-* ``over``: the line bent upwards by the same bump, clipped to the height band (3D only: not
-  generated with ``horizontal_only``);
-* ``slow``: the line flown in ``slow * tf_sched`` (lets a crossing obstacle pass first).
+Seeds are those of :mod:`jaxavoid.nlp.seeds` (``line``, ``left``, ``right``, ``over``,
+``slow``), built by :func:`jaxavoid.nlp.seeds.seed_guesses`.
 
 ``detour`` defaults to 1.5 times the largest safety distance of the active obstacles (1 m
 without obstacles). All seeds of all problems run through one batch
-(:func:`jaxavoid.batch_core.solve_batch`); per problem the CONVERGED seed of least objective
+(:func:`jaxavoid.batch.solve_batch`); per problem the CONVERGED seed of least objective
 wins. Because the ``line`` seed is the single-start solve, a multi-start result is never worse
 than it.
 
@@ -25,89 +18,14 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from . import nlp, solver
-from .batch_core import BatchResult, IterationPolicy, batch_size, broadcast, solve_batch, to_host
-from .errors import InvalidProblemError
-from .problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
-from .solution import SolverOptions, Status
-from .validate import check_problem
-
-SEEDS_3D = ("line", "left", "right", "over", "slow")
-SEEDS_2D = ("line", "left", "right", "slow")
-
-
-def default_seeds(config: Config) -> tuple:
-    """The seed names used by default: with ``over`` unless ``config.horizontal_only``."""
-    return SEEDS_2D if config.horizontal_only else SEEDS_3D
-
-
-def _seed_vector(problem: Problem, config: Config, name: str, detour, slow, perturbation):
-    """One seed's decision vector (jittable, unbatched problem)."""
-    n = config.nstep
-    leg = problem.leg
-    dtype = leg.start.dtype
-    s = jnp.linspace(0.0, 1.0, n, dtype=dtype)
-    line = leg.start[None] + s[:, None] * (leg.end - leg.start)[None]
-    bump = jnp.sin(jnp.pi * s)[:, None]
-    d = leg.end - leg.start
-    horiz = jnp.array([-d[1], d[0], 0.0], dtype)
-    hn = jnp.linalg.norm(horiz)
-    left = jnp.where(hn > 1e-9, horiz / jnp.where(hn > 1e-9, hn, 1.0),
-                     jnp.array([0.0, 1.0, 0.0], dtype))
-    up = jnp.array([0.0, 0.0, 1.0], dtype)
-    tf = leg.tf_sched
-    if name == "line":
-        return solver._perturb(nlp.pack(line, tf), problem, config, perturbation)
-    if name == "slow":
-        return solver._perturb(nlp.pack(line, slow * tf), problem, config, perturbation)
-    if name in ("left", "right"):
-        sign = 1.0 if name == "left" else -1.0
-        pos = line + sign * detour * bump * left[None]
-    elif name == "over":
-        room_top = problem.room.h_max
-        pos = line + detour * bump * up[None]
-        pos = pos.at[:, 2].set(jnp.clip(pos[:, 2], 0.0, room_top))
-    else:
-        raise InvalidProblemError("seed", name, f"must be one of {SEEDS_3D}")
-    length = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1))
-    ratio = length / jnp.maximum(jnp.linalg.norm(d), 1e-9)
-    return nlp.pack(pos, tf * jnp.maximum(ratio, 1.0))
-
-
-def default_detour(problem: Problem):
-    """1.5 x the largest active safety distance (1 m without obstacles), metres, ``(...)``."""
-    obs = problem.obstacles
-    d = jnp.where(obs.mask, obs.d_safety + 0.0 * obs.inflation, 0.0)
-    big = jnp.max(d, axis=-1)
-    return jnp.where(jnp.any(obs.mask, axis=-1), 1.5 * big, 1.0)
-
-
-def seed_guesses(problems: Problem, config: Config, seeds=None, *, detour=None, slow=1.5,
-                 options: SolverOptions | None = None) -> np.ndarray:
-    """``(N, S, nvar)`` initial decision vectors for batched ``problems`` and the named seeds."""
-    seeds = default_seeds(config) if seeds is None else tuple(seeds)
-    bad = [s for s in seeds if s not in SEEDS_3D]
-    if bad:
-        raise InvalidProblemError("seeds", bad, f"unknown; expected names from {SEEDS_3D}")
-    if config.horizontal_only and "over" in seeds:
-        raise InvalidProblemError("seeds", "over",
-                                  "needs 3D flight (config.horizontal_only is set)")
-    if not slow > 0:
-        raise InvalidProblemError("slow", slow, "must be > 0")
-    options = options or SolverOptions()
-
-    def one(problem, det):
-        return jnp.stack([_seed_vector(problem, config, s, det, slow, options.perturbation)
-                          for s in seeds])
-
-    problems = jax.tree_util.tree_map(jnp.asarray, problems)
-    det = default_detour(problems) if detour is None else jnp.broadcast_to(
-        jnp.asarray(detour, problems.leg.start.dtype), problems.leg.tf_sched.shape
-    )
-    return np.asarray(jax.jit(jax.vmap(one))(problems, det))
+from ..errors import InvalidProblemError
+from ..nlp.seeds import check_seeds, seed_guesses
+from ..problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
+from ..solver.solution import SolverOptions, Status
+from ..validate import check_problem
+from .lanes import BatchResult, IterationPolicy, batch_size, broadcast, solve_batch, to_host
 
 
 class MultiStartResult(NamedTuple):
@@ -165,8 +83,10 @@ def multistart(
         problems = broadcast(problems, 1)
     n = batch_size(problems)
     check_problem(problems, config)
-    seeds = default_seeds(config) if seeds is None else tuple(seeds)
-    guesses = seed_guesses(problems, config, seeds, detour=detour, slow=slow, options=options)
+    seeds = check_seeds(seeds, config)
+    perturbation = (options or SolverOptions()).perturbation
+    guesses = seed_guesses(problems, config, seeds, detour=detour, slow=slow,
+                           perturbation=perturbation)
     s = len(seeds)
     rep = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), s, axis=0), problems)
     init = guesses.reshape(n * s, -1).copy()

@@ -21,9 +21,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..nlp.model import obstacle_positions, obstacle_safety
+from ..problem import Leg, Obstacles
 from .motion import perception_error
-from .nlp import obstacle_positions, obstacle_safety
-from .problem import Leg, Obstacles
 from .tracking import TrackFit, predict, track_velocity
 
 FAR = 1.0e6  # metres: where padded obstacle slots sit, as in problem.make_obstacles

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .problem import Problem
+from ..problem import Problem
 
 _GOLDEN = 0.6180339887498949
 

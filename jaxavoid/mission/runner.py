@@ -49,9 +49,15 @@ import time as _time
 import jax
 import numpy as np
 
-from . import mission_track as mt
-from .errors import InvalidProblemError, JaxavoidError
-from .mission_geom import (
+from ..errors import InvalidProblemError, JaxavoidError
+from ..perception.safety import SafetyParams
+from ..perception.sensor import num_samples
+from ..problem import Config, make_leg
+from ..solver.interior import solve
+from ..solver.solution import SolverOptions, Status
+from ..world.scenario import Route, Scenario
+from . import tracks as mt
+from .geometry import (
     Path,
     Prediction,
     brake_along,
@@ -66,12 +72,6 @@ from .mission_geom import (
     true_min_distance,
     vertical_deviation,
 )
-from .problem import Config, make_leg
-from .safety import SafetyParams
-from .scenario import Route, Scenario
-from .sensor import num_samples
-from .solution import SolverOptions, Status
-from .solver import solve
 
 ROOM_PAD = 16  # prism slots: one padded shape for every room of the project (Hall 16, MTI 10)
 MAX_RESTARTS = 3  # restarts of a nearly feasible, not converged solve from its own result

@@ -16,12 +16,12 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from . import nlp
-from .batch_core import BatchResult, IterationPolicy, broadcast, solve_batch, to_host
-from .errors import InvalidProblemError
-from .problem import Config, Problem
-from .scenario import Scenario, load_scenario
-from .solution import Status
+from ..errors import InvalidProblemError
+from ..nlp import model as nlp
+from ..problem import Config, Problem
+from ..solver.solution import Status
+from ..world.scenario import Scenario, load_scenario
+from .lanes import BatchResult, IterationPolicy, broadcast, solve_batch, to_host
 
 TABLE_COLUMNS = (
     "a", "b", "status", "status_name", "converged", "tf", "objective", "max_lateral_deviation",
