@@ -42,6 +42,13 @@ class Config:
         (``False``), which lets plans cut prism corners and pass obstacles closer than
         ``d_safety`` between points; ``True`` (the default) makes every solution pass the exact
         verifier.
+      candidate_prisms: how many prisms each segment (each point, without ``between_nodes``)
+        is constrained against: the nearest ones to the current iterate, chosen again at every
+        iteration inside the compiled program (a broad phase), so the cost of an iteration grows
+        with what is near the leg, not with the size of the room. Rooms with at most this many
+        prism slots constrain every prism. The exact verifier always checks every prism, and a
+        solve only converges once every prism left out is clear of the path (see
+        :mod:`jaxavoid.nlp.broadphase`).
     """
 
     nstep: int = 50
@@ -49,6 +56,7 @@ class Config:
     prism_form: str = "all"
     dtype: str = "float64"
     between_nodes: bool = True
+    candidate_prisms: int = 6
 
     def __post_init__(self):
         if not isinstance(self.nstep, int) or self.nstep < 4:
@@ -57,6 +65,9 @@ class Config:
             raise InvalidProblemError(
                 "config.prism_form", self.prism_form, f"must be one of {PRISM_FORMS}"
             )
+        if not isinstance(self.candidate_prisms, int) or self.candidate_prisms < 1:
+            raise InvalidProblemError("config.candidate_prisms", self.candidate_prisms,
+                                      "must be an integer >= 1")
         if self.dtype not in ("float32", "float64"):
             raise InvalidProblemError("config.dtype", self.dtype, "must be float32 or float64")
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import InvalidProblemError
 from ..nlp.seeds import check_seeds, seed_guesses
+from ..nlp.verifier import segment_enters_box
 from ..problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
 from ..solver.solution import SolverOptions, Status
 from ..validate import check_problem
@@ -116,12 +117,14 @@ class RandomScene(NamedTuple):
     boxes: int
     obstacle_speed: float
     crossing_fraction: float
+    line_blocked: bool = False
 
 
 CLUTTER = ("room", "leg")
 
 
-def _random_scene(rng, nstep, horizontal_only, max_boxes, dtype, pad, clutter):
+def _random_scene(rng, nstep, horizontal_only, min_boxes, max_boxes, dtype, pad, clutter,
+                  blocked):
     w = rng.uniform(12.0, 17.0)
     ly = rng.uniform(8.0, 13.0)
     h_max = 2.5 if horizontal_only else rng.uniform(3.0, 4.5)
@@ -133,13 +136,17 @@ def _random_scene(rng, nstep, horizontal_only, max_boxes, dtype, pad, clutter):
     z = rng.uniform(1.0, 1.8) if not horizontal_only else 1.2
     start = np.array([rng.uniform(1.5, 2.5), rng.uniform(1.5, ly - 1.5), z])
     end = np.array([rng.uniform(w - 2.5, w - 1.5), rng.uniform(1.5, ly - 1.5), z])
-    nb = int(rng.integers(1, max_boxes + 1))
+    nb = int(rng.integers(min_boxes, max_boxes + 1))
     clearance = 0.3
     normal = np.array([start[1] - end[1], end[0] - start[0], 0.0])
     normal /= np.linalg.norm(normal)
-    for _ in range(nb):
+    block = rng.uniform() < blocked
+    for ib in range(nb):
         for _attempt in range(50):
-            if clutter == "leg":  # beside the leg's middle part: the side of a detour matters
+            if block and ib == 0:  # on the straight line: the start passes through a box
+                xy = (start + rng.uniform(0.3, 0.7) * (end - start)
+                      + rng.uniform(-0.2, 0.2) * normal)[:2]
+            elif clutter == "leg":  # beside the leg's middle part: the side of a detour matters
                 xy = (start + rng.uniform(0.25, 0.75) * (end - start)
                       + rng.choice([-1.0, 1.0]) * rng.uniform(1.2, 2.5) * normal)[:2]
             else:
@@ -182,7 +189,8 @@ def _random_scene(rng, nstep, horizontal_only, max_boxes, dtype, pad, clutter):
 
 
 def random_problems(n: int, seed: int = 0, *, nstep: int = 50, horizontal_only: bool = False,
-                    max_boxes: int = 5, clutter: str = "room", dtype: str = "float64"):
+                    max_boxes: int = 5, clutter: str = "room", dtype: str = "float64",
+                    min_boxes: int = 1, blocked: float = 0.0):
     """``n`` seeded random problems of one static shape, as ``(batched Problem, Config, scenes)``.
 
     Each: a rectangular room 12-17 m x 8-13 m (ceiling 3-4.5 m, or 2.5 m with
@@ -194,11 +202,18 @@ def random_problems(n: int, seed: int = 0, *, nstep: int = 50, horizontal_only: 
     {1, 3, 10} (b > 0 keeps the optimum unique; in 3D flying over costs nothing, as the cost
     only counts horizontal deviation). With ``clutter="leg"`` the boxes stand 1.2-2.5 m beside
     the middle of the leg (either side) and the obstacle crosses within ~0.05 m of the UAV's
-    scheduled position, so detours to either side, over, or a wait are all candidates. Draws
-    that fail :func:`jaxavoid.validate.check_problem` are redrawn.
+    scheduled position, so detours to either side, over, or a wait are all candidates. With
+    probability ``blocked`` the first box stands on the straight line (within 0.2 m of it, in
+    its middle 40 %), so the straight-line start passes through an inflated box. The number of
+    boxes (walls excluded) is uniform in ``min_boxes .. max_boxes``. Draws that fail
+    :func:`jaxavoid.validate.check_problem` are redrawn.
     """
     if not isinstance(n, int) or n < 1:
         raise InvalidProblemError("n", n, "must be an integer >= 1")
+    if not 0 <= min_boxes <= max_boxes:
+        raise InvalidProblemError("min_boxes", min_boxes, f"must be in [0, max_boxes={max_boxes}]")
+    if not 0.0 <= blocked <= 1.0:
+        raise InvalidProblemError("blocked", blocked, "must be a probability in [0, 1]")
     if clutter not in CLUTTER:
         raise InvalidProblemError("clutter", clutter, f"must be one of {CLUTTER}")
     rng = np.random.default_rng(seed)
@@ -206,8 +221,8 @@ def random_problems(n: int, seed: int = 0, *, nstep: int = 50, horizontal_only: 
     pad = 4 + max_boxes
     out, scenes = [], []
     while len(out) < n:
-        problem, desc = _random_scene(rng, nstep, horizontal_only, max_boxes, dtype, pad,
-                                      clutter)
+        problem, desc = _random_scene(rng, nstep, horizontal_only, min_boxes, max_boxes, dtype,
+                                      pad, clutter, blocked)
         try:
             check_problem(problem, config)
         except InvalidProblemError:
@@ -215,4 +230,10 @@ def random_problems(n: int, seed: int = 0, *, nstep: int = 50, horizontal_only: 
         out.append(to_host(problem))
         scenes.append(desc)
     stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *out)
+    room, leg = stacked.room, stacked.leg
+    inflated = room.halves + room.clearance[:, None, None]
+    hits = segment_enters_box(leg.start[:, None], leg.end[:, None], room.centers, inflated)
+    blocked_line = np.asarray(np.any(np.asarray(hits) & room.mask, axis=1))
+    scenes = [sc._replace(line_blocked=bool(b)) for sc, b in zip(scenes, blocked_line,
+                                                                  strict=True)]
     return stacked, config, scenes

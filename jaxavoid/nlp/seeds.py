@@ -3,14 +3,18 @@
 Every seed is a decision vector in the layout of :mod:`jaxavoid.nlp.model` (interior points,
 then tf). Kinds, with ``s = 0..1`` along the leg:
 
-* ``line``: the scheduled straight line flown in ``tf_sched``, shifted sideways by
-  ``perturbation * sin(pi s)`` so that no node sits exactly on an obstacle's centre (where the
-  distance has no gradient). This is the default start of :func:`jaxavoid.solve`;
+* ``line``: the scheduled straight line, shifted sideways by ``perturbation * sin(pi s)`` so
+  that no node sits exactly on an obstacle's centre (where the distance has no gradient),
+  flown with a trapezoidal speed profile (:func:`speed_profile`) that starts and ends at the
+  leg's boundary velocities within the speed and acceleration limits, in ``tf_sched`` or the
+  shortest time the limits allow if that is longer. This is the default start of
+  :func:`jaxavoid.solve`;
 * ``left`` / ``right``: the line bent by ``detour * sin(pi s)`` to the left / right of the
   direction of travel (:func:`jaxavoid.nlp.numerics.leg_frame`), flown in ``tf_sched`` times
   the length ratio, so the scheduled speed is kept;
 * ``over``: the line bent upwards by the same bump, clipped to the height band (3D only);
-* ``slow``: the perturbed line flown in ``slow * tf_sched`` (lets a crossing obstacle pass).
+* ``slow``: the same line and profile flown in ``slow`` times as long (lets a crossing
+  obstacle pass first).
 
 Everything is jittable and works on one unbatched problem; :func:`seed_guesses` maps it over a
 batch.
@@ -54,6 +58,142 @@ def straight_line(problem: Problem, config: Config):
     return leg.start[None] + s * (leg.end - leg.start)[None]
 
 
+def _profile_time(length, v0, v1, cruise, a_max):
+    """Duration of accelerate (v0 -> cruise), cruise, decelerate (cruise -> v1) over length."""
+    d_acc = (cruise * cruise - v0 * v0) / (2.0 * a_max)
+    d_dec = (cruise * cruise - v1 * v1) / (2.0 * a_max)
+    return ((cruise - v0) + (cruise - v1)) / a_max + (length - d_acc - d_dec) / cruise
+
+
+def speed_profile(problem: Problem, config: Config, duration):
+    """Fraction of the leg covered at each collocation time, ``(nstep,)`` in [0, 1].
+
+    A trapezoidal profile along the straight leg: from the start speed (the boundary velocity's
+    component along the leg where ``fix_v_start`` is set, else the cruise speed) at ``a_max`` to
+    a cruise speed at most ``v_max``, then down to the end speed (where ``fix_v_end`` is set).
+    The cruise speed is chosen so that the leg takes ``duration`` seconds, or the shortest
+    time the limits allow if that is longer; the returned times are those of that duration.
+
+    Returns:
+      ``(fractions (nstep,), tf ())``.
+    """
+    leg, lim = problem.leg, problem.limits
+    dtype = leg.start.dtype
+    delta = leg.end - leg.start
+    length = jnp.linalg.norm(delta)
+    along = delta / jnp.maximum(length, 1e-12)
+    a_max, v_max = lim.a_max, lim.v_max
+    v0 = jnp.clip(jnp.dot(leg.v_start, along), 0.0, v_max)
+    v1 = jnp.clip(jnp.dot(leg.v_end, along), 0.0, v_max)
+    # Boundary speeds the leg cannot reach or shed within its length are lowered.
+    v0 = jnp.minimum(v0, jnp.sqrt(v1 * v1 + 2.0 * a_max * length))
+    v1 = jnp.minimum(v1, jnp.sqrt(v0 * v0 + 2.0 * a_max * length))
+    peak = jnp.sqrt(a_max * length + 0.5 * (v0 * v0 + v1 * v1))  # triangular profile's top
+    top = jnp.minimum(v_max, peak)
+
+    def cruise_for(free_start, free_end):
+        lo = jnp.maximum(jnp.maximum(v0, v1), 1e-6 * v_max)
+
+        def body(_, bracket):
+            a, b = bracket
+            mid = 0.5 * (a + b)
+            slow = _profile_time(length, v0, v1, mid, a_max) > duration
+            return jnp.where(slow, mid, a), jnp.where(slow, b, mid)
+
+        _, hi = jax.lax.fori_loop(0, 60, body, (lo, top))
+        return hi
+
+    start_free = ~leg.fix_v_start
+    end_free = ~leg.fix_v_end
+    v0 = jnp.where(start_free, top, v0)
+    v1 = jnp.where(end_free, top, v1)
+    cruise = cruise_for(start_free, end_free)
+    total = jnp.maximum(_profile_time(length, v0, v1, cruise, a_max), 1e-9)
+    t = jnp.linspace(0.0, 1.0, config.nstep, dtype=dtype) * total
+    t_acc = (cruise - v0) / a_max
+    t_dec = (cruise - v1) / a_max
+    d_acc = v0 * t_acc + 0.5 * a_max * t_acc * t_acc
+    t_cruise_end = total - t_dec
+    dist_acc = v0 * t + 0.5 * a_max * t * t
+    dist_cruise = d_acc + cruise * (t - t_acc)
+    back = total - t
+    dist_dec = length - (v1 * back + 0.5 * a_max * back * back)
+    dist = jnp.where(t < t_acc, dist_acc, jnp.where(t <= t_cruise_end, dist_cruise, dist_dec))
+    frac = jnp.clip(dist / jnp.maximum(length, 1e-12), 0.0, 1.0)
+    return frac.at[0].set(0.0).at[-1].set(1.0), total
+
+
+def _line_hits(start, end, centers, halves):
+    """Parameter interval ``[t_in, t_out]`` of the line ``start + t (end - start)``, t in [0, 1],
+    inside each box, and whether it is non-empty: ``(P,)`` each (slab method)."""
+    d = end - start
+    tiny = 1e-12
+    parallel = jnp.abs(d) <= tiny
+    safe = jnp.where(parallel, 1.0, d)
+    lo = (centers - halves - start) / safe
+    hi = (centers + halves - start) / safe
+    inside = jnp.abs(start - centers) < halves
+    t_near = jnp.where(parallel, jnp.where(inside, -jnp.inf, jnp.inf), jnp.minimum(lo, hi))
+    t_far = jnp.where(parallel, jnp.where(inside, jnp.inf, -jnp.inf), jnp.maximum(lo, hi))
+    t_in = jnp.maximum(jnp.max(t_near, axis=-1), 0.0)
+    t_out = jnp.minimum(jnp.min(t_far, axis=-1), 1.0)
+    return t_in, t_out, t_in < t_out
+
+
+def clear_of_prisms(positions, problem: Problem, config: Config, margin=0.2, ramp=1.0):
+    """Bends a straight-line guess around the inflated prisms it passes through.
+
+    For every prism the straight leg enters, the points along the entered stretch (plus
+    ``ramp`` metres of cosine blend on each side) move sideways, or over it in 3D flight, by the
+    smallest offset that clears the prism's cross-section by ``margin`` metres; the height band
+    is respected. Prisms the leg does not enter leave the guess unchanged, so an unobstructed
+    leg keeps its straight line. The result is a starting point, not a plan: the solver then
+    enforces every constraint.
+
+    Args:
+      positions: ``(nstep, 3)`` points along the straight leg (any timing), metres.
+
+    Returns:
+      ``(nstep, 3)`` points.
+    """
+    leg, room = problem.leg, problem.room
+    start, end = leg.start, leg.end
+    length = jnp.maximum(jnp.linalg.norm(end - start), 1e-9)
+    along, side, up = leg_frame(start, end)
+    lift = jnp.cross(along, side)
+    inflated = room.halves + room.clearance
+    t_in, t_out, hit = _line_hits(start, end, room.centers, inflated)
+    hit = hit & room.mask
+
+    def offset(direction):
+        """Offset along ``direction`` (unit, lateral) that clears each box, (P,) metres."""
+        reach = jnp.sum(inflated * jnp.abs(direction)[None], -1)
+        return jnp.dot(room.centers - start[None], direction) + reach + margin
+
+    options = [offset(side), offset(-side)]
+    directions = [side, -side]
+    if not config.horizontal_only:
+        top = jnp.max(jnp.stack([start[2], end[2]]))
+        up_offset = offset(lift)
+        fits = top + up_offset * lift[2] <= room.h_max - margin
+        options.append(jnp.where(fits, up_offset, jnp.inf))
+        directions.append(lift)
+    offsets = jnp.stack(options, -1)  # (P, D)
+    best = jnp.argmin(offsets, axis=-1)
+    amount = jnp.take_along_axis(offsets, best[:, None], -1)[:, 0]
+    shift = jnp.stack(directions)[best] * amount[:, None]  # (P, 3)
+    s = jnp.linspace(0.0, 1.0, positions.shape[0], dtype=positions.dtype)
+    # Weight 1 over the entered stretch, cosine ramps of `ramp` metres on both sides.
+    r = ramp / length
+    before = jnp.clip((s[:, None] - (t_in[None] - r)) / r, 0.0, 1.0)
+    after = jnp.clip(((t_out[None] + r) - s[:, None]) / r, 0.0, 1.0)
+    weight = 0.5 - 0.5 * jnp.cos(jnp.pi * jnp.minimum(before, after))
+    weight = jnp.where(hit[None], weight, 0.0)  # (nstep, P)
+    moved = positions + weight @ jnp.where(jnp.isfinite(shift), shift, 0.0)
+    moved = moved.at[0].set(start).at[-1].set(end)
+    return moved.at[:, 2].set(jnp.clip(moved[:, 2], 0.0, room.h_max))
+
+
 def bump(config: Config, dtype):
     """``sin(pi s)`` at the collocation points, ``(nstep, 1)``: zero at both end points."""
     s = jnp.linspace(0.0, 1.0, config.nstep, dtype=dtype)
@@ -78,7 +218,10 @@ def seed(problem: Problem, config: Config, kind: str, *, detour=1.0, slow=1.5,
     tf = leg.tf_sched
     if kind in ("line", "slow"):
         factor = 1.0 if kind == "line" else slow
-        return pack(line + perturbation * b * side[None], factor * tf)
+        frac, duration = speed_profile(problem, config, factor * tf)
+        timed = leg.start[None] + frac[:, None] * (leg.end - leg.start)[None]
+        pos = clear_of_prisms(timed, problem, config) + perturbation * b * side[None]
+        return pack(pos, duration * _length_ratio(pos, leg))
     if kind in ("left", "right"):
         sign = 1.0 if kind == "left" else -1.0
         pos = line + sign * detour * b * side[None]
@@ -87,9 +230,13 @@ def seed(problem: Problem, config: Config, kind: str, *, detour=1.0, slow=1.5,
         pos = pos.at[:, 2].set(jnp.clip(pos[:, 2], 0.0, problem.room.h_max))
     else:
         raise InvalidProblemError("seed", kind, f"must be one of {SEEDS_3D}")
+    return pack(pos, tf * _length_ratio(pos, leg))
+
+
+def _length_ratio(pos, leg):
+    """Path length of ``pos`` over the leg's straight length, at least 1."""
     length = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1))
-    ratio = length / jnp.maximum(jnp.linalg.norm(leg.end - leg.start), 1e-9)
-    return pack(pos, tf * jnp.maximum(ratio, 1.0))
+    return jnp.maximum(length / jnp.maximum(jnp.linalg.norm(leg.end - leg.start), 1e-9), 1.0)
 
 
 def default_detour(problem: Problem):

@@ -12,7 +12,8 @@ from ..nlp.verifier import VerifyReport
 
 
 class Status(enum.IntEnum):
-    """Outcome of a solve, stored as an int32 array in :class:`Solution`.
+    """Outcome of a solve, stored as an int32 array in :class:`Solution`; each member carries
+    its ``message``.
 
     CONVERGED: KKT conditions met to tolerance and the exact verifier passed.
     ITERATION_LIMIT: the iteration budget ran out while still making progress.
@@ -22,20 +23,21 @@ class Status(enum.IntEnum):
       (e.g. a segment cuts a prism corner): never a success.
     """
 
-    CONVERGED = 0
-    ITERATION_LIMIT = 1
-    INFEASIBLE = 2
-    NONFINITE = 3
-    UNVERIFIED = 4
+    def __new__(cls, value: int, message: str):
+        member = int.__new__(cls, value)
+        member._value_ = value
+        member.message = message
+        return member
+
+    CONVERGED = 0, "converged and verified"
+    ITERATION_LIMIT = 1, "iteration limit reached before convergence"
+    INFEASIBLE = 2, "locally infeasible: iterates stalled with constraints violated"
+    NONFINITE = 3, "non-finite values appeared in the iterates"
+    UNVERIFIED = 4, "converged at the nodes but the exact check between nodes failed"
 
 
-STATUS_MESSAGES = {
-    Status.CONVERGED: "converged and verified",
-    Status.ITERATION_LIMIT: "iteration limit reached before convergence",
-    Status.INFEASIBLE: "locally infeasible: iterates stalled with constraints violated",
-    Status.NONFINITE: "non-finite values appeared in the iterates",
-    Status.UNVERIFIED: "converged at the nodes but the exact check between nodes failed",
-}
+STATUS_MESSAGES = {status: status.message for status in Status}
+"""``{Status: message}``, derived from :class:`Status` (kept for existing callers)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,7 +53,11 @@ class SolverOptions:
         constraint violation below ``tol`` (as IPOPT's "solved to acceptable level"; float32
         rounding limits how far the dual residual can fall).
       smoothing: initial smoothing length of the prism constraint (metres); it shrinks in
-        proportion to the barrier parameter and is 0 (exact max) at convergence. 0 disables it.
+        proportion to the barrier parameter down to ``min_smoothing``.
+      min_smoothing: floor of the smoothing length (metres). The smoothed constraint is a lower
+        bound of the exact one (conservative by at most ``1.8 min_smoothing`` at a box's
+        corner), and a floor keeps its curvature bounded where two faces meet, so the last
+        iterations do not stall at corners.
       mu_init: initial barrier parameter. mu_min: its floor.
       regularization: multiple of the identity added to the Gauss-Newton Hessian.
       verify_tol: distance tolerance of the exact verification (metres); the speed and
@@ -63,6 +69,10 @@ class SolverOptions:
         as infeasible rather than as an iteration limit.
       perturbation: lateral offset (metres) of the straight-line initial guess, so that the
         distance gradient is defined when the leg passes through an obstacle's centre.
+      elastic_penalty: weight of the l1 elastic variables on the prism and obstacle rows (per
+        metre of violation): a start inside a prism or a safety sphere moves out, and an
+        infeasible problem keeps a violation (INFEASIBLE). It must exceed the multipliers of the
+        solution; 0 turns the elastic mode off.
     """
 
     max_iter: int = 150
@@ -70,6 +80,7 @@ class SolverOptions:
     acceptable_tol: float = 1e-5
     acceptable_iter: int = 10
     smoothing: float = 0.05
+    min_smoothing: float = 1e-4
     mu_init: float = 0.1
     mu_min: float = 1e-11
     regularization: float = 1e-8
@@ -77,6 +88,7 @@ class SolverOptions:
     stall_iters: int = 25
     infeasible_violation: float = 1e-3
     perturbation: float = 1e-2
+    elastic_penalty: float = 1e3
 
     @classmethod
     def for_dtype(cls, dtype, **kw):
@@ -107,7 +119,8 @@ class Solution(NamedTuple):
       status: ``()`` int32 :class:`Status`.
       kkt_error: ``()`` final scaled KKT error.
       x: decision vector (for warm starts). slacks, multipliers: ``(m,)`` interior-point state.
-      report: the exact :class:`~jaxavoid.verify.VerifyReport`.
+      candidates: ``(R, k)`` prisms the broad phase kept per row (None without it).
+      report: the exact :class:`~jaxavoid.nlp.VerifyReport`.
     """
 
     positions: jnp.ndarray
@@ -123,6 +136,7 @@ class Solution(NamedTuple):
     x: jnp.ndarray
     slacks: jnp.ndarray
     multipliers: jnp.ndarray
+    candidates: jnp.ndarray | None
     report: VerifyReport
 
     @property

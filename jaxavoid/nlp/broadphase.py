@@ -1,0 +1,114 @@
+"""Broad phase: which prisms each segment (or point) of the path is constrained against.
+
+A room can hold hundreds of prisms while a leg passes near a few. The solver constrains each
+segment ``i`` (points ``i, i+1``) only against its ``config.candidate_prisms`` nearest
+prisms, ranked by a cheap lower bound of the segment-box distance,
+``dist(midpoint, box) - |segment| / 2`` (every point of a segment lies within half its length of
+the midpoint). The selection is made again at every iteration from the current iterate, inside
+the compiled program; a constraint row that keeps its prism keeps its slack and multiplier
+(:func:`carry_rows`), a row that gets a new prism starts afresh.
+
+A prism that is not a candidate of a segment is farther from it than that segment's
+``candidate_prisms`` nearest by this bound; the solver only declares convergence when every
+left-out prism's bound is positive (:func:`left_out_clearance`), and the exact verifier checks
+every prism, so a plan that touches a left-out prism is never reported CONVERGED.
+
+Without ``between_nodes`` the rows are the interior points and the bound is the point-box
+distance; with ``prism_form="closest"`` the single candidate is the paper's closest prism by
+the Eq. (8) ratio.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..problem import Config, Room
+
+
+def enabled(config: Config, num_prisms: int) -> bool:
+    """Whether the broad phase selects prisms (static): only when the room has more prism
+    slots than candidates per row, or for the paper's ``closest`` form."""
+    if not config.between_nodes and config.prism_form == "closest":
+        return True
+    return num_prisms > config.candidate_prisms
+
+
+def num_candidates(config: Config, num_prisms: int) -> int:
+    """Candidate prisms per row (static)."""
+    if not config.between_nodes and config.prism_form == "closest":
+        return 1
+    return min(config.candidate_prisms, num_prisms)
+
+
+def _box_distance(points, room: Room):
+    """Euclidean distance of ``points (R, 3)`` to every inflated prism, ``(R, P)``; 0 inside."""
+    inflated = room.halves + room.clearance
+    q = jnp.maximum(jnp.abs(points[:, None, :] - room.centers[None]) - inflated[None], 0.0)
+    return jnp.sqrt(jnp.sum(q * q, axis=-1))
+
+
+def distance_bounds(positions, room: Room, config: Config):
+    """Lower bounds of the distance from each row's geometry to each inflated prism, metres.
+
+    Rows are the segments ``(nstep - 1, P)`` with ``between_nodes``, else the interior points
+    ``(nstep - 2, P)``. Masked prisms get ``inf``.
+    """
+    if config.between_nodes:
+        mid = 0.5 * (positions[1:] + positions[:-1])
+        half = 0.5 * jnp.linalg.norm(positions[1:] - positions[:-1], axis=-1)
+        bounds = _box_distance(mid, room) - half[:, None]
+    else:
+        bounds = _box_distance(positions[1:-1], room)
+    return jnp.where(room.mask[None], bounds, jnp.inf)
+
+
+def _closest_by_ratio(points, room: Room, horizontal_only: bool):
+    """The paper's closest prism per point: smallest ``max_axis |P - c| / (half + d_cl)``."""
+    inflated = room.halves + room.clearance
+    ratio = jnp.abs(points[:, None, :] - room.centers[None]) / inflated[None]
+    counts = room.mask[None]
+    if horizontal_only:
+        counts = counts & (ratio[..., 2] < 1.0)
+        ratio = ratio[..., :2]
+    ratio = jnp.where(counts, jnp.max(ratio, -1), jnp.inf)
+    return jnp.argmin(ratio, axis=-1)[:, None].astype(jnp.int32)
+
+
+def select(positions, room: Room, config: Config):
+    """Candidate prism indices per row, ``(R, num_candidates)`` int32 (see the module doc)."""
+    if not config.between_nodes and config.prism_form == "closest":
+        return _closest_by_ratio(positions[1:-1], room, config.horizontal_only)
+    k = num_candidates(config, room.centers.shape[0])
+    bounds = distance_bounds(positions, room, config)
+    # k rounds of argmin (cheaper than a sort for the few candidates kept).
+    picked = []
+    for _ in range(k):
+        best = jnp.argmin(bounds, axis=-1)
+        picked.append(best)
+        bounds = jnp.where(jnp.arange(bounds.shape[-1])[None] == best[:, None], jnp.inf, bounds)
+    return jnp.stack(picked, -1).astype(jnp.int32)
+
+
+def carry_rows(old, new, values, fresh):
+    """Per-row values that follow their prism from the ``old`` to the ``new`` selection.
+
+    Args:
+      old, new: ``(R, k)`` prism indices. values: ``(R, k)`` values aligned with ``old``.
+      fresh: ``(R, k)`` values for rows whose prism is new.
+
+    Returns:
+      ``(R, k)`` values aligned with ``new``, and the ``(R, k)`` bool mask of carried rows.
+    """
+    same = new[:, :, None] == old[:, None, :]  # (R, k_new, k_old)
+    carried = jnp.any(same, axis=-1)
+    moved = jnp.sum(jnp.where(same, values[:, None, :], 0.0), axis=-1)
+    return jnp.where(carried, moved, fresh), carried
+
+
+def left_out_clearance(positions, room: Room, config: Config, candidates):
+    """Smallest distance bound between the path and any prism that is not a candidate of its
+    row, metres (``inf`` when every prism is a candidate)."""
+    bounds = distance_bounds(positions, room, config)
+    p = room.centers.shape[0]
+    chosen = jnp.any(candidates[:, :, None] == jnp.arange(p)[None, None, :], axis=1)
+    return jnp.min(jnp.where(chosen, jnp.inf, bounds))

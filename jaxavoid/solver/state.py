@@ -1,0 +1,90 @@
+"""The interior-point solver's state: a pytree that ``init``, ``step`` and ``finish`` pass on.
+
+:class:`State` holds the problem (dynamic data), the iterate and every counter the stopping
+rules need, so a solve can be advanced step by step (``while_loop``, a batch lane pool, a
+planner's own loop) and resumed from any step with the same result. ``config`` and ``options``
+are static (part of the pytree's structure), everything else is arrays, so states stack along
+a batch axis and pass through ``jit`` and ``vmap``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from ..problem import Config, Problem
+from .solution import SolverOptions
+
+_DATA = ("problem", "x", "slacks", "multipliers", "elastic", "elastic_duals", "candidates",
+         "mu", "kkt", "violation", "best_violation", "stall", "acceptable", "iteration",
+         "step_size", "status", "done")
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=list(_DATA),
+                   meta_fields=["config", "options"])
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Where a solve stands. Shapes are per problem (a batch adds leading axes).
+
+    Attributes:
+      problem: the :class:`~jaxavoid.problem.Problem` being solved.
+      x: ``(nvar,)`` decision vector (interior points row-major, then tf).
+      slacks: ``(m,)`` slacks ``s > 0`` of the constraints ``c(x) - s + v = 0``.
+      multipliers: ``(m,)`` their multipliers ``lambda > 0``.
+      elastic: ``(m,)`` elastic variables ``v >= 0`` (the l1 relaxation that lets a start
+        inside a prism or an obstacle's safety sphere move out; 0 on rows without it).
+      elastic_duals: ``(m,)`` their duals ``w > 0``.
+      candidates: ``(R, k)`` int32 prisms each row is constrained against (see
+        :mod:`jaxavoid.nlp.broadphase`), or None where every prism is.
+      mu: ``()`` barrier parameter of the last step.
+      kkt: ``()`` scaled KKT error at ``x`` (inf before the first step).
+      violation: ``()`` worst violation of the (smoothed) constraints at ``x``, in their units.
+      best_violation: ``()`` smallest violation seen.
+      stall: ``()`` int32 consecutive steps without a 1 % drop of ``best_violation`` while the
+        violation matters (``> options.infeasible_violation``).
+      acceptable: ``()`` int32 consecutive steps at the acceptable level.
+      iteration: ``()`` int32 steps taken.
+      step_size: ``()`` primal step length of the last step (negative when the line search
+        failed and the shortest trial was taken).
+      status: ``()`` int32 :class:`~jaxavoid.solver.solution.Status` so far.
+      done: ``()`` bool, the solve has ended.
+      config, options: static :class:`~jaxavoid.problem.Config` and
+        :class:`~jaxavoid.solver.solution.SolverOptions`.
+    """
+
+    problem: Problem
+    x: jnp.ndarray
+    slacks: jnp.ndarray
+    multipliers: jnp.ndarray
+    elastic: jnp.ndarray
+    elastic_duals: jnp.ndarray
+    candidates: jnp.ndarray | None
+    mu: jnp.ndarray
+    kkt: jnp.ndarray
+    violation: jnp.ndarray
+    best_violation: jnp.ndarray
+    stall: jnp.ndarray
+    acceptable: jnp.ndarray
+    iteration: jnp.ndarray
+    step_size: jnp.ndarray
+    status: jnp.ndarray
+    done: jnp.ndarray
+    config: Config
+    options: SolverOptions
+
+    def replace(self, **changes) -> State:
+        """A copy with ``changes``."""
+        return dataclasses.replace(self, **changes)
+
+
+def where(pred, a: State, b: State) -> State:
+    """``a`` where ``pred`` (a scalar bool, or one per batch member), else ``b``."""
+
+    def pick(x, y):
+        p = jnp.reshape(pred, jnp.shape(pred) + (1,) * (jnp.ndim(x) - jnp.ndim(pred)))
+        return jnp.where(p, x, y)
+
+    return jax.tree_util.tree_map(pick, a, b)
