@@ -1,6 +1,9 @@
 """Small numerical helpers shared by the NLP, the verifier, perception and the mission runner.
 
-Everything is ``jax.numpy`` and works under ``jit`` and ``vmap``; numpy inputs are accepted.
+Everything works under ``jit`` and ``vmap``. The searches and polynomial powers also run on the
+host: given numpy arrays (no JAX array among the inputs) they compute in numpy with a Python
+loop, so the mission's host-side geometry neither dispatches JAX operations one by one nor
+compiles a loop body per call; with JAX input they are ``jax.numpy`` with ``lax.fori_loop``.
 Units follow the caller (metres and seconds in jaxavoid).
 """
 
@@ -8,9 +11,26 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 GOLDEN = 0.6180339887498949
 """The golden ratio's conjugate, ``(sqrt(5) - 1) / 2``."""
+
+
+def array_module(*arrays):
+    """``numpy`` when no input is a JAX array (or tracer), else ``jax.numpy``."""
+    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
+
+
+def _loop(iterations: int, body, init, xp):
+    """``body(i, state)`` ``iterations`` times: ``lax.fori_loop`` for JAX, a Python loop on the
+    host."""
+    if xp is jnp:
+        return jax.lax.fori_loop(0, iterations, body, init)
+    state = init
+    for i in range(iterations):
+        state = body(i, state)
+    return state
 
 
 def golden_section(fun, lo, hi, iterations: int):
@@ -18,17 +38,18 @@ def golden_section(fun, lo, hi, iterations: int):
 
     Elementwise over arrays: ``fun`` maps an array of trial points shaped like ``lo`` to values
     of the same shape. Returns ``(x, fun(x))`` at the centre of the final bracket, whose width is
-    ``GOLDEN ** iterations`` times the initial one.
+    ``GOLDEN ** iterations`` times the initial one. Numpy ``lo`` and ``hi`` run on the host.
     """
+    xp = array_module(lo, hi)
 
     def body(_, bracket):
         a, b = bracket
         c = b - GOLDEN * (b - a)
         d = a + GOLDEN * (b - a)
         left = fun(c) <= fun(d)
-        return jnp.where(left, a, c), jnp.where(left, d, b)
+        return xp.where(left, a, c), xp.where(left, d, b)
 
-    a, b = jax.lax.fori_loop(0, iterations, body, (jnp.asarray(lo), jnp.asarray(hi)))
+    a, b = _loop(iterations, body, (xp.asarray(lo), xp.asarray(hi)), xp)
     x = 0.5 * (a + b)
     return x, fun(x)
 
@@ -36,25 +57,47 @@ def golden_section(fun, lo, hi, iterations: int):
 def golden_min(fun, lo, hi, iterations: int):
     """Minimum of a unimodal ``fun`` on ``[lo, hi]``: the golden-section minimum, or an end
     point where that is lower (so a monotone function gives its exact end value)."""
+    xp = array_module(lo, hi)
     _, inner = golden_section(fun, lo, hi, iterations)
-    return jnp.minimum(jnp.minimum(fun(jnp.asarray(lo)), fun(jnp.asarray(hi))), inner)
+    return xp.minimum(xp.minimum(fun(xp.asarray(lo)), fun(xp.asarray(hi))), inner)
+
+
+def bisect_root(fun, lo, hi, iterations: int):
+    """Where ``fun`` turns negative in ``[lo, hi]`` (``fun(lo) >= 0 > fun(hi)``), by bisection.
+
+    Elementwise like :func:`golden_section`; returns the right end of the final bracket (a point
+    where ``fun < 0``), ``hi`` itself after zero iterations.
+    """
+    xp = array_module(lo, hi)
+
+    def body(_, bracket):
+        a, b = bracket
+        mid = 0.5 * (a + b)
+        neg = fun(mid) < 0
+        return xp.where(neg, a, mid), xp.where(neg, mid, b)
+
+    _, b = _loop(iterations, body, (xp.asarray(lo), xp.asarray(hi)), xp)
+    return b
 
 
 def powers(t, ncoef: int):
     """``(1, t, t^2, ..., t^(ncoef-1))`` along a new last axis: ``t (...)`` to ``(..., ncoef)``.
 
-    Built by repeated products, so it is exact and differentiable at ``t = 0``.
+    Built by repeated products, so it is exact and differentiable at ``t = 0``. Numpy (or Python
+    float) ``t`` gives a numpy array.
     """
-    t = jnp.asarray(t)
-    out = [jnp.ones_like(t)]
+    xp = array_module(t)
+    t = xp.asarray(t)
+    out = [xp.ones_like(t)]
     for _ in range(ncoef - 1):
         out.append(out[-1] * t)
-    return jnp.stack(out, axis=-1)
+    return xp.stack(out, axis=-1)
 
 
 def polyval(coeffs, t):
     """``sum_i coeffs[..., i] t^i`` for ``coeffs (..., D)`` and ``t`` broadcastable to ``(...)``."""
-    return jnp.sum(coeffs * powers(t, coeffs.shape[-1]), axis=-1)
+    xp = array_module(coeffs, t)
+    return xp.sum(coeffs * powers(t, coeffs.shape[-1]), axis=-1)
 
 
 def safe_norm(v, axis=-1, eps=1e-9):
