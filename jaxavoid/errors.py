@@ -11,12 +11,13 @@ class JaxavoidError(Exception):
     """Base class of every error jaxavoid raises on purpose."""
 
 
-class InvalidProblemError(JaxavoidError, ValueError):
-    """A problem field has a value the NLP cannot accept (non-finite, out of range, ...).
+class FieldError(JaxavoidError, ValueError):
+    """Base of the errors about one input field; the message reads ``"field = value: reason"``.
 
     Attributes:
       field: dotted name of the offending field, e.g. ``"limits.v_max"``.
       value: the offending value (as given, or a short summary of an array).
+      reason: what is wrong with it, with units where they matter.
     """
 
     def __init__(self, field: str, value, reason: str):
@@ -24,6 +25,10 @@ class InvalidProblemError(JaxavoidError, ValueError):
         self.value = value
         self.reason = reason
         super().__init__(f"{field} = {value!r}: {reason}")
+
+
+class InvalidProblemError(FieldError):
+    """A problem field has a value the NLP cannot accept (non-finite, out of range, ...)."""
 
 
 class ScenarioFileError(JaxavoidError, ValueError):
@@ -43,8 +48,16 @@ class SolveError(JaxavoidError, RuntimeError):
     """Raised by ``solve(..., throw=True)`` when the solve did not end in a verified plan."""
 
 
-class PerceptionError(JaxavoidError, ValueError):
-    """Sensor samples or fit settings that a track fit cannot use."""
+class PerceptionError(FieldError):
+    """Sensor samples, motions or fit settings that perception cannot use (field, value, reason)."""
+
+
+class MissionOptionsError(FieldError):
+    """A :class:`~jaxavoid.mission.MissionOptions` field the mission runner cannot use."""
+
+
+class PathError(FieldError):
+    """A piecewise-linear path whose times and positions do not fit together."""
 
 
 class ScanError(JaxavoidError, ValueError):

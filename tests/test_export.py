@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from jaxavoid.mission.geometry import Path, concat, hover, straight
+from jaxavoid.world.path import Path, concat, hover, straight
 from jaxavoid.output import export
 
 HOME = (42.1699, -8.6874)

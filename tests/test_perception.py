@@ -14,6 +14,7 @@ from hypothesis import given, settings, strategies as st
 from jaxavoid import nlp
 from jaxavoid.errors import PerceptionError
 from jaxavoid.perception import (
+    conflict as co,
     motion as mo,
     pipeline as pe,
     safety as sa,
@@ -332,20 +333,20 @@ def test_safety_distance_formula_and_obstacles(ca_fits):
 
 # ----------------------------------------------------------------------------- conflicts
 
-_margins = jax.jit(sa._margins)
+_margins = jax.jit(co.leg_margins)
 
 
 def test_paper_scenarios_conflict_true_and_perceived():
     key = jax.random.PRNGKey(11)
     for scenario in paper_scenarios():
         problem = scenario.problem()
-        true = pe.find_conflict(problem.leg, problem.obstacles)
+        true = co.find_conflict(problem.leg, problem.obstacles)
         assert bool(true.conflict), scenario.name
         assert float(true.distance) < float(true.safety)
         assert 0.0 <= float(true.entry_time) <= float(true.time) <= scenario.tf_sched
         key, sub = jax.random.split(key)
         seen = pe.scenario_perception(sub, scenario)
-        found = pe.find_conflict(problem.leg, seen.obstacles)
+        found = co.find_conflict(problem.leg, seen.obstacles)
         assert bool(found.conflict), scenario.name
         assert abs(float(found.time) - float(true.time)) < 0.5, scenario.name
 
@@ -353,7 +354,7 @@ def test_paper_scenarios_conflict_true_and_perceived():
 def test_far_obstacle_and_dip_between_samples():
     leg = make_leg([5.0, 6.0, 1.2], [17.0, 6.0, 1.2], 6.0)
     far = make_obstacles([np.array([[30.0, 0], [30.0, 0], [1.2, 0]])], [1.0])
-    none = pe.find_conflict(leg, far)
+    none = co.find_conflict(leg, far)
     assert not bool(none.conflict) and np.isnan(float(none.entry_time))
     assert float(none.margin) > 10.0
     # A fast obstacle crossing the leg at t = 1.875 s, midway between two of 9 samples (0.75 s
@@ -362,7 +363,7 @@ def test_far_obstacle_and_dip_between_samples():
     fast = make_obstacles([np.array([[5.0 + 2 * tc, 0], [6.0 - 10 * tc, 10.0], [1.2, 0]])], [1.0])
     t9 = np.linspace(0, 6, 9)
     assert np.all(np.asarray(_margins(leg, fast, jnp.asarray(t9))) > 0)
-    hit = pe.find_conflict(leg, fast, num_samples=9)
+    hit = co.find_conflict(leg, fast, num_samples=9)
     assert bool(hit.conflict) and float(hit.time) == pytest.approx(tc, abs=1e-6)
     assert float(hit.distance) == pytest.approx(0.0, abs=1e-5)
     np.testing.assert_allclose(hit.uav_position, [5.0 + 2 * tc, 6.0, 1.2], atol=1e-5)
@@ -376,7 +377,7 @@ def test_far_obstacle_and_dip_between_samples():
 def test_closest_approach_matches_brute_force(p, v):
     leg = make_leg([5.0, 6.0, 1.2], [17.0, 6.0, 1.2], 6.0)
     obs = make_obstacles([np.array([[p[0], v[0]], [p[1], v[1]], [1.2, 0.0]])], [1.0])
-    out = pe.find_conflict(leg, obs)
+    out = co.find_conflict(leg, obs)
     brute = np.asarray(_margins(leg, obs, jnp.linspace(0.0, 6.0, 60001)))[:, 0].min()
     assert float(out.margin) <= brute + 1e-9
     assert float(out.margin) == pytest.approx(brute, abs=1e-6)
@@ -395,4 +396,4 @@ def test_obstacle_out_of_range_is_a_clear_error():
 def test_bad_conflict_input():
     leg = make_leg([5.0, 6.0, 1.2], [17.0, 6.0, 1.2], 0.0)
     with pytest.raises(PerceptionError, match="leg.tf_sched"):
-        pe.find_conflict(leg, make_obstacles())
+        co.find_conflict(leg, make_obstacles())

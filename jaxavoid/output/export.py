@@ -27,7 +27,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from ..errors import JaxavoidError
-from ..mission.geometry import Path
+from ..world.path import Path
 
 WGS84_A = 6378137.0
 WGS84_E2 = 6.69437999014e-3

@@ -17,20 +17,14 @@ motions and times. :func:`position` and :func:`velocity` are pure ``jax.numpy``.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..errors import PerceptionError
-
-
-def perception_error(field: str, value, reason: str) -> PerceptionError:
-    """A :class:`PerceptionError` reading ``"field = value: reason"``, with those attributes set."""
-    err = PerceptionError(f"{field} = {value!r}: {reason}")
-    err.field, err.value, err.reason = field, value, reason
-    return err
 
 
 class Motion(NamedTuple):
@@ -91,15 +85,15 @@ def piecewise(segments: Sequence, *, max_segments=None, num_coeffs=3, dtype="flo
     segments and ``num_coeffs`` coefficients per axis (at least the largest given).
     """
     if len(segments) == 0:
-        raise perception_error("motion.segments", [], "needs at least one segment")
+        raise PerceptionError("motion.segments", [], "needs at least one segment")
     starts = [float(s) for s, _ in segments]
     if any(b < a for a, b in zip(starts[1:], starts[2:])):
-        raise perception_error("motion.breaks", starts[1:], "segment start times must not decrease")
+        raise PerceptionError("motion.breaks", starts[1:], "segment start times must not decrease")
     cs = [np.asarray(c, dtype=float).reshape(3, -1) for _, c in segments]
     d = max([num_coeffs] + [c.shape[1] for c in cs])
     size = len(cs) if max_segments is None else int(max_segments)
     if size < len(cs):
-        raise perception_error(
+        raise PerceptionError(
             "motion.max_segments", max_segments, f"smaller than the {len(cs)} segments given"
         )
     breaks = np.full(size, np.inf)

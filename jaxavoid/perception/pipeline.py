@@ -1,15 +1,18 @@
-"""Perception pipeline (paper section 2.2.2): sense obstacles, fit tracks, build ``Obstacles``.
+"""The perception pipeline (paper section 2.2.2): sense K obstacles, fit tracks, build Obstacles.
 
-The pieces live in small modules, re-exported here:
+One chain, in two stages that callers may run apart, for every user in the project:
 
-* :mod:`jaxavoid.motion`: ground-truth obstacle motion (piecewise polynomials);
-* :mod:`jaxavoid.sensor`: noisy, gappy, range-limited samples over a window before t = 0;
-* :mod:`jaxavoid.tracking`: polynomial track fit with order test and outlier rejection;
-* :mod:`jaxavoid.safety`: safety distance, ``Obstacles`` from tracks, conflict detection.
+* :func:`sense_all`: the sensor model (:func:`~jaxavoid.perception.sensor.sense`) over K stacked
+  motions, one key each;
+* :func:`fit_all`: a track fit (:func:`~jaxavoid.perception.tracking.fit_track`) per obstacle,
+  then :func:`~jaxavoid.perception.safety.obstacles_from_tracks` (safety distance, inflation);
+* :func:`sense_and_fit`: both (the batch Monte Carlo runs it inside its lanes).
 
-The functions below are the checked host-side entry points: they validate concrete input,
-raising :class:`~jaxavoid.errors.PerceptionError` naming the field and value, then call the
-pure jitted cores (which can also be used directly under ``jit``/``vmap``).
+The mission senses on its own clock in flight and fits at its decisions, so it uses the stages
+apart. :func:`perceive` and :func:`scenario_perception` are the checked host-side entry points:
+they validate concrete input, raising :class:`~jaxavoid.errors.PerceptionError` naming the
+field and value, then run the jitted stages. :func:`scenario_motions` and
+:func:`sensing_window` turn a scenario into the pipeline's inputs.
 """
 
 from __future__ import annotations
@@ -20,90 +23,127 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
-from ..problem import Leg, Obstacles
-from .motion import Motion, motion_from_spec, perception_error, stack_motions
-from .safety import (
-    Conflict,
-    SafetyParams,
-    check_safety_params,
-    detect_conflict,
-    obstacles_from_tracks,
-    safety_distance,
-    safety_profile,
-    scheduled_position,
-)
-from .sensor import Samples, SensorModel, make_sensor, sample_times, sense, simulate
-from .tracking import RULES, TrackFit, check_fit_input, fit_samples, fit_track, predict
-
-__all__ = [
-    "Conflict", "Motion", "Perception", "RULES", "SafetyParams", "Samples", "SensorModel",
-    "TrackFit", "detect_conflict", "find_conflict", "fit_samples", "fit_track", "make_sensor",
-    "motion_from_spec", "obstacles_from_tracks", "perceive", "predict", "safety_distance",
-    "safety_profile", "sample_times", "scenario_perception", "scheduled_position", "sense",
-    "simulate", "stack_motions",
-]
+from ..errors import PerceptionError
+from ..problem import Obstacles
+from ..world.scenario import Scenario
+from .motion import Motion, motion_from_spec, stack_motions
+from .safety import SafetyParams, check_safety_params, obstacles_from_tracks
+from .sensor import Samples, SensorModel, make_sensor, sample_times, sense
+from .tracking import TrackFit, check_fit_input, fit_track
 
 
 class Perception(NamedTuple):
-    """Result of :func:`perceive`: the NLP's obstacles, the K track fits and the K sample sets."""
+    """Result of the pipeline: the NLP's obstacles, the K track fits and the K sample sets."""
 
     obstacles: Obstacles
     fits: TrackFit
     samples: Samples
 
 
-_detect_jit = jax.jit(detect_conflict, static_argnames=("num_samples", "refine_steps"))
+def sense_all(keys: jax.Array, motions: Motion, times: jax.Array, sensor: SensorModel,
+              uav_position: ArrayLike) -> Samples:
+    """Samples of K stacked obstacles over one window (pure, jittable).
+
+    Args:
+      keys: ``(K, 2)`` PRNG keys, one per obstacle.
+      motions: K stacked true motions (:func:`~jaxavoid.perception.motion.stack_motions`).
+      times: ``(M,)`` sample times, s.
+      sensor: the sensor model, shared by the K obstacles.
+      uav_position: ``(3,)`` or ``(M, 3)`` UAV position at the sample times, m (range origin).
+
+    Returns:
+      :class:`Samples` with a leading axis K.
+    """
+    return jax.vmap(lambda k, m: sense(k, m, times, sensor, uav_position))(keys, motions)
 
 
-def find_conflict(leg: Leg, obstacles: Obstacles, *, num_samples: int = 257, horizon=None
-                  ) -> Conflict:
-    """Checked, jitted :func:`~jaxavoid.safety.detect_conflict` (host)."""
-    tf = float(np.asarray(leg.tf_sched))
-    if not tf > 0 or not np.isfinite(tf):
-        raise perception_error("leg.tf_sched", tf, "must be finite and > 0 (seconds)")
-    if not isinstance(num_samples, int) or num_samples < 3:
-        raise perception_error("conflict.num_samples", num_samples, "must be an integer >= 3")
-    if horizon is not None and not float(horizon) > 0:
-        raise perception_error("conflict.horizon", horizon, "must be > 0 (seconds)")
-    coeffs = np.asarray(obstacles.coeffs)[np.asarray(obstacles.mask)]
-    if not np.all(np.isfinite(coeffs)):
-        raise perception_error("obstacles.coeffs", "non-finite", "must be finite")
-    return _detect_jit(leg, obstacles, num_samples=num_samples, horizon=horizon)
+def fit_all(samples: Samples, sigma: ArrayLike, radius: ArrayLike, *, mask: ArrayLike = None,
+            fitted_only: bool = False, params: SafetyParams = SafetyParams(),
+            inflation: ArrayLike = 2.0, horizon: ArrayLike = 0.0,
+            **fit_options) -> tuple[Obstacles, TrackFit]:
+    """Track fits of K sample sets and the :class:`Obstacles` built from them (pure, jittable).
 
-
-@jax.jit
-def _sense_batch(keys, motions, times, sensor, uav):
-    return jax.vmap(lambda k, m: sense(k, m, times, sensor, uav))(keys, motions)
-
-
-@partial(jax.jit, static_argnames=("fit_options",))
-def _fit_and_build(samples, sigma, radius, params, inflation, horizon, fit_options):
-    opts = dict(fit_options)
-    alpha, reject = opts.pop("alpha"), opts.pop("reject")
+    Args:
+      samples: K sample sets (leading axis K).
+      sigma: ``()`` or ``(3,)`` noise standard deviation the fit assumes, m.
+      radius: ``(K,)`` obstacle radii, m.
+      mask: ``(K,)`` bool, real obstacles (default all).
+      fitted_only: also mask the tracks whose fit had too few usable samples (``TrackFit.ok``).
+      params, inflation, horizon: the safety distance (see ``obstacles_from_tracks``).
+      fit_options: keyword settings of :func:`~jaxavoid.perception.tracking.fit_track`.
+    """
     fits = jax.vmap(
-        lambda s: fit_track(s.times, s.positions, s.valid, sigma, alpha=alpha, reject=reject,
-                            **opts)
+        lambda s: fit_track(s.times, s.positions, s.valid, sigma, **fit_options)
     )(samples)
-    obstacles = obstacles_from_tracks(fits, radius, params=params, inflation=inflation,
-                                      horizon=horizon)
+    if fitted_only:
+        mask = fits.ok if mask is None else mask & fits.ok
+    obstacles = obstacles_from_tracks(fits, radius, mask=mask, params=params,
+                                      inflation=inflation, horizon=horizon)
     return obstacles, fits
 
 
+def sense_and_fit(keys: jax.Array, motions: Motion, times: jax.Array, sensor: SensorModel,
+                  uav_position: ArrayLike, radius: ArrayLike, *, fit_sigma: ArrayLike = None,
+                  **fit_all_options) -> Perception:
+    """:func:`sense_all` then :func:`fit_all` (pure, jittable).
+
+    ``fit_sigma`` is the noise level the fit assumes (default the sensor's); ``fit_all_options``
+    are the keyword arguments of :func:`fit_all`.
+    """
+    samples = sense_all(keys, motions, times, sensor, uav_position)
+    sigma = sensor.sigma if fit_sigma is None else fit_sigma
+    obstacles, fits = fit_all(samples, sigma, radius, **fit_all_options)
+    return Perception(obstacles, fits, samples)
+
+
+def scenario_motions(scenario: Scenario, dtype: str = "float64") -> Motion:
+    """The scenario's K obstacle motions, stacked with a common number of segments."""
+    specs = scenario.obstacles
+    size = max(1 + len(o.changes) for o in specs)
+    return stack_motions([motion_from_spec(o, max_segments=size, dtype=dtype) for o in specs])
+
+
+def sensing_window(scenario: Scenario, dtype: str = "float64") -> tuple[np.ndarray, np.ndarray]:
+    """``(times (M,) s, uav (M, 3) m)``: the scenario's sensor window before its maneuver.
+
+    The UAV flies ``start + v_start * t`` while sensing (it hovers when ``v_start`` is unset).
+    """
+    sens = scenario.sensing
+    times = np.asarray(sample_times(sens.rate_hz, sens.window_s, dtype=dtype))
+    v0 = np.zeros(3) if scenario.v_start is None else np.asarray(scenario.v_start, dtype=float)
+    return times, np.asarray(scenario.start, dtype=float)[None] + times[:, None] * v0[None]
+
+
+_sense_jit = jax.jit(sense_all)
+
+
+@partial(jax.jit, static_argnames=("fit_options",))
+def _fit_jit(samples, sigma, radius, params, inflation, horizon, fit_options):
+    return fit_all(samples, sigma, radius, params=params, inflation=inflation, horizon=horizon,
+                   **dict(fit_options))
+
+
+FIT_DEFAULTS = dict(max_order=2, rule="lrt", alpha=0.01, robust=True, reject=5.0, min_dof=3,
+                    lookahead=2)
+"""The settings of :func:`~jaxavoid.perception.tracking.fit_track` and their defaults."""
+
+
 def perceive(
-    key,
+    key: jax.Array,
     motions: Motion,
-    radius,
+    radius: ArrayLike,
     *,
-    rate_hz=10.0,
-    window_s=2.0,
-    end_time=0.0,
+    rate_hz: float = 10.0,
+    window_s: float = 2.0,
+    end_time: float = 0.0,
     sensor: SensorModel | None = None,
-    uav_position=None,
+    uav_position: ArrayLike | None = None,
     params: SafetyParams = SafetyParams(),
-    inflation=2.0,
-    horizon=0.0,
-    d_safety=None,
+    inflation: float = 2.0,
+    horizon: float = 0.0,
+    d_safety: ArrayLike | None = None,
     **fit_options,
 ) -> Perception:
     """Senses K obstacles, fits their tracks and builds :class:`Obstacles` (checked, jitted).
@@ -119,74 +159,80 @@ def perceive(
       params, inflation, horizon: safety distance (see ``obstacles_from_tracks``).
       d_safety: optional ``(K,)`` safety distances replacing the formula's, metres.
       fit_options: ``max_order``, ``rule``, ``alpha``, ``robust``, ``reject``, ``min_dof``,
-        ``lookahead`` of :func:`fit_track`.
+        ``lookahead`` of :func:`fit_track` (defaults :data:`FIT_DEFAULTS`).
 
     Raises:
       PerceptionError: bad settings, or a track with too few usable samples.
     """
     dtype = motions.coeffs.dtype
     if motions.coeffs.ndim != 4:
-        raise perception_error("motions", motions.coeffs.shape,
-                               "must be stacked: coeffs (K, S, 3, D)")
+        raise PerceptionError("motions", motions.coeffs.shape,
+                              "must be stacked: coeffs (K, S, 3, D)")
     k = motions.coeffs.shape[0]
     times = sample_times(rate_hz, window_s, end_time, dtype=dtype)
     sensor = make_sensor(dtype=dtype) if sensor is None else sensor
-    uav = np.zeros(3) if uav_position is None else np.asarray(uav_position, dtype=float)
     if uav_position is None:
         sensor = sensor._replace(range_m=jnp.asarray(jnp.inf, dtype))
-    if uav.shape not in ((3,), (times.shape[0], 3)) or not np.all(np.isfinite(uav)):
-        raise perception_error("uav_position", uav_position,
-                               f"must be finite with shape (3,) or ({times.shape[0]}, 3)")
+    uav = _checked_uav(uav_position, times.shape[0])
     radius = np.asarray(radius, dtype=float).reshape(-1)
     if radius.shape != (k,) or not np.all(np.isfinite(radius) & (radius >= 0)):
-        raise perception_error("radius", radius.tolist(), f"needs {k} finite values >= 0 (metres)")
+        raise PerceptionError("radius", radius.tolist(), f"needs {k} finite values >= 0 (metres)")
     check_safety_params(SafetyParams(*params))
-    options = dict(max_order=2, rule="lrt", alpha=0.01, robust=True, reject=5.0, min_dof=3,
-                   lookahead=2)
-    unknown = set(fit_options) - set(options)
-    if unknown:
-        raise perception_error("fit_options", sorted(unknown),
-                               f"unknown; expected {sorted(options)}")
-    options.update(fit_options)
-    sigma = np.asarray(sensor.sigma)
-    checks = {n: v for n, v in options.items() if n != "robust"}
-    blank = Samples(times, jnp.zeros(times.shape + (3,), dtype), jnp.ones(times.shape, bool))
-    check_fit_input(blank, sigma, **checks)  # settings, before anything is traced
-    uav = jnp.asarray(uav, dtype)
-    samples = _sense_batch(jax.random.split(key, k), motions, times, sensor, uav)
-    check_fit_input(samples, sigma, **checks)  # enough usable samples in every track
-    obstacles, fits = _fit_and_build(
-        samples, jnp.asarray(sigma, dtype), jnp.asarray(radius, dtype),
+    options = _checked_fit_options(fit_options, times, np.asarray(sensor.sigma), dtype)
+    samples = _sense_jit(jax.random.split(key, k), motions, times, sensor, jnp.asarray(uav, dtype))
+    check_fit_input(samples, sensor.sigma, **_checks(options))  # enough usable samples
+    obstacles, fits = _fit_jit(
+        samples, jnp.asarray(np.asarray(sensor.sigma), dtype), jnp.asarray(radius, dtype),
         SafetyParams(*(jnp.asarray(p, dtype) for p in params)), jnp.asarray(inflation, dtype),
         jnp.asarray(horizon, dtype), tuple(sorted(options.items())),
     )
-    out = Perception(obstacles, fits, samples)
     if d_safety is not None:
         d = jnp.asarray(np.asarray(d_safety, dtype=float).reshape(k), dtype)
-        out = out._replace(obstacles=out.obstacles._replace(d_safety=d))
-    return out
+        obstacles = obstacles._replace(d_safety=d)
+    return Perception(obstacles, fits, samples)
 
 
-def scenario_perception(key, scenario, *, inflation=2.0, params: SafetyParams = SafetyParams(),
-                        use_spec_d_safety=False, dtype="float64", **fit_options) -> Perception:
-    """:func:`perceive` on a :class:`~jaxavoid.scenario.Scenario`'s obstacles and sensing settings.
+def _checked_uav(uav_position, m: int) -> np.ndarray:
+    uav = np.zeros(3) if uav_position is None else np.asarray(uav_position, dtype=float)
+    if uav.shape not in ((3,), (m, 3)) or not np.all(np.isfinite(uav)):
+        raise PerceptionError("uav_position", uav_position,
+                              f"must be finite with shape (3,) or ({m}, 3)")
+    return uav
 
-    The UAV flies ``leg.start + v_start * t`` during the window (hovers when ``v_start`` is
-    unset); the horizon of the safety distance's speed is ``tf_sched``. With
-    ``use_spec_d_safety`` each obstacle keeps its file's ``d_safety`` instead of the formula's.
+
+def _checks(options: dict) -> dict:
+    return {n: v for n, v in options.items() if n != "robust"}
+
+
+def _checked_fit_options(fit_options: dict, times, sigma, dtype) -> dict:
+    """The fit settings with defaults, checked before anything is traced."""
+    unknown = set(fit_options) - set(FIT_DEFAULTS)
+    if unknown:
+        raise PerceptionError("fit_options", sorted(unknown),
+                              f"unknown; expected {sorted(FIT_DEFAULTS)}")
+    options = {**FIT_DEFAULTS, **fit_options}
+    blank = Samples(times, jnp.zeros(times.shape + (3,), dtype), jnp.ones(times.shape, bool))
+    check_fit_input(blank, sigma, **_checks(options))
+    return options
+
+
+def scenario_perception(key: jax.Array, scenario: Scenario, *, inflation: float = 2.0,
+                        params: SafetyParams = SafetyParams(), use_spec_d_safety: bool = False,
+                        dtype: str = "float64", **fit_options) -> Perception:
+    """:func:`perceive` on a :class:`~jaxavoid.world.Scenario`'s obstacles and sensing settings.
+
+    The UAV flies ``leg.start + v_start * t`` during the window (:func:`sensing_window`); the
+    horizon of the safety distance's speed is ``tf_sched``. With ``use_spec_d_safety`` each
+    obstacle keeps its file's ``d_safety`` instead of the formula's.
     """
     specs = scenario.obstacles
     if not specs:
-        raise perception_error("scenario.obstacles", [], "the scenario has no obstacle to sense")
-    size = max(1 + len(o.changes) for o in specs)
-    motions = stack_motions([motion_from_spec(o, max_segments=size, dtype=dtype) for o in specs])
+        raise PerceptionError("scenario.obstacles", [], "the scenario has no obstacle to sense")
     sens = scenario.sensing
-    times = np.asarray(sample_times(sens.rate_hz, sens.window_s))
-    v0 = np.zeros(3) if scenario.v_start is None else np.asarray(scenario.v_start, dtype=float)
-    uav = np.asarray(scenario.start, dtype=float)[None] + times[:, None] * v0[None]
+    _, uav = sensing_window(scenario)
     return perceive(
-        key, motions, [o.radius for o in specs], rate_hz=sens.rate_hz, window_s=sens.window_s,
-        sensor=make_sensor(sens.sigma, range_m=sens.range_m, dtype=dtype), uav_position=uav,
-        params=params, inflation=inflation, horizon=scenario.tf_sched,
+        key, scenario_motions(scenario, dtype), [o.radius for o in specs], rate_hz=sens.rate_hz,
+        window_s=sens.window_s, sensor=make_sensor(sens.sigma, range_m=sens.range_m, dtype=dtype),
+        uav_position=uav, params=params, inflation=inflation, horizon=scenario.tf_sched,
         d_safety=[o.d_safety for o in specs] if use_spec_d_safety else None, **fit_options,
     )

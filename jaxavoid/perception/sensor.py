@@ -27,7 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtr
 
-from .motion import Motion, perception_error, position
+from ..errors import PerceptionError
+from .motion import Motion, position
 
 
 class Samples(NamedTuple):
@@ -65,7 +66,7 @@ class SensorModel(NamedTuple):
 def _finite(field, value):
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
-        raise perception_error(field, value, "must be finite")
+        raise PerceptionError(field, value, "must be finite")
     return arr
 
 
@@ -81,15 +82,15 @@ def make_sensor(
     """Checked :class:`SensorModel`; ``sigma`` is a scalar or ``(3,)`` (metres, > 0)."""
     s = _finite("sensor.sigma", sigma)
     if s.size not in (1, 3) or np.any(s <= 0):
-        raise perception_error("sensor.sigma", sigma, "must be > 0 (metres), a scalar or 3 values")
+        raise PerceptionError("sensor.sigma", sigma, "must be > 0 (metres), a scalar or 3 values")
     for name, p in (("sensor.dropout_prob", dropout_prob), ("sensor.outlier_prob", outlier_prob)):
         if not 0.0 <= float(_finite(name, p)) < 1.0:
-            raise perception_error(name, p, "must be a probability in [0, 1)")
+            raise PerceptionError(name, p, "must be a probability in [0, 1)")
     if float(_finite("sensor.outlier_magnitude", outlier_magnitude)) < 0:
-        raise perception_error("sensor.outlier_magnitude", outlier_magnitude,
+        raise PerceptionError("sensor.outlier_magnitude", outlier_magnitude,
                                "must be >= 0 (metres)")
     if not float(range_m) > 0:
-        raise perception_error("sensor.range_m", range_m, "must be > 0 (metres)")
+        raise PerceptionError("sensor.range_m", range_m, "must be > 0 (metres)")
     f = lambda x: jnp.asarray(x, dtype=dtype)  # noqa: E731
     return SensorModel(
         sigma=f(np.broadcast_to(s.reshape(-1), (3,))),
@@ -105,9 +106,9 @@ def num_samples(rate_hz, window_s) -> int:
     rate = float(_finite("sensing.rate_hz", rate_hz))
     window = float(_finite("sensing.window_s", window_s))
     if rate <= 0:
-        raise perception_error("sensing.rate_hz", rate_hz, "must be > 0 (Hz)")
+        raise PerceptionError("sensing.rate_hz", rate_hz, "must be > 0 (Hz)")
     if window <= 0:
-        raise perception_error("sensing.window_s", window_s, "must be > 0 seconds (empty window)")
+        raise PerceptionError("sensing.window_s", window_s, "must be > 0 seconds (empty window)")
     return int(math.floor(window * rate + 1e-9)) + 1
 
 
@@ -174,6 +175,6 @@ def simulate(
         uav_position = np.zeros(3)
     uav = _finite("uav_position", uav_position)
     if uav.shape not in ((3,), (times.shape[0], 3)):
-        raise perception_error("uav_position", uav.shape,
+        raise PerceptionError("uav_position", uav.shape,
                                f"must have shape (3,) or ({times.shape[0]}, 3)")
     return _sense_jit(key, motion, times, sensor, jnp.asarray(uav, dtype))

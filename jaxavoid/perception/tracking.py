@@ -56,7 +56,8 @@ import numpy as np
 from jax.scipy.linalg import cho_solve, solve_triangular
 from jax.scipy.special import ndtri
 
-from .motion import perception_error
+from ..errors import PerceptionError
+from ..nlp.numerics import powers
 from .sensor import Samples
 
 RULES = ("lrt", "sidak", "paper")
@@ -89,14 +90,6 @@ class TrackFit(NamedTuple):
     ok: jnp.ndarray
 
 
-def _powers(x, num_coeffs):
-    """``x[..., None] ** arange(num_coeffs)`` by repeated products (exact for negative x)."""
-    out = [jnp.ones_like(x)]
-    for _ in range(num_coeffs - 1):
-        out.append(out[-1] * x)
-    return jnp.stack(out, axis=-1)
-
-
 def _scaled_basis(times, mask, num_coeffs):
     """Centre ``c`` and half width ``h`` of the used times and the ``(M, D)`` basis ``s**i``."""
     big = jnp.asarray(jnp.finfo(times.dtype).max, times.dtype)
@@ -106,7 +99,7 @@ def _scaled_basis(times, mask, num_coeffs):
     c = jnp.where(any_used, 0.5 * (t_min + t_max), 0.0)
     h = jnp.where(any_used & (t_max > t_min), 0.5 * (t_max - t_min), 1.0)
     s = jnp.where(mask, (times - c) / h, 0.0)
-    return c, h, _powers(s, num_coeffs)
+    return c, h, powers(s, num_coeffs)
 
 
 def _to_monomial(c, h, num_coeffs, dtype):
@@ -117,8 +110,8 @@ def _to_monomial(c, h, num_coeffs, dtype):
         [[math.comb(b, a) for b in range(num_coeffs)] for a in range(num_coeffs)], dtype
     )
     upper = j >= i
-    shift = jnp.where(upper, _powers(-c, num_coeffs)[jnp.where(upper, j - i, 0)], 0.0)
-    return binom * shift * _powers(1.0 / h, num_coeffs)[None, :]
+    shift = jnp.where(upper, powers(-c, num_coeffs)[jnp.where(upper, j - i, 0)], 0.0)
+    return binom * shift * powers(1.0 / h, num_coeffs)[None, :]
 
 
 def _weighted_fit(V, Y, w, colmask):
@@ -217,9 +210,9 @@ def fit_track(
       :class:`TrackFit` with fixed shapes.
     """
     if rule not in RULES:
-        raise perception_error("fit.rule", rule, f"must be one of {RULES}")
+        raise PerceptionError("fit.rule", rule, f"must be one of {RULES}")
     if lookahead not in (1, 2):
-        raise perception_error("fit.lookahead", lookahead, "must be 1 or 2")
+        raise PerceptionError("fit.lookahead", lookahead, "must be 1 or 2")
     dtype = positions.dtype
     D = max_order + 1
     times = jnp.asarray(times, dtype)
@@ -289,35 +282,35 @@ def check_fit_input(samples: Samples, sigma, *, max_order=2, rule="lrt", alpha=0
     pos = np.asarray(samples.positions)
     valid = np.asarray(samples.valid)
     if times.ndim < 1 or pos.shape != times.shape + (3,) or valid.shape != times.shape:
-        raise perception_error(
+        raise PerceptionError(
             "samples", (times.shape, pos.shape, valid.shape),
             "shapes must be times (..., M), positions (..., M, 3), valid (..., M)",
         )
     if times.shape[-1] == 0:
-        raise perception_error("samples.times", times.shape, "empty window: no samples")
+        raise PerceptionError("samples.times", times.shape, "empty window: no samples")
     s = np.asarray(sigma, dtype=float)
     if s.size not in (1, 3) or not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise perception_error("sigma", sigma,
+        raise PerceptionError("sigma", sigma,
                                "must be finite and > 0 (metres), a scalar or 3 values")
     if rule not in RULES:
-        raise perception_error("fit.rule", rule, f"must be one of {RULES}")
+        raise PerceptionError("fit.rule", rule, f"must be one of {RULES}")
     if not isinstance(max_order, int) or max_order < 0:
-        raise perception_error("fit.max_order", max_order, "must be an integer >= 0")
+        raise PerceptionError("fit.max_order", max_order, "must be an integer >= 0")
     if lookahead not in (1, 2):
-        raise perception_error("fit.lookahead", lookahead, "must be 1 or 2")
+        raise PerceptionError("fit.lookahead", lookahead, "must be 1 or 2")
     if not isinstance(min_dof, int) or min_dof < 0:
-        raise perception_error("fit.min_dof", min_dof, "must be an integer >= 0")
+        raise PerceptionError("fit.min_dof", min_dof, "must be an integer >= 0")
     if not 0.0 < float(alpha) < 1.0:
-        raise perception_error("fit.alpha", alpha, "must lie in (0, 1)")
+        raise PerceptionError("fit.alpha", alpha, "must lie in (0, 1)")
     if not float(reject) > 0.0:
-        raise perception_error("fit.reject", reject, "must be > 0 (units of sigma)")
+        raise PerceptionError("fit.reject", reject, "must be > 0 (units of sigma)")
     usable = valid & np.isfinite(times) & np.all(np.isfinite(pos), axis=-1)
     counts = usable.sum(axis=-1)
     need = 1 + min_dof
     if np.any(counts < need):
         bad = tuple(int(i) for i in np.argwhere(counts < need)[0])
         where = f"[batch {bad}]" if bad else ""
-        raise perception_error(
+        raise PerceptionError(
             f"samples.valid{where}", int(counts[bad]),
             f"too few usable samples: need at least {need} valid, finite samples for order 0 "
             f"with min_dof={min_dof}",
@@ -360,7 +353,7 @@ def predict(fit: TrackFit, t):
     The standard deviation is ``sqrt(sum_axis phi^T cov phi)``, as in ``nlp.obstacle_safety``.
     """
     t = jnp.asarray(t, fit.coeffs.dtype)
-    phi = _powers(t, fit.coeffs.shape[-1])
+    phi = powers(t, fit.coeffs.shape[-1])
     mean = phi @ fit.coeffs.T
     var = jnp.einsum("nd,ade,ne->n", phi, fit.cov, phi)
     return mean, jnp.sqrt(jnp.maximum(var, 0.0))
@@ -371,4 +364,4 @@ def track_velocity(fit: TrackFit, t):
     t = jnp.asarray(t, fit.coeffs.dtype)
     d = fit.coeffs.shape[-1]
     k = jnp.arange(1, d, dtype=t.dtype)
-    return _powers(t, d - 1) @ (fit.coeffs[:, 1:] * k).T
+    return powers(t, d - 1) @ (fit.coeffs[:, 1:] * k).T

@@ -47,7 +47,7 @@ class Detection:
 def _points(points):
     p = np.asarray(points, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise PerceptionError(f"points must be an (N, 3) array, got shape {p.shape}")
+        raise PerceptionError("points", p.shape, "must be an (N, 3) array")
     return p[np.isfinite(p).all(axis=1)]
 
 
@@ -97,10 +97,13 @@ def detect_obstacles(points, room: RoomSpec, *, margin: float = 0.1, floor_margi
     from .boxes import cluster
 
     p = _points(points)
-    if margin < 0 or floor_margin < 0 or eps <= 0 or min_points < 1:
-        raise PerceptionError(f"margin = {margin!r}, floor_margin = {floor_margin!r}, "
-                              f"eps = {eps!r}, min_points = {min_points!r}: need margins >= 0, "
-                              "eps > 0, min_points >= 1")
+    for field, value, ok, reason in (
+            ("margin", margin, margin >= 0, "must be >= 0 (metres)"),
+            ("floor_margin", floor_margin, floor_margin >= 0, "must be >= 0 (metres)"),
+            ("eps", eps, eps > 0, "must be > 0 (metres)"),
+            ("min_points", min_points, min_points >= 1, "must be >= 1")):
+        if not ok:
+            raise PerceptionError(field, value, reason)
     q = p[unexplained(p, room, margin=margin, floor_margin=floor_margin, top=top)]
     labels = cluster(q, eps=eps, min_points=min(min_points, 10))
     parts = []
