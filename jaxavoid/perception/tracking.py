@@ -177,6 +177,30 @@ def _raise_flags(Q, g, Yz, used, sigma, n_used, alpha, rule, colmask, lookahead)
     return worst > -ndtri(0.5 * per_sample)
 
 
+def _robust_inliers(V, Y, usable, sigma, reject):
+    """The samples kept by outlier rejection, or all usable ones when too many are flagged."""
+    n_valid = jnp.sum(usable)
+    orders = jnp.arange(V.shape[1])
+    inliers = _reject_outliers(V, Y, usable, sigma, n_valid >= orders + 2, reject)
+    plausible = n_valid - jnp.sum(inliers) <= _MAX_REJECT_FRACTION * n_valid
+    return jnp.where(plausible, inliers, usable)
+
+
+def _axis_fit(R, T, order_a, g_a, sigma_a):
+    """One axis at its order: monomial coefficients ``(D,)``, their covariance ``(D, D)`` and
+    the scaled-basis coefficients ``(D,)``, from the QR factor ``R`` and ``g = Q^T y``."""
+    D = R.shape[0]
+    eye = jnp.eye(D, dtype=R.dtype)
+    block = jnp.arange(D) <= order_a
+    both = block[:, None] & block[None, :]
+    R_a = jnp.where(both, R, eye)
+    R_a = R_a.at[jnp.diag_indices(D)].set(jnp.where(jnp.diag(R_a) != 0, jnp.diag(R_a), 1.0))
+    gamma = solve_triangular(R_a, jnp.where(block, g_a, 0.0), lower=False)
+    R_inv = jnp.where(both, solve_triangular(R_a, eye, lower=False), 0.0)
+    cov = sigma_a**2 * (T @ R_inv @ R_inv.T @ T.T)
+    return T @ gamma, cov, gamma
+
+
 def fit_track(
     times,
     positions,
@@ -223,13 +247,7 @@ def fit_track(
     c, h, V = _scaled_basis(times, usable, D)
     orders = jnp.arange(D)
 
-    used = usable
-    if robust:
-        n_valid = jnp.sum(usable)
-        inliers = _reject_outliers(V, Y, usable, sigma, n_valid >= orders + 2,
-                                   jnp.asarray(reject, dtype))
-        plausible = n_valid - jnp.sum(inliers) <= _MAX_REJECT_FRACTION * n_valid
-        used = jnp.where(plausible, inliers, usable)
+    used = _robust_inliers(V, Y, usable, sigma, jnp.asarray(reject, dtype)) if robust else usable
     n_used = jnp.sum(used).astype(jnp.int32)
     colmask = n_used >= orders + 1 + min_dof
     w = (used[:, None] & colmask[None, :]).astype(dtype)
@@ -242,19 +260,7 @@ def fit_track(
     order = jnp.sum(jnp.cumprod(raise_k.astype(jnp.int32), axis=0), axis=0).astype(jnp.int32)
 
     T = _to_monomial(c, h, D, dtype)
-    eye = jnp.eye(D, dtype=dtype)
-
-    def axis_fit(order_a, g_a, sigma_a):
-        block = orders <= order_a
-        both = block[:, None] & block[None, :]
-        R_a = jnp.where(both, R, eye)
-        R_a = R_a.at[jnp.diag_indices(D)].set(jnp.where(jnp.diag(R_a) != 0, jnp.diag(R_a), 1.0))
-        gamma = solve_triangular(R_a, jnp.where(block, g_a, 0.0), lower=False)
-        R_inv = jnp.where(both, solve_triangular(R_a, eye, lower=False), 0.0)
-        cov = sigma_a**2 * (T @ R_inv @ R_inv.T @ T.T)
-        return T @ gamma, cov, gamma
-
-    coeffs, cov, gamma = jax.vmap(axis_fit, in_axes=(0, 1, 0))(order, g, sigma)
+    coeffs, cov, gamma = jax.vmap(partial(_axis_fit, R, T), in_axes=(0, 1, 0))(order, g, sigma)
     resid = jnp.where(used[:, None], Yz - V @ gamma.T, 0.0) / sigma[None, :]
     return TrackFit(
         coeffs=coeffs,
