@@ -13,23 +13,22 @@ import warnings
 import numpy as np
 import pytest
 
+from jaxavoid.errors import MissionOptionsError
 from jaxavoid.mission.geometry import (
-    Path,
-    Prediction,
     brake_along,
-    check_conflict,
     lateral_deviation,
     prism_distances,
-    straight,
     true_min_distance,
 )
 from jaxavoid.mission.runner import MissionOptions, run_mission
+from jaxavoid.perception import Prediction, path_conflict
+from jaxavoid.world.path import Path, straight
 from jaxavoid.world.scenario import PAPER_CASES, SCENARIO_DIR, load_scenario
 
 NSTEP = 40
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def flown(name: str, b: float = 0.0, **kw) -> object:
     """One closed-loop mission (cached: the tests share the runs)."""
     return run_mission(load_scenario(name), MissionOptions(nstep=NSTEP, b=b, **kw))
@@ -175,6 +174,14 @@ def test_brake_stays_within_a_max():
     assert np.max(np.abs(dv)) <= 1.0 * dt + 1e-9
 
 
+@pytest.mark.parametrize("field, value", [("replan_policy", "never"), ("starts", "many"),
+                                          ("max_retries", -1), ("sense_period", 0.0)])
+def test_bad_options_name_the_field(field, value):
+    with pytest.raises(MissionOptionsError, match=f"options.{field}") as err:
+        run_mission(load_scenario("hall_static"), MissionOptions(nstep=NSTEP, **{field: value}))
+    assert err.value.field == f"options.{field}" and err.value.value == value
+
+
 # ------------------------------------------------------------------------------------------
 # report
 # ------------------------------------------------------------------------------------------
@@ -202,7 +209,7 @@ def test_report_is_json_with_solves_events_and_distances():
 # ------------------------------------------------------------------------------------------
 
 
-def test_conflict_check_agrees_with_safety_detect_conflict():
+def test_path_conflict_agrees_with_find_conflict():
     from jaxavoid import perception
     from jaxavoid.problem import make_leg, make_obstacles
 
@@ -212,8 +219,8 @@ def test_conflict_check_agrees_with_safety_detect_conflict():
     obs = make_obstacles([np.array([[10.5, 0, 0], [2.25, 1.0, 0.05], [1.2, 0, 0]])], [1.0],
                          cov=[cov], inflation=[2.0], pad_to=4)
     ref = perception.find_conflict(leg, obs)
-    mine = check_conflict(straight(leg.start, leg.end, 0.0, 6.0),
-                          Prediction.from_obstacles(obs, 0.0))
+    mine = path_conflict(straight(leg.start, leg.end, 0.0, 6.0),
+                         Prediction.from_obstacles(obs, 0.0))
     assert bool(ref.conflict) == mine.conflict
     assert mine.margin == pytest.approx(float(ref.margin), abs=1e-6)
     assert mine.time == pytest.approx(float(ref.time), abs=1e-4)

@@ -81,7 +81,7 @@ def _n(v, fmt="{:.3f}"):
 def main(args) -> int:
     t_start = time.perf_counter()
     setup_jax(args.cache_dir, not args.no_cache)
-    from ..mission import runner as mission, tracks as mission_track
+    from ..mission import log as mission_log, runner as mission
     from ..mission.runner import MissionOptions, run_mission
     from ..output import plot
     from ..world.scenario import paper_scenarios
@@ -102,8 +102,7 @@ def main(args) -> int:
 
     def warm_tracks():
         t0 = time.perf_counter()
-        sim = mission._Simulation(scenarios[0], base)  # shapes of the missions' fits
-        mission_track.warmup(slots=sim.slots, max_samples=sim.max_samples)
+        mission.warmup_tracks(scenarios[0], base)  # shapes of the missions' fits
         t_warm["tracks"] = time.perf_counter() - t0
 
     def fly(cases, waits):
@@ -152,6 +151,6 @@ def main(args) -> int:
     ok = all(r["safe"] for r in rows) and all(r["status"] == "completed" for r in rows)
     print(f"all completed and safe: {ok}; figures in {out}; demo wall time {wall:.1f} s")
     with open(out / "summary.json", "w") as f:
-        json.dump(mission._clean({"rows": rows, "wall_time_s": wall, "warmup_s": t_warm,
+        json.dump(mission_log.json_ready({"rows": rows, "wall_time_s": wall, "warmup_s": t_warm,
                                   "nstep": args.nstep}), f, indent=1, allow_nan=False)
     return 0 if ok else 1

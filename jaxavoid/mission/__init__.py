@@ -2,10 +2,18 @@
 
 In: a :class:`~jaxavoid.world.Scenario` and :class:`MissionOptions`. Out: a
 :class:`MissionResult` (flown path, plans, decisions, clearances, report).
+Parts: ``setup`` (what a mission fixes), ``tracks`` (sampling, corridor test, fitting),
+``planner`` (starts and solves), ``plan`` (plan state), ``runner`` (fly, decide, fall back),
+``summary`` (result and scores), ``geometry`` (distances, braking), ``log`` (records).
 """
 
+from .plan import PlanKind as PlanKind
 from .runner import (
     MissionOptions as MissionOptions,
-    MissionResult as MissionResult,
+    MissionStatus as MissionStatus,
+    check_options as check_options,
     run_mission as run_mission,
+    warmup as warmup,
+    warmup_tracks as warmup_tracks,
 )
+from .summary import MissionResult as MissionResult

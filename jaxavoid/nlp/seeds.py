@@ -12,8 +12,9 @@ then tf). Kinds, with ``s = 0..1`` along the leg:
 * ``over``: the line bent upwards by the same bump, clipped to the height band (3D only);
 * ``slow``: the perturbed line flown in ``slow * tf_sched`` (lets a crossing obstacle pass).
 
-Everything is jittable and works on one unbatched problem; :func:`seed_guesses` maps it over a
-batch.
+Every seed is the straight line bent along one direction (:func:`bent_line`), which the
+mission runner also builds its starts from. Everything is jittable and works on one unbatched
+problem; :func:`seed_guesses` maps it over a batch.
 """
 
 from __future__ import annotations
@@ -60,6 +61,17 @@ def bump(config: Config, dtype):
     return jnp.sin(jnp.pi * s)[:, None]
 
 
+def bent_line(problem: Problem, config: Config, direction, amplitude) -> jax.Array:
+    """The scheduled straight line bent by ``amplitude * sin(pi s)`` along ``direction``.
+
+    ``direction`` is a ``(3,)`` vector (a unit one makes ``amplitude`` the bump in metres);
+    returns ``(nstep, 3)`` positions, metres, with the leg's end points unchanged.
+    """
+    dtype = problem.leg.start.dtype
+    direction = jnp.asarray(direction, dtype)
+    return straight_line(problem, config) + amplitude * bump(config, dtype) * direction[None]
+
+
 def seed(problem: Problem, config: Config, kind: str, *, detour=1.0, slow=1.5,
          perturbation=1e-2):
     """One seed's decision vector, ``(3 (nstep - 2) + 1,)``.
@@ -71,19 +83,16 @@ def seed(problem: Problem, config: Config, kind: str, *, detour=1.0, slow=1.5,
       perturbation: sideways bump of the ``line`` and ``slow`` seeds, metres.
     """
     leg = problem.leg
-    dtype = leg.start.dtype
-    line = straight_line(problem, config)
-    b = bump(config, dtype)
     _, side, up = leg_frame(leg.start, leg.end)
     tf = leg.tf_sched
     if kind in ("line", "slow"):
         factor = 1.0 if kind == "line" else slow
-        return pack(line + perturbation * b * side[None], factor * tf)
+        return pack(bent_line(problem, config, side, perturbation), factor * tf)
     if kind in ("left", "right"):
         sign = 1.0 if kind == "left" else -1.0
-        pos = line + sign * detour * b * side[None]
+        pos = bent_line(problem, config, side, sign * detour)
     elif kind == "over":
-        pos = line + detour * b * up[None]
+        pos = bent_line(problem, config, up, detour)
         pos = pos.at[:, 2].set(jnp.clip(pos[:, 2], 0.0, problem.room.h_max))
     else:
         raise InvalidProblemError("seed", kind, f"must be one of {SEEDS_3D}")
