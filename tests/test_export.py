@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from jaxavoid.world.path import Path, concat, hover, straight
 from jaxavoid.output import export
+from jaxavoid.world.path import Path, concat, hover, straight
 
 HOME = (42.1699, -8.6874)
 

@@ -94,6 +94,12 @@ from .monte_carlo import (
     true_distance as true_distance,
     warp_motion as warp_motion,
 )
+from .monte_carlo_settings import (
+    MonteCarloSettings as MonteCarloSettings,
+    Perturbation as Perturbation,
+    Scoring as Scoring,
+    SensorFaults as SensorFaults,
+)
 from .multi_start import (
     MultiStartResult as MultiStartResult,
     multistart as multistart,

@@ -49,17 +49,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InvalidProblemError
-from ..nlp.verifier import golden_min
+from ..nlp.numerics import golden_min
 from ..perception import motion as motion_mod
 from ..perception.motion import Motion
-from ..perception.safety import SafetyParams, obstacles_from_tracks, safety_distance
-from ..perception.sensor import SensorModel, sample_times, sense
-from ..perception.tracking import fit_track
+from ..perception.pipeline import scenario_motions, sense_and_fit, sensing_window
+from ..perception.safety import SafetyParams, safety_distance
+from ..perception.sensor import SensorModel
 from ..problem import Config
 from ..solver.solution import Status
 from ..validate import check_problem
 from ..world.scenario import Scenario, load_scenario
 from .lanes import IterationPolicy, default_options, run_lanes, take
+from .monte_carlo_settings import MonteCarloSettings
 
 SAFETY_MODES = ("spec", "formula")
 CI_METHODS = ("wilson", "clopper-pearson")
@@ -181,12 +182,10 @@ def _draw(context: _Context, member):
     sigma = jnp.asarray(member["sigma"], dtype)
     sensor = c.sensor._replace(sigma=jnp.broadcast_to(sigma, (3,)))
     keys = jax.vmap(lambda j: jax.random.fold_in(k_sense, j))(jnp.arange(kk))
-    samples = jax.vmap(lambda kj, m: sense(kj, m, c.times, sensor, c.uav))(keys, truth)
-    fit_sigma = jnp.maximum(sigma, c.sigma_floor)
-    fits = jax.vmap(lambda s: fit_track(s.times, s.positions, s.valid, fit_sigma))(samples)
     horizon = c.base.leg.tf_sched
-    obstacles = obstacles_from_tracks(
-        fits, radius, mask=c.mask & fits.ok, params=c.params, inflation=member["inflation"],
+    obstacles, fits, _ = sense_and_fit(
+        keys, truth, c.times, sensor, c.uav, radius, fit_sigma=jnp.maximum(sigma, c.sigma_floor),
+        mask=c.mask, fitted_only=True, params=c.params, inflation=member["inflation"],
         horizon=horizon,
     )
     d_spec = c.d_spec + (radius - c.radius)
@@ -222,49 +221,44 @@ def _evaluate(context, member, aux, problem, sol):
     )
 
 
-def _context(scenario: Scenario, *, seed, nstep, size_sd, speed_sd, delay_sd, safety, params,
-             sigma_floor, dropout_prob, outlier_prob, outlier_magnitude, a, b, dtype):
+def _context(scenario: Scenario, settings: MonteCarloSettings):
     specs = scenario.obstacles
+    pert, faults, scoring = settings.perturbation, settings.sensor, settings.scoring
     if not specs:
         raise InvalidProblemError("scenario.obstacles", [], "Monte Carlo needs an obstacle")
-    if safety not in SAFETY_MODES:
-        raise InvalidProblemError("safety", safety, f"must be one of {SAFETY_MODES}")
-    for name, v in (("size_sd", size_sd), ("speed_sd", speed_sd), ("delay_sd", delay_sd),
-                    ("sigma_floor", sigma_floor)):
+    if scoring.safety not in SAFETY_MODES:
+        raise InvalidProblemError("safety", scoring.safety, f"must be one of {SAFETY_MODES}")
+    for name, v in (("size_sd", pert.size_sd), ("speed_sd", pert.speed_sd),
+                    ("delay_sd", pert.delay_sd), ("sigma_floor", faults.sigma_floor)):
         if not (np.isfinite(v) and v >= 0):
             raise InvalidProblemError(name, v, "must be finite and >= 0")
-    base = scenario.problem(a=a, b=b, dtype=dtype)
-    config = scenario.config(nstep)
+    dtype = settings.dtype
+    base = scenario.problem(a=settings.a, b=settings.b, dtype=dtype)
+    config = scenario.config(settings.nstep)
     check_problem(base, config)
-    size = max(1 + len(o.changes) for o in specs)
-    motions = motion_mod.stack_motions(
-        [motion_mod.motion_from_spec(o, max_segments=size, dtype=dtype) for o in specs]
-    )
-    sens = scenario.sensing
-    times = np.asarray(sample_times(sens.rate_hz, sens.window_s, dtype=dtype))
-    v0 = np.zeros(3) if scenario.v_start is None else np.asarray(scenario.v_start, float)
-    uav = np.asarray(scenario.start, float)[None] + times[:, None] * v0[None]
+    times, uav = sensing_window(scenario, dtype)
     f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
     sensor = SensorModel(
-        sigma=f(np.zeros(3)), dropout_prob=f(dropout_prob), outlier_prob=f(outlier_prob),
-        outlier_magnitude=f(outlier_magnitude), range_m=f(sens.range_m),
+        sigma=f(np.zeros(3)), dropout_prob=f(faults.dropout_prob),
+        outlier_prob=f(faults.outlier_prob), outlier_magnitude=f(faults.outlier_magnitude),
+        range_m=f(scenario.sensing.range_m),
     )
     context = _Context(
         base=base,
-        motions=motions,
+        motions=scenario_motions(scenario, dtype),
         radius=f([o.radius for o in specs]),
         d_spec=f([o.d_safety for o in specs]),
         mask=jnp.ones(len(specs), bool),
         times=f(times),
         uav=f(uav),
-        key=jax.random.PRNGKey(seed),
-        size_sd=f(size_sd),
-        speed_sd=f(speed_sd),
-        delay_sd=f(delay_sd),
-        use_spec=jnp.asarray(safety == "spec"),
+        key=jax.random.PRNGKey(settings.seed),
+        size_sd=f(pert.size_sd),
+        speed_sd=f(pert.speed_sd),
+        delay_sd=f(pert.delay_sd),
+        use_spec=jnp.asarray(scoring.safety == "spec"),
         sensor=sensor,
-        params=SafetyParams(*(f(p) for p in params)),
-        sigma_floor=f(sigma_floor),
+        params=SafetyParams(*(f(p) for p in scoring.params)),
+        sigma_floor=f(faults.sigma_floor),
     )
     return context, config, base
 
@@ -340,29 +334,13 @@ def collision_curve(
     sigmas,
     inflations=(0.0,),
     draws: int = 1000,
+    settings: MonteCarloSettings = MonteCarloSettings(),
     *,
-    seed: int = 0,
-    nstep: int = 50,
-    size_sd: float = 0.0,
-    speed_sd: float = 0.0,
-    delay_sd: float = 0.0,
-    safety: str = "spec",
-    params: SafetyParams = SafetyParams(),
-    sigma_floor: float = 1e-6,
-    dropout_prob: float = 0.0,
-    outlier_prob: float = 0.0,
-    outlier_magnitude: float = 1.0,
-    a=None,
-    b=None,
-    dtype: str = "float64",
     options=None,
     policy: IterationPolicy = IterationPolicy(),
     devices=None,
-    tol: float = 1e-4,
-    ci: str = "wilson",
-    level: float = 0.95,
-    keep_plans: bool = True,
     progress=None,
+    **fields,
 ) -> MonteCarloResult:
     """Monte Carlo of the collision probability over a grid of noise levels and inflations.
 
@@ -372,14 +350,16 @@ def collision_curve(
     and the definitions of violation and collision.
 
     Args:
-      scenario: a :class:`~jaxavoid.scenario.Scenario` or a scenario name/path.
+      scenario: a :class:`~jaxavoid.world.Scenario` or a scenario name/path.
       sigmas: sensor noise standard deviations per axis, metres (>= 0).
       inflations: multipliers k of the prediction's standard deviation (>= 0).
       draws: draws per setting.
-      size_sd, speed_sd, delay_sd: relative size and speed perturbation, start delay (s).
-      safety: ``"spec"`` (the scenario's d_safety) or ``"formula"`` (perception's formula).
-      tol: distance tolerance of the violation test, metres.
+      settings: seed, size, weights, perturbation, sensor faults and scoring.
+      options, policy, devices, progress: the solver options and the lane scheduling.
+      fields: settings by field name, replacing those of ``settings``
+        (:meth:`MonteCarloSettings.with_fields`: ``seed=3``, ``size_sd=0.1``, ``ci="wilson"``).
     """
+    settings = settings.with_fields(**fields)
     scenario = _as_scenario(scenario)
     sigmas = np.atleast_1d(np.asarray(sigmas, float))
     inflations = np.atleast_1d(np.asarray(inflations, float))
@@ -389,48 +369,58 @@ def collision_curve(
         raise InvalidProblemError("inflation", inflations.tolist(), "must be finite and >= 0")
     if not isinstance(draws, int | np.integer) or draws < 1:
         raise InvalidProblemError("draws", draws, "must be an integer >= 1")
-    context, config, base = _context(
-        scenario, seed=seed, nstep=nstep, size_sd=size_sd, speed_sd=speed_sd, delay_sd=delay_sd,
-        safety=safety, params=params, sigma_floor=sigma_floor, dropout_prob=dropout_prob,
-        outlier_prob=outlier_prob, outlier_magnitude=outlier_magnitude, a=a, b=b, dtype=dtype,
-    )
+    context, config, base = _context(scenario, settings)
     if options is None:
         options = default_options(base)
+    grid = _grid(sigmas, inflations, draws, settings.dtype)
+    members = grid.members
+    run = run_lanes(
+        context, members, _build, config, options, policy, evaluate=_evaluate, devices=devices,
+        progress=progress, desc="montecarlo",
+    )
+    return _tabulate(run, grid, settings, config)
+
+
+class _Grid(NamedTuple):
+    members: dict  # per member: index (draw), sigma, inflation
+    setting: np.ndarray  # (N,) setting of each member
+    draw: np.ndarray  # (N,) draw of each member
+    sigma: np.ndarray  # (G,) noise level of each setting, m
+    inflation: np.ndarray  # (G,) inflation of each setting
+
+
+def _grid(sigmas, inflations, draws: int, dtype) -> _Grid:
     g_sigma, g_infl = np.meshgrid(sigmas, inflations, indexing="ij")
     g_sigma, g_infl = g_sigma.ravel(), g_infl.ravel()
-    ng = g_sigma.size
-    setting = np.repeat(np.arange(ng), draws)
-    draw = np.tile(np.arange(draws), ng)
+    setting = np.repeat(np.arange(g_sigma.size), draws)
+    draw = np.tile(np.arange(draws), g_sigma.size)
     members = dict(
         index=draw.astype(np.int32),
         sigma=g_sigma[setting].astype(dtype),
         inflation=g_infl[setting].astype(dtype),
     )
-    run = run_lanes(
-        context, members, _build, config, options, policy, evaluate=_evaluate, devices=devices,
-        progress=progress, desc="montecarlo",
-    )
-    return _tabulate(run, members, setting, draw, g_sigma, g_infl, params, tol, ci, level,
-                     keep_plans, config)
+    return _Grid(members, setting, draw, g_sigma, g_infl)
 
 
-def _tabulate(run, members, setting, draw, g_sigma, g_infl, params, tol, ci, level, keep_plans,
-              config):
+def _tabulate(run, grid: _Grid, settings: MonteCarloSettings, config) -> MonteCarloResult:
     sol, ex = run.solution, run.extras
+    scoring = settings.scoring
+    setting, g_sigma = grid.setting, grid.sigma
     status = np.asarray(sol.status)
     ok = status == Status.CONVERGED
     mask = np.isfinite(ex["true_distance"])
     dist = np.where(mask, ex["true_distance"], np.inf)
     safety_margin = np.min(np.where(mask, dist - ex["d_true"], np.inf), axis=1)
-    body = np.min(np.where(mask, dist - (float(params.uav_radius) + ex["radius"]), np.inf), axis=1)
+    body = np.min(np.where(mask, dist - (float(scoring.params.uav_radius) + ex["radius"]),
+                           np.inf), axis=1)
     nan = lambda v: np.where(ok, v, np.nan)  # noqa: E731
-    violation = ok & (safety_margin < -tol)
+    violation = ok & (safety_margin < -scoring.tol)
     collision = ok & (body < 0.0)
     table = dict(
         setting=setting.astype(np.int64),
-        draw=draw.astype(np.int64),
-        sigma=members["sigma"].astype(float),
-        inflation=members["inflation"].astype(float),
+        draw=grid.draw.astype(np.int64),
+        sigma=grid.members["sigma"].astype(float),
+        inflation=grid.members["inflation"].astype(float),
         status=status.astype(np.int64),
         converged=ok,
         tf=nan(sol.tf),
@@ -450,15 +440,15 @@ def _tabulate(run, members, setting, draw, g_sigma, g_infl, params, tol, ci, lev
     n_ok = np.bincount(setting, weights=ok, minlength=ng).astype(np.int64)
     n_v = np.bincount(setting, weights=violation, minlength=ng).astype(np.int64)
     n_c = np.bincount(setting, weights=collision, minlength=ng).astype(np.int64)
-    v_lo, v_hi = binomial_ci(n_v, n_ok, level, ci)
-    c_lo, c_hi = binomial_ci(n_c, n_ok, level, ci)
+    v_lo, v_hi = binomial_ci(n_v, n_ok, scoring.level, scoring.ci)
+    c_lo, c_hi = binomial_ci(n_c, n_ok, scoring.level, scoring.ci)
     td = table["true_distance"]
     mean_td = np.array([np.nanmean(td[setting == g]) if n_ok[g] else np.nan for g in range(ng)])
     min_td = np.array([np.nanmin(td[setting == g]) if n_ok[g] else np.nan for g in range(ng)])
     with np.errstate(invalid="ignore", divide="ignore"):
         summary = dict(
             sigma=g_sigma.astype(float),
-            inflation=g_infl.astype(float),
+            inflation=grid.inflation.astype(float),
             n=n.astype(np.int64),
             n_converged=n_ok,
             n_failed=(n - n_ok).astype(np.int64),
@@ -474,7 +464,7 @@ def _tabulate(run, members, setting, draw, g_sigma, g_infl, params, tol, ci, lev
             min_true_distance=min_td,
         )
     positions = None
-    if keep_plans:
+    if settings.keep_plans:
         positions = np.where(ok[:, None, None], np.asarray(sol.positions, float), np.nan)
     return MonteCarloResult(table, summary, positions, config, run.stats)
 
@@ -485,15 +475,14 @@ def montecarlo(scenario, draws: int = 1000, sigma: float = 0.05, *, inflation: f
     return collision_curve(scenario, [sigma], [inflation], draws, **kw)
 
 
-def draw_problem(scenario, index: int, sigma: float, *, inflation: float = 0.0, seed: int = 0,
-                 nstep: int = 50, **kw):
-    """The Problem, true motions and true radii of draw ``index`` (host; for inspection)."""
+def draw_problem(scenario, index: int, sigma: float, *, inflation: float = 0.0,
+                 settings: MonteCarloSettings = MonteCarloSettings(), **fields):
+    """The Problem, true motions and true radii of draw ``index`` (host; for inspection).
+
+    ``settings`` and ``fields`` as in :func:`collision_curve`.
+    """
     scenario = _as_scenario(scenario)
-    defaults = dict(size_sd=0.0, speed_sd=0.0, delay_sd=0.0, safety="spec", params=SafetyParams(),
-                    sigma_floor=1e-6, dropout_prob=0.0, outlier_prob=0.0, outlier_magnitude=1.0,
-                    a=None, b=None, dtype="float64")
-    defaults.update(kw)
-    context, config, _ = _context(scenario, seed=seed, nstep=nstep, **defaults)
+    context, config, _ = _context(scenario, settings.with_fields(**fields))
     member = dict(index=jnp.asarray(index, jnp.int32), sigma=jnp.asarray(sigma),
                   inflation=jnp.asarray(inflation))
     problem, aux = jax.jit(_draw)(context, member)
