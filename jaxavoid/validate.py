@@ -29,12 +29,6 @@ def _fail(field, index, value, reason):
     raise InvalidProblemError(f"{field}{_where(index)}", value, reason)
 
 
-def _batch_index(bad, leaf_ndim):
-    """Index into the batch axes of a failing element (drops the trailing event axes)."""
-    index = _first_bad(bad)
-    return None if index is None else index[: max(0, len(index) - leaf_ndim)]
-
-
 def check_problem(problem: Problem, config: Config) -> None:
     """Raises :class:`InvalidProblemError` naming the field and value of the first bad input.
 

@@ -62,6 +62,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import InvalidProblemError
 from ..nlp import model as nlp
 from ..problem import Config, Problem
 
@@ -167,7 +168,8 @@ class CrossCheck(NamedTuple):
     def jacobian_errors(self) -> dict:
         """Largest absolute difference of the Jacobians per group (needs ``jacobians=True``)."""
         if self.jacobian_nlp is None:
-            raise ValueError("check_against_nlp(..., jacobians=True) computes the Jacobians")
+            raise InvalidProblemError("jacobians", False,
+                                      "check_against_nlp(..., jacobians=True) computes them")
         return {
             k: float(np.max(np.abs(self.jacobian_nlp[k] - self.jacobian_reference[k]),
                             initial=0.0))
@@ -198,8 +200,8 @@ def static_shape(problem: Problem, config: Config) -> tuple:
 def _f64(value, shape, field):
     out = np.asarray(value, dtype=np.float64)
     if out.shape != tuple(shape):
-        raise ValueError(
-            f"{field} has shape {out.shape}, expected {tuple(shape)} "
+        raise InvalidProblemError(
+            field, out.shape, f"expected shape {tuple(shape)} "
             "(jaxavoid.reference solves one unbatched problem at a time)"
         )
     return out.reshape(-1)
@@ -501,7 +503,7 @@ class IpoptReference:
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         m = self.config.nstep - 2
         if x.shape != (3 * m + 1,):
-            raise ValueError(f"decision vector has {x.size} entries, expected {3 * m + 1}")
+            raise InvalidProblemError("x", x.size, f"decision vector needs {3 * m + 1} entries")
         if not self.horizontal:
             return x.copy()
         return np.concatenate([x[:-1].reshape(m, 3)[:, :2].reshape(-1), x[-1:]])
@@ -624,9 +626,9 @@ class IpoptReference:
             warm-start IPOPT (``warm_start_init_point``).
         """
         if static_shape(problem, self.config)[-3:] != (self.P, self.K, self.D):
-            raise ValueError(
-                f"problem has (P, K, D) = {static_shape(problem, self.config)[-3:]}, this solver "
-                f"was built for {(self.P, self.K, self.D)}"
+            raise InvalidProblemError(
+                "problem (P, K, D)", static_shape(problem, self.config)[-3:],
+                f"this solver was built for {(self.P, self.K, self.D)}"
             )
         if init is None:
             init = warm.x if warm is not None else nlp.initial_guess(problem, self.config)
@@ -778,7 +780,8 @@ def check_against_nlp(problem: Problem, config: Config, x, *, jacobians=False) -
     jac_nlp = jac_ref = None
     if jacobians:
         if not between:
-            raise ValueError("jacobians=True compares the segment groups (config.between_nodes)")
+            raise InvalidProblemError("config.between_nodes", False,
+                                      "jacobians=True compares the segment groups")
         jp, jo = _nlp_eval("jac")(xj, problem, config)
         jac_nlp = {
             "prism": np.array(jp, dtype=np.float64).reshape(-1, x.size),
