@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 
-def json_ready(x):
+def json_ready(x: object) -> object:
     """JSON-ready copy of ``x``: numpy to Python, tuples to lists, non-finite floats to None."""
     if isinstance(x, dict):
         return {str(k): json_ready(v) for k, v in x.items()}

@@ -15,6 +15,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..problem import Config
 from ..world.path import Path
@@ -78,7 +79,7 @@ class MissionResult:
                 return leg
         return None
 
-    def obstacle_position(self, k: int, T) -> np.ndarray:
+    def obstacle_position(self, k: int, T: ArrayLike) -> np.ndarray:
         """Ground truth centre ``(n, 3)`` m of obstacle ``k`` at mission times ``T`` ``(n,)`` s."""
         return self.scenario.obstacles[k].position(np.atleast_1d(T) - self.t_origin)
 

@@ -29,6 +29,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from ..errors import PerceptionError
 from ..nlp.model import obstacle_positions, obstacle_safety
@@ -90,7 +91,8 @@ def _finite_or_none(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def margins(uav: Trajectory, centres: Trajectory, safety: Trajectory, mask, T):
+def margins(uav: Trajectory, centres: Trajectory, safety: Trajectory, mask: ArrayLike,
+            T: ArrayLike) -> ArrayLike:
     """``|uav(T) - centres(T)| - safety(T)``: ``(N, K)`` metres at times ``T (N,)``.
 
     ``centres(T)`` is ``(N, K, 3)`` metres, ``safety(T)`` ``(N, K)`` metres and ``mask (K,)``
@@ -102,7 +104,8 @@ def margins(uav: Trajectory, centres: Trajectory, safety: Trajectory, mask, T):
     return xp.where(mask[None], m, xp.inf)
 
 
-def closest_approach(uav: Trajectory, centres: Trajectory, safety: Trajectory, mask, grid, *,
+def closest_approach(uav: Trajectory, centres: Trajectory, safety: Trajectory, mask: ArrayLike,
+                     grid: ArrayLike, *,
                      refine_steps: int = 40, refine_below: float = math.inf,
                      entry_steps: int = 40) -> Conflict:
     """The one conflict checker (see the module docstring); JAX or numpy by ``grid``'s type.
@@ -163,7 +166,7 @@ def closest_approach(uav: Trajectory, centres: Trajectory, safety: Trajectory, m
 # ----------------------------------------------------------------------------- the scheduled leg
 
 
-def scheduled_position(leg: Leg, t) -> jax.Array:
+def scheduled_position(leg: Leg, t: ArrayLike) -> jax.Array:
     """UAV on the scheduled leg (straight, constant speed) at times ``t (N,)`` s: ``(N, 3)`` m."""
     s = jnp.clip(t / leg.tf_sched, 0.0, 1.0)[:, None]
     return leg.start[None] + s * (leg.end - leg.start)[None]
@@ -174,7 +177,7 @@ def _leg_parts(leg: Leg, obstacles: Obstacles):
             partial(obstacle_safety, obstacles), obstacles.mask)
 
 
-def leg_margins(leg: Leg, obstacles: Obstacles, t) -> jax.Array:
+def leg_margins(leg: Leg, obstacles: Obstacles, t: ArrayLike) -> jax.Array:
     """Margins of the scheduled leg, ``(N, K)`` metres at times ``t (N,)`` s (inf if masked).
 
     The function :func:`detect_conflict` minimises (jittable; a public testing hook too).
@@ -183,7 +186,7 @@ def leg_margins(leg: Leg, obstacles: Obstacles, t) -> jax.Array:
 
 
 def detect_conflict(leg: Leg, obstacles: Obstacles, *, num_samples: int = 257,
-                    refine_steps: int = 40, horizon=None) -> Conflict:
+                    refine_steps: int = 40, horizon: ArrayLike | None = None) -> Conflict:
     """Does the scheduled leg come closer than the safety distance to a predicted obstacle?
 
     The margin is sampled at ``num_samples`` times over ``[0, horizon]`` (default

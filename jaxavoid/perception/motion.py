@@ -23,8 +23,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from ..errors import PerceptionError
+from ..world.scenario import ObstacleSpec
 
 
 class Motion(NamedTuple):
@@ -56,13 +58,13 @@ def _horner(coeffs, tau):
     return out
 
 
-def position(motion: Motion, t):
+def position(motion: Motion, t: ArrayLike) -> jax.Array:
     """Obstacle centre at maneuver times ``t`` (any shape, seconds): ``t.shape + (3,)`` metres."""
     idx, tau = _segment(motion, t)
     return _horner(motion.coeffs[idx], tau)
 
 
-def velocity(motion: Motion, t):
+def velocity(motion: Motion, t: ArrayLike) -> jax.Array:
     """Obstacle velocity at maneuver times ``t`` (any shape, seconds): ``t.shape + (3,)`` m/s."""
     idx, tau = _segment(motion, t)
     c = motion.coeffs[idx]
@@ -76,7 +78,8 @@ def velocity(motion: Motion, t):
 # ----------------------------------------------------------------------------- constructors
 
 
-def piecewise(segments: Sequence, *, max_segments=None, num_coeffs=3, dtype="float64") -> Motion:
+def piecewise(segments: Sequence, *, max_segments: int | None = None, num_coeffs: int = 3,
+              dtype: str = "float64") -> Motion:
     """Builds a :class:`Motion` from ``[(start_time, coeffs (3, d)), ...]`` (host, numpy).
 
     The first entry's ``start_time`` is ignored (segment 0 extends to ``-inf`` and is in
@@ -106,28 +109,30 @@ def piecewise(segments: Sequence, *, max_segments=None, num_coeffs=3, dtype="flo
     return Motion(breaks=jnp.asarray(breaks, dtype=dtype), coeffs=jnp.asarray(coeffs, dtype=dtype))
 
 
-def polynomial(coeffs, **kw) -> Motion:
+def polynomial(coeffs: ArrayLike, **kw) -> Motion:
     """Any polynomial motion, ``coeffs (3, d)`` in maneuver time (metres / s^i)."""
     return piecewise([(0.0, coeffs)], **kw)
 
 
-def constant_acceleration(position0, velocity0=(0.0, 0.0, 0.0), acceleration=(0.0, 0.0, 0.0), **kw):
+def constant_acceleration(position0: ArrayLike, velocity0: ArrayLike = (0.0, 0.0, 0.0),
+                          acceleration: ArrayLike = (0.0, 0.0, 0.0), **kw) -> Motion:
     """``p(t) = p0 + v0 t + a t^2 / 2`` with ``p0, v0, a`` the ``(3,)`` state at t = 0."""
     p, v, a = (np.asarray(x, dtype=float).reshape(3) for x in (position0, velocity0, acceleration))
     return polynomial(np.stack([p, v, 0.5 * a], axis=1), **kw)
 
 
-def constant_velocity(position0, velocity0, **kw) -> Motion:
+def constant_velocity(position0: ArrayLike, velocity0: ArrayLike, **kw) -> Motion:
     """``p(t) = p0 + v0 t``: position (metres) and velocity (m/s) at t = 0, ``(3,)`` each."""
     return constant_acceleration(position0, velocity0, **kw)
 
 
-def static(position0, **kw) -> Motion:
+def static(position0: ArrayLike, **kw) -> Motion:
     """An obstacle at rest at ``position0`` ``(3,)`` metres."""
     return constant_acceleration(position0, **kw)
 
 
-def kinematic(position0, velocity0, acceleration=(0.0, 0.0, 0.0), changes=(), **kw) -> Motion:
+def kinematic(position0: ArrayLike, velocity0: ArrayLike,
+              acceleration: ArrayLike = (0.0, 0.0, 0.0), changes: Sequence = (), **kw) -> Motion:
     """Walks, stops and turns: continuous position, velocity/acceleration set at change times.
 
     Args:
@@ -153,7 +158,8 @@ def _with_changes(first, changes, **kw) -> Motion:
     return piecewise(segments, **kw)
 
 
-def motion_from_spec(spec, max_segments=None, num_coeffs=3, dtype="float64") -> Motion:
+def motion_from_spec(spec: ObstacleSpec, max_segments: int | None = None, num_coeffs: int = 3,
+                     dtype: str = "float64") -> Motion:
     """The :class:`Motion` of an :class:`~jaxavoid.scenario.ObstacleSpec`; equals ``spec.position``.
 
     ``max_segments`` defaults to ``1 + len(spec.changes)``; pass a common value to stack the

@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from ..errors import PerceptionError
 from ..problem import Obstacles
@@ -50,7 +51,8 @@ def check_safety_params(params: SafetyParams) -> None:
             raise PerceptionError(f"safety.{name}", value, "must be finite and >= 0")
 
 
-def safety_distance(obstacle_radius, speed, params: SafetyParams = SafetyParams()):
+def safety_distance(obstacle_radius: ArrayLike, speed: ArrayLike,
+                    params: SafetyParams = SafetyParams()) -> ArrayLike:
     """``uav_radius + obstacle_radius + margin + speed * reaction_time`` (metres), broadcast."""
     return params.uav_radius + obstacle_radius + params.margin + speed * params.reaction_time
 
@@ -62,12 +64,12 @@ def _speeds(fits: TrackFit, t):
 
 def obstacles_from_tracks(
     fits: TrackFit,
-    radius,
+    radius: ArrayLike,
     *,
-    mask=None,
+    mask: ArrayLike | None = None,
     params: SafetyParams = SafetyParams(),
-    inflation=2.0,
-    horizon=0.0,
+    inflation: ArrayLike = 2.0,
+    horizon: ArrayLike = 0.0,
     num_speed_samples: int = 16,
 ) -> Obstacles:
     """:class:`~jaxavoid.problem.Obstacles` from K stacked track fits (jittable).
@@ -101,8 +103,8 @@ def obstacles_from_tracks(
     )
 
 
-def safety_profile(fits: TrackFit, radius, t, *, params: SafetyParams = SafetyParams(),
-                   inflation=2.0):
+def safety_profile(fits: TrackFit, radius: ArrayLike, t: ArrayLike, *,
+                   params: SafetyParams = SafetyParams(), inflation: float = 2.0) -> jax.Array:
     """Per-step safety distance ``(N, K)`` metres of K stacked tracks at times ``t`` ``(N,)``.
 
     ``d_k(t) = uav_radius + r_k + margin + |v_k(t)| reaction_time + inflation * sigma_k(t)``:

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtr
+from jax.typing import ArrayLike
 
 from ..errors import PerceptionError
 from .motion import Motion, position
@@ -71,13 +72,13 @@ def _finite(field, value):
 
 
 def make_sensor(
-    sigma=0.05,
+    sigma: ArrayLike = 0.05,
     *,
-    dropout_prob=0.0,
-    outlier_prob=0.0,
-    outlier_magnitude=1.0,
-    range_m=math.inf,
-    dtype="float64",
+    dropout_prob: float = 0.0,
+    outlier_prob: float = 0.0,
+    outlier_magnitude: float = 1.0,
+    range_m: float = math.inf,
+    dtype: str = "float64",
 ) -> SensorModel:
     """Checked :class:`SensorModel`; ``sigma`` is a scalar or ``(3,)`` (metres, > 0)."""
     s = _finite("sensor.sigma", sigma)
@@ -101,7 +102,7 @@ def make_sensor(
     )
 
 
-def num_samples(rate_hz, window_s) -> int:
+def num_samples(rate_hz: float, window_s: float) -> int:
     """Samples in a window: ``floor(window_s * rate_hz) + 1`` (checked, host)."""
     rate = float(_finite("sensing.rate_hz", rate_hz))
     window = float(_finite("sensing.window_s", window_s))
@@ -112,7 +113,8 @@ def num_samples(rate_hz, window_s) -> int:
     return int(math.floor(window * rate + 1e-9)) + 1
 
 
-def sample_times(rate_hz=10.0, window_s=2.0, end_time=0.0, dtype="float64"):
+def sample_times(rate_hz: float = 10.0, window_s: float = 2.0, end_time: float = 0.0,
+                 dtype: str = "float64") -> jax.Array:
     """Sample times ``(M,)``, seconds, of a window ending at ``end_time`` (see module docstring)."""
     m = num_samples(rate_hz, window_s)
     end = float(_finite("sensing.end_time", end_time))
@@ -120,7 +122,8 @@ def sample_times(rate_hz=10.0, window_s=2.0, end_time=0.0, dtype="float64"):
     return jnp.asarray(t, dtype=dtype)
 
 
-def sense(key, motion: Motion, times, sensor: SensorModel, uav_position) -> Samples:
+def sense(key: jax.Array, motion: Motion, times: jax.Array, sensor: SensorModel,
+          uav_position: ArrayLike) -> Samples:
     """Pure, jittable sensor model.
 
     Args:
@@ -153,14 +156,14 @@ _sense_jit = jax.jit(sense)
 
 
 def simulate(
-    key,
+    key: jax.Array,
     motion: Motion,
     *,
-    rate_hz=10.0,
-    window_s=2.0,
-    end_time=0.0,
+    rate_hz: float = 10.0,
+    window_s: float = 2.0,
+    end_time: float = 0.0,
     sensor: SensorModel | None = None,
-    uav_position=None,
+    uav_position: ArrayLike | None = None,
 ) -> Samples:
     """Checked sensing of one obstacle over a window (see :func:`sense`).
 

@@ -55,6 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import cho_solve, solve_triangular
 from jax.scipy.special import ndtri
+from jax.typing import ArrayLike
 
 from ..errors import PerceptionError
 from ..nlp.numerics import powers
@@ -202,16 +203,16 @@ def _axis_fit(R, T, order_a, g_a, sigma_a):
 
 
 def fit_track(
-    times,
-    positions,
-    valid,
-    sigma,
+    times: ArrayLike,
+    positions: jax.Array,
+    valid: ArrayLike,
+    sigma: ArrayLike,
     *,
     max_order: int = 2,
     rule: str = "lrt",
-    alpha=0.01,
+    alpha: ArrayLike = 0.01,
     robust: bool = True,
-    reject=5.0,
+    reject: ArrayLike = 5.0,
     min_dof: int = 3,
     lookahead: int = 2,
 ) -> TrackFit:
@@ -276,8 +277,9 @@ def fit_track(
 # ----------------------------------------------------------------------------- host side
 
 
-def check_fit_input(samples: Samples, sigma, *, max_order=2, rule="lrt", alpha=0.01, reject=5.0,
-                    min_dof=3, lookahead=2) -> None:
+def check_fit_input(samples: Samples, sigma: ArrayLike, *, max_order: int = 2, rule: str = "lrt",
+                    alpha: float = 0.01, reject: float = 5.0, min_dof: int = 3,
+                    lookahead: int = 2) -> None:
     """Raises :class:`~jaxavoid.errors.PerceptionError` naming the field and value of bad input.
 
     Checks (numpy, on the host, any leading batch axes): shapes; a non-empty window; finite
@@ -333,8 +335,9 @@ def _fit_batch(times, positions, valid, sigma, alpha, reject, *, max_order, rule
     )
 
 
-def fit_samples(samples: Samples, sigma, *, max_order: int = 2, rule: str = "lrt", alpha=0.01,
-                robust: bool = True, reject=5.0, min_dof: int = 3, lookahead: int = 2) -> TrackFit:
+def fit_samples(samples: Samples, sigma: ArrayLike, *, max_order: int = 2, rule: str = "lrt",
+                alpha: float = 0.01, robust: bool = True, reject: float = 5.0, min_dof: int = 3,
+                lookahead: int = 2) -> TrackFit:
     """Checked, jitted :func:`fit_track` over any leading batch axes of ``samples``."""
     check_fit_input(samples, sigma, max_order=max_order, rule=rule, alpha=alpha, reject=reject,
                     min_dof=min_dof, lookahead=lookahead)
@@ -353,7 +356,7 @@ def fit_samples(samples: Samples, sigma, *, max_order: int = 2, rule: str = "lrt
     return jax.tree_util.tree_map(lambda x: jnp.reshape(x, batch + x.shape[1:]), flat)
 
 
-def predict(fit: TrackFit, t):
+def predict(fit: TrackFit, t: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """Predicted centre ``(N, 3)`` metres and standard deviation ``(N,)`` metres at times ``t``.
 
     The standard deviation is ``sqrt(sum_axis phi^T cov phi)``, as in ``nlp.obstacle_safety``.
@@ -365,7 +368,7 @@ def predict(fit: TrackFit, t):
     return mean, jnp.sqrt(jnp.maximum(var, 0.0))
 
 
-def track_velocity(fit: TrackFit, t):
+def track_velocity(fit: TrackFit, t: ArrayLike) -> jax.Array:
     """Predicted velocity ``(N, 3)`` m/s at times ``t`` (seconds)."""
     t = jnp.asarray(t, fit.coeffs.dtype)
     d = fit.coeffs.shape[-1]

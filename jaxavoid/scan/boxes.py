@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def cluster(points, *, eps: float, min_points: int) -> np.ndarray:
+def cluster(points: ArrayLike, *, eps: float, min_points: int) -> np.ndarray:
     """``(N,)`` DBSCAN labels (open3d), -1 for noise."""
     from .prep import to_o3d
 
@@ -30,7 +31,7 @@ class FloorMap:
     cell: float
 
     @classmethod
-    def from_points(cls, floor_points, cell: float) -> FloorMap:
+    def from_points(cls, floor_points: np.ndarray, cell: float) -> FloorMap:
         """Cells holding at least one floor point (``(F, 3)`` or ``(F, 2)``)."""
         xy = np.asarray(floor_points, float)[:, :2]
         if xy.shape[0] == 0:
@@ -41,7 +42,7 @@ class FloorMap:
         seen[ij[:, 0], ij[:, 1]] = True
         return cls(seen, origin, cell)
 
-    def lookup(self, i0, j0, shape) -> np.ndarray:
+    def lookup(self, i0: np.ndarray, j0: np.ndarray, shape: tuple) -> np.ndarray:
         """The ``shape`` block of cells starting at global cell ``(i0, j0)``."""
         out = np.zeros(shape, bool)
         oi, oj = int(round(self.origin[0] / self.cell)), int(round(self.origin[1] / self.cell))
@@ -53,7 +54,7 @@ class FloorMap:
         return out
 
 
-def box_iou(a, b) -> float:
+def box_iou(a: tuple, b: tuple) -> float:
     """Intersection over union of two boxes ``(lo, hi)``."""
     alo, ahi = map(np.asarray, a)
     blo, bhi = map(np.asarray, b)
@@ -129,9 +130,10 @@ def _split(grid, r, min_fill, floor_snap, min_cells, depth):
     return [q for p in best[1] for q in _split(grid, p, min_fill, floor_snap, min_cells, depth - 1)]
 
 
-def cluster_boxes(points, *, cell: float = 0.1, floor_map: FloorMap | None = None,
+def cluster_boxes(points: np.ndarray, *, cell: float = 0.1, floor_map: FloorMap | None = None,
                   min_fill: float = 0.65, floor_snap: float = 0.15, ceiling: float | None = None,
-                  ceiling_snap: float = 0.15, min_cells: int = 2, max_depth: int = 4):
+                  ceiling_snap: float = 0.15, min_cells: int = 2,
+                  max_depth: int = 4) -> list[tuple[np.ndarray, np.ndarray]]:
     """Boxes ``[(lo (3,), hi (3,)), ...]`` covering one cluster's ``(N, 3)`` points.
 
     The cluster is rasterised on ``cell``-m columns (occupied where points fall; known empty

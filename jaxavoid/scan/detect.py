@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import PerceptionError
 from ..world.scenario import RoomSpec
@@ -51,8 +52,8 @@ def _points(points):
     return p[np.isfinite(p).all(axis=1)]
 
 
-def unexplained(points, room: RoomSpec, *, margin: float = 0.1, floor_margin: float = 0.1,
-                top: float | None = None):
+def unexplained(points: ArrayLike, room: RoomSpec, *, margin: float = 0.1,
+                floor_margin: float = 0.1, top: float | None = None) -> np.ndarray:
     """``(N,)`` bool, True for points farther than ``margin`` from every prism, higher than
     ``floor_margin`` and below ``top - margin`` (``top`` defaults to ``h_max + clearance``).
     """
@@ -65,7 +66,8 @@ def unexplained(points, room: RoomSpec, *, margin: float = 0.1, floor_margin: fl
     return keep
 
 
-def split_tops(points, *, eps: float, top_frac: float = 0.85, min_frac: float = 0.03):
+def split_tops(points: np.ndarray, *, eps: float, top_frac: float = 0.85,
+               min_frac: float = 0.03) -> np.ndarray:
     """``(N,)`` sub-cluster labels of one cluster: one per separate top.
 
     The points above ``top_frac`` of the cluster's height are DBSCAN-clustered (``eps`` m);
@@ -85,9 +87,10 @@ def split_tops(points, *, eps: float, top_frac: float = 0.85, min_frac: float = 
     return np.argmin(dist, axis=0)
 
 
-def detect_obstacles(points, room: RoomSpec, *, margin: float = 0.1, floor_margin: float = 0.1,
-                     eps: float = 0.1, min_points: int = 30, top: float | None = None,
-                     floor_snap: float = 0.0, split: bool = True) -> list[Detection]:
+def detect_obstacles(points: ArrayLike, room: RoomSpec, *, margin: float = 0.1,
+                     floor_margin: float = 0.1, eps: float = 0.1, min_points: int = 30,
+                     top: float | None = None, floor_snap: float = 0.0,
+                     split: bool = True) -> list[Detection]:
     """Clusters of unexplained points (see :func:`unexplained`), largest first.
 
     ``eps`` is the DBSCAN radius (m) and ``min_points`` the smallest cluster kept; ``split``

@@ -3,21 +3,26 @@
 from __future__ import annotations
 
 import itertools
+import os
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from .pipeline import ScanResult
 
 _EDGES = [(a, b) for a, b in itertools.combinations(range(8), 2)
           if bin(a ^ b).count("1") == 1]
 
 
-def box_edges(lo, hi) -> np.ndarray:
+def box_edges(lo: ArrayLike, hi: ArrayLike) -> np.ndarray:
     """``(12, 2, 3)`` end points of the edges of the box ``lo..hi`` (metres)."""
     corners = np.array([[(hi if i & 1 << k else lo)[k] for k in range(3)] for i in range(8)])
     return np.array([[corners[a], corners[b]] for a, b in _EDGES])
 
 
-def plot_scan(result, path, *, max_points: int = 40000, title: str = "", seed: int = 0,
-              views=((30, -60), (90, -90))) -> None:
+def plot_scan(result: ScanResult, path: str | os.PathLike, *, max_points: int = 40000,
+              title: str = "", seed: int = 0,
+              views: tuple = ((30, -60), (90, -90))) -> None:
     """Writes a PNG of ``result`` (a ScanResult): points coloured by label, prisms as boxes.
 
     One 3D panel per ``(elevation, azimuth)`` in ``views``; walls are grey, objects coloured.

@@ -6,9 +6,11 @@ Every failure is a :class:`~jaxavoid.errors.ScanError` naming the file. Points c
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ScanError
 
@@ -40,7 +42,7 @@ def _pcd_header(path: Path) -> dict:
     return fields
 
 
-def is_organized(path) -> bool:
+def is_organized(path: str | os.PathLike) -> bool:
     """True when ``path`` is a PCD file with ``HEIGHT > 1`` (a depth-camera frame)."""
     path = Path(path)
     if path.suffix.lower() != ".pcd" or not path.is_file():
@@ -56,7 +58,7 @@ def _xyz_data_lines(path: Path) -> int:
         return sum(1 for line in f if line.strip() and not line.lstrip().startswith(b"#"))
 
 
-def read_cloud(path, *, min_points: int = 10) -> np.ndarray:
+def read_cloud(path: str | os.PathLike, *, min_points: int = 10) -> np.ndarray:
     """Reads a PLY, PCD or XYZ cloud: ``(N, 3)`` finite points, metres.
 
     Raises ScanError for a missing, empty, corrupt or unknown-format file, or one with fewer
@@ -93,7 +95,8 @@ def read_cloud(path, *, min_points: int = 10) -> np.ndarray:
     return pts
 
 
-def write_cloud(points, path, *, precision: float | None = None) -> None:
+def write_cloud(points: ArrayLike, path: str | os.PathLike, *,
+                precision: float | None = None) -> None:
     """Writes ``(N, 3)`` points (metres, stored as float32) as PLY (binary), PCD (LZF
     compressed) or XYZ (text); ``precision`` (m) rounds coordinates first (smaller PCD files).
     """

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ScanError
 
@@ -26,17 +27,17 @@ class Plane:
     inliers: np.ndarray
 
 
-def rotate(points, rot) -> np.ndarray:
+def rotate(points: ArrayLike, rot: np.ndarray) -> np.ndarray:
     """``(N, 3)`` points rotated by ``rot`` (``R @ p`` per row), without threaded BLAS."""
     return np.einsum("ij,nj->ni", rot, points)
 
 
-def plane_distance(points, normal, offset) -> np.ndarray:
+def plane_distance(points: ArrayLike, normal: np.ndarray, offset: float) -> np.ndarray:
     """``(N,)`` signed distances ``normal . p + offset`` (m), without threaded BLAS."""
     return np.einsum("nj,j->n", points, normal) + offset
 
 
-def fit_plane(points) -> tuple[np.ndarray, float]:
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane through ``(N, 3)`` points: ``(unit normal (3,), offset)``."""
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
@@ -61,9 +62,9 @@ def _ransac(points, dist, iterations, seed, max_points: int = 10000):
     return n, d, np.flatnonzero(np.abs(plane_distance(points, n, d)) < dist)
 
 
-def find_floor(points, normals, up, *, dist: float, max_tilt_deg: float = 35.0,
-               below_frac: float = 0.05, min_points: int = 50, tries: int = 6,
-               seed: int = 0) -> Plane | None:
+def find_floor(points: np.ndarray, normals: np.ndarray, up: np.ndarray | None, *, dist: float,
+               max_tilt_deg: float = 35.0, below_frac: float = 0.05, min_points: int = 50,
+               tries: int = 6, seed: int = 0) -> Plane | None:
     """The largest plane near-perpendicular to ``up`` with (almost) every point above it.
 
     Candidates are points whose normal is within ``max_tilt_deg + 10`` degrees of ``up``;
@@ -96,7 +97,7 @@ def find_floor(points, normals, up, *, dist: float, max_tilt_deg: float = 35.0,
     return None
 
 
-def rotation_between(a, b) -> np.ndarray:
+def rotation_between(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """The smallest rotation taking unit vector ``a`` to unit vector ``b``, ``(3, 3)``."""
     a = np.asarray(a, float) / np.linalg.norm(a)
     b = np.asarray(b, float) / np.linalg.norm(b)
@@ -115,8 +116,8 @@ def rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def wall_angle(points, normals, *, dist: float, min_points: int = 50, planes: int = 8,
-               seed: int = 0) -> float:
+def wall_angle(points: np.ndarray, normals: np.ndarray, *, dist: float, min_points: int = 50,
+               planes: int = 8, seed: int = 0) -> float:
     """Dominant wall direction of a levelled cloud: yaw (rad, in [-pi/4, pi/4)).
 
     RANSAC (``dist`` m) extracts up to ``planes`` planes from the points whose normals are
@@ -148,7 +149,7 @@ def wall_angle(points, normals, *, dist: float, min_points: int = 50, planes: in
     return float((angle + np.pi / 4) % (np.pi / 2) - np.pi / 4)
 
 
-def find_ceiling(points, normals, *, dist: float, min_height: float = 1.8,
+def find_ceiling(points: np.ndarray, normals: np.ndarray, *, dist: float, min_height: float = 1.8,
                  min_area: float = 1.0, voxel: float = 0.05, above_frac: float = 0.02,
                  tries: int = 4, seed: int = 0) -> float | None:
     """Height (m) of the ceiling in a levelled cloud, or None when the data show none.
@@ -181,7 +182,7 @@ def level_transform(floor: Plane) -> tuple[np.ndarray, float]:
     return rot, floor.offset
 
 
-def check_up(up) -> np.ndarray | None:
+def check_up(up: str | ArrayLike) -> np.ndarray | None:
     """``up`` as a unit vector, or None for ``"auto"``; raises ScanError when invalid."""
     if isinstance(up, str):
         if up == "auto":

@@ -10,10 +10,12 @@ Units are metres.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ScanError
 from ..world.scenario import Prism, RoomSpec
@@ -104,12 +106,12 @@ class ScanResult:
     up: np.ndarray
     timings: dict
 
-    def to_scan(self, points) -> np.ndarray:
+    def to_scan(self, points: ArrayLike) -> np.ndarray:
         """``(N, 3)`` room-frame points mapped to the scan frame."""
         p = np.asarray(points, float)
         return level.rotate(p, self.transform[:3, :3]) + self.transform[:3, 3]
 
-    def to_room(self, points) -> np.ndarray:
+    def to_room(self, points: ArrayLike) -> np.ndarray:
         """``(N, 3)`` scan-frame points mapped to the room frame."""
         p = np.asarray(points, float)
         return level.rotate(p - self.transform[:3, 3], self.transform[:3, :3].T)
@@ -135,7 +137,8 @@ def _as_points(cloud):
     return pts, None
 
 
-def scan_to_room(cloud, params: ScanParams | None = None, **overrides) -> ScanResult:
+def scan_to_room(cloud: str | os.PathLike | ArrayLike, params: ScanParams | None = None,
+                 **overrides) -> ScanResult:
     """Fits a room to a cloud (a PLY/PCD/XYZ path or an ``(N, 3)`` array, metres).
 
     Without ``params``, an organized PCD file (a depth-camera frame) gets

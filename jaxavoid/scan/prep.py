@@ -5,10 +5,16 @@ Shapes: points are ``(N, 3)`` float64 arrays, metres.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    import open3d
 
 
-def voxel_downsample(points, voxel: float):
+def voxel_downsample(points: ArrayLike, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     """Centroid of the points in each ``voxel``-sized cube.
 
     Returns ``(centroids (M, 3), inverse (N,))`` where ``inverse[i]`` is the voxel of point i.
@@ -25,14 +31,14 @@ def voxel_downsample(points, voxel: float):
     return sums / counts[:, None], inverse
 
 
-def to_o3d(points):
+def to_o3d(points: ArrayLike) -> open3d.geometry.PointCloud:
     """An ``open3d.geometry.PointCloud`` of ``(N, 3)`` points."""
     import open3d as o3d
 
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float)))
 
 
-def outlier_mask(points, *, neighbours: int = 12, std_ratio: float = 2.5) -> np.ndarray:
+def outlier_mask(points: ArrayLike, *, neighbours: int = 12, std_ratio: float = 2.5) -> np.ndarray:
     """``(N,)`` bool, True for points kept by open3d's statistical outlier removal."""
     points = np.asarray(points, dtype=float)
     if points.shape[0] <= neighbours:
@@ -43,7 +49,7 @@ def outlier_mask(points, *, neighbours: int = 12, std_ratio: float = 2.5) -> np.
     return mask
 
 
-def normals(points, radius: float, max_nn: int = 16) -> np.ndarray:
+def normals(points: ArrayLike, radius: float, max_nn: int = 16) -> np.ndarray:
     """``(N, 3)`` unit surface normals (sign arbitrary) from local PCA within ``radius`` m."""
     import open3d as o3d
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ScanError
 from ..world.scenario import RoomSpec
@@ -42,7 +43,7 @@ class SyntheticScan:
     stations: np.ndarray
 
 
-def room_bounds(room: RoomSpec):
+def room_bounds(room: RoomSpec) -> tuple[np.ndarray, np.ndarray]:
     """``(lo (3,), hi (3,))`` corners of the box enclosing every prism, metres."""
     c = np.reshape([p.center for p in room.prisms], (-1, 3))
     h = np.reshape([p.half for p in room.prisms], (-1, 3))
@@ -51,7 +52,8 @@ def room_bounds(room: RoomSpec):
     return (c - h).min(axis=0), (c + h).max(axis=0)
 
 
-def room_mesh(room: RoomSpec, *, ceiling: float | None = None, margin: float = 1.0):
+def room_mesh(room: RoomSpec, *, ceiling: float | None = None,
+              margin: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Triangles of the prisms, floor (z = 0) and ceiling planes.
 
     Returns ``(vertices (V, 3) float32, triangles (T, 3) uint32, labels (T,) int)``; the floor
@@ -111,7 +113,8 @@ def _check_stations(room, stations):
                 raise ScanError(f"scanner station {s.tolist()} lies inside prism {p.name!r}")
 
 
-def sphere_directions(h_step: float, v_step: float, v_min: float = -60.0, v_max: float = 90.0):
+def sphere_directions(h_step: float, v_step: float, v_min: float = -60.0,
+                      v_max: float = 90.0) -> np.ndarray:
     """``(R, 3)`` unit ray directions on an azimuth x elevation grid (steps in degrees)."""
     az = np.deg2rad(np.arange(0.0, 360.0, h_step))
     el = np.deg2rad(np.arange(v_min, v_max + 1e-9, v_step))
@@ -119,8 +122,8 @@ def sphere_directions(h_step: float, v_step: float, v_min: float = -60.0, v_max:
     return np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], -1).reshape(-1, 3)
 
 
-def terrestrial_scan(room: RoomSpec, stations, *, step_deg: float = 0.25, noise: float = 0.003,
-                     max_range: float = 60.0, ceiling: float | None = None,
+def terrestrial_scan(room: RoomSpec, stations: ArrayLike, *, step_deg: float = 0.25,
+                     noise: float = 0.003, max_range: float = 60.0, ceiling: float | None = None,
                      seed: int = 0) -> SyntheticScan:
     """Spherical scans from fixed ``stations`` ``(S, 3)`` (a TLS such as a Faro Focus).
 
@@ -138,7 +141,7 @@ def terrestrial_scan(room: RoomSpec, stations, *, step_deg: float = 0.25, noise:
                          stations)
 
 
-def path_stations(path, spacing: float) -> np.ndarray:
+def path_stations(path: ArrayLike, spacing: float) -> np.ndarray:
     """``(S, 3)`` positions every ``spacing`` metres along a polyline ``(W, 3)``."""
     path = np.atleast_2d(np.asarray(path, dtype=float))
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
@@ -147,9 +150,9 @@ def path_stations(path, spacing: float) -> np.ndarray:
     return np.stack([np.interp(at, s, path[:, k]) for k in range(3)], axis=1)
 
 
-def mobile_scan(room: RoomSpec, path, *, spacing: float = 0.5, rays_per_station: int = 40000,
-                noise: float = 0.01, max_range: float = 30.0, ceiling: float | None = None,
-                seed: int = 0) -> SyntheticScan:
+def mobile_scan(room: RoomSpec, path: ArrayLike, *, spacing: float = 0.5,
+                rays_per_station: int = 40000, noise: float = 0.01, max_range: float = 30.0,
+                ceiling: float | None = None, seed: int = 0) -> SyntheticScan:
     """A mobile scanner (such as a ZEB-REVO) carried along ``path`` ``(W, 3)``.
 
     Every ``spacing`` metres the head fires ``rays_per_station`` rays in random directions

@@ -32,7 +32,7 @@ class Wall:
     angle: float
     support: int
 
-    def box(self, thickness: float, top: float):
+    def box(self, thickness: float, top: float) -> tuple[np.ndarray, np.ndarray]:
         """``(lo (3,), hi (3,))`` corners of the wall prism, from z = 0 to ``top``."""
         lo, hi = np.zeros(3), np.zeros(3)
         a, b = self.axis, 1 - self.axis
@@ -80,9 +80,10 @@ def _boundary_side(points, a, pos, run, z_span, dist, behind_frac):
     return 1 if plus < minus else -1
 
 
-def find_walls(points, normals, *, dist: float, voxel: float, min_length: float = 1.0,
-               min_height: float = 1.2, min_top: float = 2.0, max_gap: float = 0.5,
-               behind_frac: float = 0.05, max_normal_deg: float = 20.0) -> list[Wall]:
+def find_walls(points: np.ndarray, normals: np.ndarray, *, dist: float, voxel: float,
+               min_length: float = 1.0, min_height: float = 1.2, min_top: float = 2.0,
+               max_gap: float = 0.5, behind_frac: float = 0.05,
+               max_normal_deg: float = 20.0) -> list[Wall]:
     """Wall faces among ``points`` (floor and ceiling points already removed).
 
     A wall is a plane ``x = c`` or ``y = c`` whose points (normal within ``max_normal_deg``
@@ -128,7 +129,7 @@ def find_walls(points, normals, *, dist: float, voxel: float, min_length: float 
     return walls
 
 
-def refine_angle(walls) -> float:
+def refine_angle(walls: list[Wall]) -> float:
     """Support-weighted mean yaw error of the wall faces, radians (rotate by minus this)."""
     if not walls:
         return 0.0
@@ -136,7 +137,7 @@ def refine_angle(walls) -> float:
     return float(np.sum(w * [wl.angle for wl in walls]) / np.sum(w))
 
 
-def merge_parallel(walls, gap: float) -> list[Wall]:
+def merge_parallel(walls: list[Wall], gap: float) -> list[Wall]:
     """Merges faces on the same axis and side closer than ``gap`` m with overlapping runs.
 
     Range-quantised depth splits one wall into parallel sheets; the merged face lies at their
@@ -157,7 +158,7 @@ def merge_parallel(walls, gap: float) -> list[Wall]:
     return out
 
 
-def join_corners(walls, thickness: float, join: float) -> list[Wall]:
+def join_corners(walls: list[Wall], thickness: float, join: float) -> list[Wall]:
     """Extends each wall's ends to the outer face of a perpendicular wall within ``join`` m."""
     out = []
     for w in walls:
@@ -175,7 +176,8 @@ def join_corners(walls, thickness: float, join: float) -> list[Wall]:
     return out
 
 
-def wall_mask(points, walls, *, thickness: float, margin: float) -> np.ndarray:
+def wall_mask(points: np.ndarray, walls: list[Wall], *, thickness: float,
+              margin: float) -> np.ndarray:
     """``(N,)`` bool, True for points on a wall face (within ``margin``) or behind it."""
     mask = np.zeros(points.shape[0], bool)
     for w in walls:

@@ -15,8 +15,10 @@ import dataclasses
 import heapq
 import itertools
 import math
+from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import RouteError
 from .scenario import RoomSpec
@@ -24,14 +26,14 @@ from .scenario import RoomSpec
 SQRT2, SQRT3 = math.sqrt(2.0), math.sqrt(3.0)
 
 
-def inflated_boxes(room: RoomSpec, extra: float = 0.0):
+def inflated_boxes(room: RoomSpec, extra: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """``(lo (P, 3), hi (P, 3))`` corners of the prisms grown by ``clearance + extra`` m."""
     c = np.reshape([p.center for p in room.prisms], (-1, 3)).astype(float)
     h = np.reshape([p.half for p in room.prisms], (-1, 3)).astype(float) + room.clearance + extra
     return c - h, c + h
 
 
-def segments_hit(p0, p1, lo, hi) -> np.ndarray:
+def segments_hit(p0: ArrayLike, p1: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> np.ndarray:
     """``(S, B)`` bool: segment s from ``p0[s]`` to ``p1[s]`` enters the open box b.
 
     ``p0, p1`` are ``(S, 3)``, ``lo, hi`` ``(B, 3)``; a segment that only touches a face, edge
@@ -51,7 +53,7 @@ def segments_hit(p0, p1, lo, hi) -> np.ndarray:
     return enter < leave
 
 
-def segment_clear(a, b, room: RoomSpec, extra: float = 0.0) -> bool:
+def segment_clear(a: ArrayLike, b: ArrayLike, room: RoomSpec, extra: float = 0.0) -> bool:
     """True when the segment ``a``-``b`` enters no prism inflated by ``clearance + extra``."""
     if not room.prisms:
         return True
@@ -72,12 +74,12 @@ class Lattice:
     origin: np.ndarray
     voxel: float
 
-    def position(self, ijk) -> np.ndarray:
+    def position(self, ijk: ArrayLike) -> np.ndarray:
         """``(..., 3)`` positions (m) of integer node indices ``(..., 3)``."""
         return self.origin + self.voxel * np.asarray(ijk, float)
 
 
-def room_extent(room: RoomSpec):
+def room_extent(room: RoomSpec) -> tuple[np.ndarray, np.ndarray]:
     """``(lo (3,), hi (3,))``: the prisms' bounding box in x, y and the band 0..h_max in z."""
     if not room.prisms:
         raise RouteError("the room has no prisms: give bounds=(lo, hi) to plan in it")
@@ -88,7 +90,8 @@ def room_extent(room: RoomSpec):
     return lo, hi
 
 
-def lattice(room: RoomSpec, voxel: float, bounds=None) -> Lattice:
+def lattice(room: RoomSpec, voxel: float,
+            bounds: tuple[ArrayLike, ArrayLike] | None = None) -> Lattice:
     """The blocked-node grid of ``room`` at spacing ``voxel`` within ``bounds`` (lo, hi).
 
     Vectorised: each inflated prism blocks one index slab.
@@ -119,8 +122,8 @@ def _octile(d1, d2, d3):
     return (a - b) + SQRT2 * (b - c) + SQRT3 * c
 
 
-def astar(grid: Lattice, start, goal, *, weight: float = 1.0, on_slow=None,
-          slow_after: int = 20000) -> list[tuple]:
+def astar(grid: Lattice, start: tuple, goal: tuple, *, weight: float = 1.0,
+          on_slow: Callable[[], None] | None = None, slow_after: int = 20000) -> list[tuple]:
     """26-connected path of node indices from ``start`` to ``goal`` (tuples).
 
     Step costs are Euclidean (voxel * 1, sqrt 2, sqrt 3); the octile heuristic is exact in
@@ -222,7 +225,7 @@ def _connect(grid, p, room, name, reach=3):
     return tuple(int(v) for v in cand[0])
 
 
-def prune(points, room: RoomSpec, extra: float = 1e-9) -> np.ndarray:
+def prune(points: ArrayLike, room: RoomSpec, extra: float = 1e-9) -> np.ndarray:
     """Line-of-sight pruning: from each kept point jump to the farthest point of the
     ``(n, 3)`` path whose straight segment enters no inflated prism (exact test)."""
     points = np.asarray(points, float)
@@ -270,13 +273,14 @@ class PlannedRoute:
         return "\n".join(lines)
 
 
-def path_length(points) -> float:
+def path_length(points: ArrayLike) -> float:
     """Length of a polyline ``(n, 3)``, metres."""
     return float(np.sum(np.linalg.norm(np.diff(np.asarray(points, float), axis=0), axis=1)))
 
 
-def plan_route(room: RoomSpec, start, goal, *, voxel: float = 0.15, speed: float = 1.0,
-               bounds=None, weight: float = 1.05) -> PlannedRoute:
+def plan_route(room: RoomSpec, start: ArrayLike, goal: ArrayLike, *, voxel: float = 0.15,
+               speed: float = 1.0, bounds: tuple[ArrayLike, ArrayLike] | None = None,
+               weight: float = 1.05) -> PlannedRoute:
     """Plans a collision-free route from ``start`` to ``goal`` (``(3,)``, metres).
 
     ``bounds`` (lo, hi) limits the planning volume (default: the prisms' bounding box, z in
