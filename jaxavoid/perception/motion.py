@@ -17,20 +17,16 @@ motions and times. :func:`position` and :func:`velocity` are pure ``jax.numpy``.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from ..errors import PerceptionError
-
-
-def perception_error(field: str, value, reason: str) -> PerceptionError:
-    """A :class:`PerceptionError` reading ``"field = value: reason"``, with those attributes set."""
-    err = PerceptionError(f"{field} = {value!r}: {reason}")
-    err.field, err.value, err.reason = field, value, reason
-    return err
+from ..world.scenario import ObstacleSpec
 
 
 class Motion(NamedTuple):
@@ -62,13 +58,13 @@ def _horner(coeffs, tau):
     return out
 
 
-def position(motion: Motion, t):
+def position(motion: Motion, t: ArrayLike) -> jax.Array:
     """Obstacle centre at maneuver times ``t`` (any shape, seconds): ``t.shape + (3,)`` metres."""
     idx, tau = _segment(motion, t)
     return _horner(motion.coeffs[idx], tau)
 
 
-def velocity(motion: Motion, t):
+def velocity(motion: Motion, t: ArrayLike) -> jax.Array:
     """Obstacle velocity at maneuver times ``t`` (any shape, seconds): ``t.shape + (3,)`` m/s."""
     idx, tau = _segment(motion, t)
     c = motion.coeffs[idx]
@@ -82,7 +78,8 @@ def velocity(motion: Motion, t):
 # ----------------------------------------------------------------------------- constructors
 
 
-def piecewise(segments: Sequence, *, max_segments=None, num_coeffs=3, dtype="float64") -> Motion:
+def piecewise(segments: Sequence, *, max_segments: int | None = None, num_coeffs: int = 3,
+              dtype: str = "float64") -> Motion:
     """Builds a :class:`Motion` from ``[(start_time, coeffs (3, d)), ...]`` (host, numpy).
 
     The first entry's ``start_time`` is ignored (segment 0 extends to ``-inf`` and is in
@@ -91,15 +88,15 @@ def piecewise(segments: Sequence, *, max_segments=None, num_coeffs=3, dtype="flo
     segments and ``num_coeffs`` coefficients per axis (at least the largest given).
     """
     if len(segments) == 0:
-        raise perception_error("motion.segments", [], "needs at least one segment")
+        raise PerceptionError("motion.segments", [], "needs at least one segment")
     starts = [float(s) for s, _ in segments]
     if any(b < a for a, b in zip(starts[1:], starts[2:])):
-        raise perception_error("motion.breaks", starts[1:], "segment start times must not decrease")
+        raise PerceptionError("motion.breaks", starts[1:], "segment start times must not decrease")
     cs = [np.asarray(c, dtype=float).reshape(3, -1) for _, c in segments]
     d = max([num_coeffs] + [c.shape[1] for c in cs])
     size = len(cs) if max_segments is None else int(max_segments)
     if size < len(cs):
-        raise perception_error(
+        raise PerceptionError(
             "motion.max_segments", max_segments, f"smaller than the {len(cs)} segments given"
         )
     breaks = np.full(size, np.inf)
@@ -112,28 +109,30 @@ def piecewise(segments: Sequence, *, max_segments=None, num_coeffs=3, dtype="flo
     return Motion(breaks=jnp.asarray(breaks, dtype=dtype), coeffs=jnp.asarray(coeffs, dtype=dtype))
 
 
-def polynomial(coeffs, **kw) -> Motion:
+def polynomial(coeffs: ArrayLike, **kw) -> Motion:
     """Any polynomial motion, ``coeffs (3, d)`` in maneuver time (metres / s^i)."""
     return piecewise([(0.0, coeffs)], **kw)
 
 
-def constant_acceleration(position0, velocity0=(0.0, 0.0, 0.0), acceleration=(0.0, 0.0, 0.0), **kw):
+def constant_acceleration(position0: ArrayLike, velocity0: ArrayLike = (0.0, 0.0, 0.0),
+                          acceleration: ArrayLike = (0.0, 0.0, 0.0), **kw) -> Motion:
     """``p(t) = p0 + v0 t + a t^2 / 2`` with ``p0, v0, a`` the ``(3,)`` state at t = 0."""
     p, v, a = (np.asarray(x, dtype=float).reshape(3) for x in (position0, velocity0, acceleration))
     return polynomial(np.stack([p, v, 0.5 * a], axis=1), **kw)
 
 
-def constant_velocity(position0, velocity0, **kw) -> Motion:
+def constant_velocity(position0: ArrayLike, velocity0: ArrayLike, **kw) -> Motion:
     """``p(t) = p0 + v0 t``: position (metres) and velocity (m/s) at t = 0, ``(3,)`` each."""
     return constant_acceleration(position0, velocity0, **kw)
 
 
-def static(position0, **kw) -> Motion:
+def static(position0: ArrayLike, **kw) -> Motion:
     """An obstacle at rest at ``position0`` ``(3,)`` metres."""
     return constant_acceleration(position0, **kw)
 
 
-def kinematic(position0, velocity0, acceleration=(0.0, 0.0, 0.0), changes=(), **kw) -> Motion:
+def kinematic(position0: ArrayLike, velocity0: ArrayLike,
+              acceleration: ArrayLike = (0.0, 0.0, 0.0), changes: Sequence = (), **kw) -> Motion:
     """Walks, stops and turns: continuous position, velocity/acceleration set at change times.
 
     Args:
@@ -159,7 +158,8 @@ def _with_changes(first, changes, **kw) -> Motion:
     return piecewise(segments, **kw)
 
 
-def motion_from_spec(spec, max_segments=None, num_coeffs=3, dtype="float64") -> Motion:
+def motion_from_spec(spec: ObstacleSpec, max_segments: int | None = None, num_coeffs: int = 3,
+                     dtype: str = "float64") -> Motion:
     """The :class:`Motion` of an :class:`~jaxavoid.scenario.ObstacleSpec`; equals ``spec.position``.
 
     ``max_segments`` defaults to ``1 + len(spec.changes)``; pass a common value to stack the

@@ -26,8 +26,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtr
+from jax.typing import ArrayLike
 
-from .motion import Motion, perception_error, position
+from ..errors import PerceptionError
+from .motion import Motion, position
 
 
 class Samples(NamedTuple):
@@ -65,31 +67,31 @@ class SensorModel(NamedTuple):
 def _finite(field, value):
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
-        raise perception_error(field, value, "must be finite")
+        raise PerceptionError(field, value, "must be finite")
     return arr
 
 
 def make_sensor(
-    sigma=0.05,
+    sigma: ArrayLike = 0.05,
     *,
-    dropout_prob=0.0,
-    outlier_prob=0.0,
-    outlier_magnitude=1.0,
-    range_m=math.inf,
-    dtype="float64",
+    dropout_prob: float = 0.0,
+    outlier_prob: float = 0.0,
+    outlier_magnitude: float = 1.0,
+    range_m: float = math.inf,
+    dtype: str = "float64",
 ) -> SensorModel:
     """Checked :class:`SensorModel`; ``sigma`` is a scalar or ``(3,)`` (metres, > 0)."""
     s = _finite("sensor.sigma", sigma)
     if s.size not in (1, 3) or np.any(s <= 0):
-        raise perception_error("sensor.sigma", sigma, "must be > 0 (metres), a scalar or 3 values")
+        raise PerceptionError("sensor.sigma", sigma, "must be > 0 (metres), a scalar or 3 values")
     for name, p in (("sensor.dropout_prob", dropout_prob), ("sensor.outlier_prob", outlier_prob)):
         if not 0.0 <= float(_finite(name, p)) < 1.0:
-            raise perception_error(name, p, "must be a probability in [0, 1)")
+            raise PerceptionError(name, p, "must be a probability in [0, 1)")
     if float(_finite("sensor.outlier_magnitude", outlier_magnitude)) < 0:
-        raise perception_error("sensor.outlier_magnitude", outlier_magnitude,
+        raise PerceptionError("sensor.outlier_magnitude", outlier_magnitude,
                                "must be >= 0 (metres)")
     if not float(range_m) > 0:
-        raise perception_error("sensor.range_m", range_m, "must be > 0 (metres)")
+        raise PerceptionError("sensor.range_m", range_m, "must be > 0 (metres)")
     f = lambda x: jnp.asarray(x, dtype=dtype)  # noqa: E731
     return SensorModel(
         sigma=f(np.broadcast_to(s.reshape(-1), (3,))),
@@ -100,18 +102,19 @@ def make_sensor(
     )
 
 
-def num_samples(rate_hz, window_s) -> int:
+def num_samples(rate_hz: float, window_s: float) -> int:
     """Samples in a window: ``floor(window_s * rate_hz) + 1`` (checked, host)."""
     rate = float(_finite("sensing.rate_hz", rate_hz))
     window = float(_finite("sensing.window_s", window_s))
     if rate <= 0:
-        raise perception_error("sensing.rate_hz", rate_hz, "must be > 0 (Hz)")
+        raise PerceptionError("sensing.rate_hz", rate_hz, "must be > 0 (Hz)")
     if window <= 0:
-        raise perception_error("sensing.window_s", window_s, "must be > 0 seconds (empty window)")
+        raise PerceptionError("sensing.window_s", window_s, "must be > 0 seconds (empty window)")
     return int(math.floor(window * rate + 1e-9)) + 1
 
 
-def sample_times(rate_hz=10.0, window_s=2.0, end_time=0.0, dtype="float64"):
+def sample_times(rate_hz: float = 10.0, window_s: float = 2.0, end_time: float = 0.0,
+                 dtype: str = "float64") -> jax.Array:
     """Sample times ``(M,)``, seconds, of a window ending at ``end_time`` (see module docstring)."""
     m = num_samples(rate_hz, window_s)
     end = float(_finite("sensing.end_time", end_time))
@@ -119,7 +122,8 @@ def sample_times(rate_hz=10.0, window_s=2.0, end_time=0.0, dtype="float64"):
     return jnp.asarray(t, dtype=dtype)
 
 
-def sense(key, motion: Motion, times, sensor: SensorModel, uav_position) -> Samples:
+def sense(key: jax.Array, motion: Motion, times: jax.Array, sensor: SensorModel,
+          uav_position: ArrayLike) -> Samples:
     """Pure, jittable sensor model.
 
     Args:
@@ -152,14 +156,14 @@ _sense_jit = jax.jit(sense)
 
 
 def simulate(
-    key,
+    key: jax.Array,
     motion: Motion,
     *,
-    rate_hz=10.0,
-    window_s=2.0,
-    end_time=0.0,
+    rate_hz: float = 10.0,
+    window_s: float = 2.0,
+    end_time: float = 0.0,
     sensor: SensorModel | None = None,
-    uav_position=None,
+    uav_position: ArrayLike | None = None,
 ) -> Samples:
     """Checked sensing of one obstacle over a window (see :func:`sense`).
 
@@ -174,6 +178,6 @@ def simulate(
         uav_position = np.zeros(3)
     uav = _finite("uav_position", uav_position)
     if uav.shape not in ((3,), (times.shape[0], 3)):
-        raise perception_error("uav_position", uav.shape,
+        raise PerceptionError("uav_position", uav.shape,
                                f"must have shape (3,) or ({times.shape[0]}, 3)")
     return _sense_jit(key, motion, times, sensor, jnp.asarray(uav, dtype))

@@ -55,8 +55,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import cho_solve, solve_triangular
 from jax.scipy.special import ndtri
+from jax.typing import ArrayLike
 
-from .motion import perception_error
+from ..errors import PerceptionError
+from ..nlp.numerics import powers
 from .sensor import Samples
 
 RULES = ("lrt", "sidak", "paper")
@@ -89,14 +91,6 @@ class TrackFit(NamedTuple):
     ok: jnp.ndarray
 
 
-def _powers(x, num_coeffs):
-    """``x[..., None] ** arange(num_coeffs)`` by repeated products (exact for negative x)."""
-    out = [jnp.ones_like(x)]
-    for _ in range(num_coeffs - 1):
-        out.append(out[-1] * x)
-    return jnp.stack(out, axis=-1)
-
-
 def _scaled_basis(times, mask, num_coeffs):
     """Centre ``c`` and half width ``h`` of the used times and the ``(M, D)`` basis ``s**i``."""
     big = jnp.asarray(jnp.finfo(times.dtype).max, times.dtype)
@@ -106,7 +100,7 @@ def _scaled_basis(times, mask, num_coeffs):
     c = jnp.where(any_used, 0.5 * (t_min + t_max), 0.0)
     h = jnp.where(any_used & (t_max > t_min), 0.5 * (t_max - t_min), 1.0)
     s = jnp.where(mask, (times - c) / h, 0.0)
-    return c, h, _powers(s, num_coeffs)
+    return c, h, powers(s, num_coeffs)
 
 
 def _to_monomial(c, h, num_coeffs, dtype):
@@ -117,8 +111,8 @@ def _to_monomial(c, h, num_coeffs, dtype):
         [[math.comb(b, a) for b in range(num_coeffs)] for a in range(num_coeffs)], dtype
     )
     upper = j >= i
-    shift = jnp.where(upper, _powers(-c, num_coeffs)[jnp.where(upper, j - i, 0)], 0.0)
-    return binom * shift * _powers(1.0 / h, num_coeffs)[None, :]
+    shift = jnp.where(upper, powers(-c, num_coeffs)[jnp.where(upper, j - i, 0)], 0.0)
+    return binom * shift * powers(1.0 / h, num_coeffs)[None, :]
 
 
 def _weighted_fit(V, Y, w, colmask):
@@ -184,17 +178,41 @@ def _raise_flags(Q, g, Yz, used, sigma, n_used, alpha, rule, colmask, lookahead)
     return worst > -ndtri(0.5 * per_sample)
 
 
+def _robust_inliers(V, Y, usable, sigma, reject):
+    """The samples kept by outlier rejection, or all usable ones when too many are flagged."""
+    n_valid = jnp.sum(usable)
+    orders = jnp.arange(V.shape[1])
+    inliers = _reject_outliers(V, Y, usable, sigma, n_valid >= orders + 2, reject)
+    plausible = n_valid - jnp.sum(inliers) <= _MAX_REJECT_FRACTION * n_valid
+    return jnp.where(plausible, inliers, usable)
+
+
+def _axis_fit(R, T, order_a, g_a, sigma_a):
+    """One axis at its order: monomial coefficients ``(D,)``, their covariance ``(D, D)`` and
+    the scaled-basis coefficients ``(D,)``, from the QR factor ``R`` and ``g = Q^T y``."""
+    D = R.shape[0]
+    eye = jnp.eye(D, dtype=R.dtype)
+    block = jnp.arange(D) <= order_a
+    both = block[:, None] & block[None, :]
+    R_a = jnp.where(both, R, eye)
+    R_a = R_a.at[jnp.diag_indices(D)].set(jnp.where(jnp.diag(R_a) != 0, jnp.diag(R_a), 1.0))
+    gamma = solve_triangular(R_a, jnp.where(block, g_a, 0.0), lower=False)
+    R_inv = jnp.where(both, solve_triangular(R_a, eye, lower=False), 0.0)
+    cov = sigma_a**2 * (T @ R_inv @ R_inv.T @ T.T)
+    return T @ gamma, cov, gamma
+
+
 def fit_track(
-    times,
-    positions,
-    valid,
-    sigma,
+    times: ArrayLike,
+    positions: jax.Array,
+    valid: ArrayLike,
+    sigma: ArrayLike,
     *,
     max_order: int = 2,
     rule: str = "lrt",
-    alpha=0.01,
+    alpha: ArrayLike = 0.01,
     robust: bool = True,
-    reject=5.0,
+    reject: ArrayLike = 5.0,
     min_dof: int = 3,
     lookahead: int = 2,
 ) -> TrackFit:
@@ -217,9 +235,9 @@ def fit_track(
       :class:`TrackFit` with fixed shapes.
     """
     if rule not in RULES:
-        raise perception_error("fit.rule", rule, f"must be one of {RULES}")
+        raise PerceptionError("fit.rule", rule, f"must be one of {RULES}")
     if lookahead not in (1, 2):
-        raise perception_error("fit.lookahead", lookahead, "must be 1 or 2")
+        raise PerceptionError("fit.lookahead", lookahead, "must be 1 or 2")
     dtype = positions.dtype
     D = max_order + 1
     times = jnp.asarray(times, dtype)
@@ -230,13 +248,7 @@ def fit_track(
     c, h, V = _scaled_basis(times, usable, D)
     orders = jnp.arange(D)
 
-    used = usable
-    if robust:
-        n_valid = jnp.sum(usable)
-        inliers = _reject_outliers(V, Y, usable, sigma, n_valid >= orders + 2,
-                                   jnp.asarray(reject, dtype))
-        plausible = n_valid - jnp.sum(inliers) <= _MAX_REJECT_FRACTION * n_valid
-        used = jnp.where(plausible, inliers, usable)
+    used = _robust_inliers(V, Y, usable, sigma, jnp.asarray(reject, dtype)) if robust else usable
     n_used = jnp.sum(used).astype(jnp.int32)
     colmask = n_used >= orders + 1 + min_dof
     w = (used[:, None] & colmask[None, :]).astype(dtype)
@@ -249,19 +261,7 @@ def fit_track(
     order = jnp.sum(jnp.cumprod(raise_k.astype(jnp.int32), axis=0), axis=0).astype(jnp.int32)
 
     T = _to_monomial(c, h, D, dtype)
-    eye = jnp.eye(D, dtype=dtype)
-
-    def axis_fit(order_a, g_a, sigma_a):
-        block = orders <= order_a
-        both = block[:, None] & block[None, :]
-        R_a = jnp.where(both, R, eye)
-        R_a = R_a.at[jnp.diag_indices(D)].set(jnp.where(jnp.diag(R_a) != 0, jnp.diag(R_a), 1.0))
-        gamma = solve_triangular(R_a, jnp.where(block, g_a, 0.0), lower=False)
-        R_inv = jnp.where(both, solve_triangular(R_a, eye, lower=False), 0.0)
-        cov = sigma_a**2 * (T @ R_inv @ R_inv.T @ T.T)
-        return T @ gamma, cov, gamma
-
-    coeffs, cov, gamma = jax.vmap(axis_fit, in_axes=(0, 1, 0))(order, g, sigma)
+    coeffs, cov, gamma = jax.vmap(partial(_axis_fit, R, T), in_axes=(0, 1, 0))(order, g, sigma)
     resid = jnp.where(used[:, None], Yz - V @ gamma.T, 0.0) / sigma[None, :]
     return TrackFit(
         coeffs=coeffs,
@@ -277,8 +277,9 @@ def fit_track(
 # ----------------------------------------------------------------------------- host side
 
 
-def check_fit_input(samples: Samples, sigma, *, max_order=2, rule="lrt", alpha=0.01, reject=5.0,
-                    min_dof=3, lookahead=2) -> None:
+def check_fit_input(samples: Samples, sigma: ArrayLike, *, max_order: int = 2, rule: str = "lrt",
+                    alpha: float = 0.01, reject: float = 5.0, min_dof: int = 3,
+                    lookahead: int = 2) -> None:
     """Raises :class:`~jaxavoid.errors.PerceptionError` naming the field and value of bad input.
 
     Checks (numpy, on the host, any leading batch axes): shapes; a non-empty window; finite
@@ -289,35 +290,35 @@ def check_fit_input(samples: Samples, sigma, *, max_order=2, rule="lrt", alpha=0
     pos = np.asarray(samples.positions)
     valid = np.asarray(samples.valid)
     if times.ndim < 1 or pos.shape != times.shape + (3,) or valid.shape != times.shape:
-        raise perception_error(
+        raise PerceptionError(
             "samples", (times.shape, pos.shape, valid.shape),
             "shapes must be times (..., M), positions (..., M, 3), valid (..., M)",
         )
     if times.shape[-1] == 0:
-        raise perception_error("samples.times", times.shape, "empty window: no samples")
+        raise PerceptionError("samples.times", times.shape, "empty window: no samples")
     s = np.asarray(sigma, dtype=float)
     if s.size not in (1, 3) or not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise perception_error("sigma", sigma,
+        raise PerceptionError("sigma", sigma,
                                "must be finite and > 0 (metres), a scalar or 3 values")
     if rule not in RULES:
-        raise perception_error("fit.rule", rule, f"must be one of {RULES}")
+        raise PerceptionError("fit.rule", rule, f"must be one of {RULES}")
     if not isinstance(max_order, int) or max_order < 0:
-        raise perception_error("fit.max_order", max_order, "must be an integer >= 0")
+        raise PerceptionError("fit.max_order", max_order, "must be an integer >= 0")
     if lookahead not in (1, 2):
-        raise perception_error("fit.lookahead", lookahead, "must be 1 or 2")
+        raise PerceptionError("fit.lookahead", lookahead, "must be 1 or 2")
     if not isinstance(min_dof, int) or min_dof < 0:
-        raise perception_error("fit.min_dof", min_dof, "must be an integer >= 0")
+        raise PerceptionError("fit.min_dof", min_dof, "must be an integer >= 0")
     if not 0.0 < float(alpha) < 1.0:
-        raise perception_error("fit.alpha", alpha, "must lie in (0, 1)")
+        raise PerceptionError("fit.alpha", alpha, "must lie in (0, 1)")
     if not float(reject) > 0.0:
-        raise perception_error("fit.reject", reject, "must be > 0 (units of sigma)")
+        raise PerceptionError("fit.reject", reject, "must be > 0 (units of sigma)")
     usable = valid & np.isfinite(times) & np.all(np.isfinite(pos), axis=-1)
     counts = usable.sum(axis=-1)
     need = 1 + min_dof
     if np.any(counts < need):
         bad = tuple(int(i) for i in np.argwhere(counts < need)[0])
         where = f"[batch {bad}]" if bad else ""
-        raise perception_error(
+        raise PerceptionError(
             f"samples.valid{where}", int(counts[bad]),
             f"too few usable samples: need at least {need} valid, finite samples for order 0 "
             f"with min_dof={min_dof}",
@@ -334,8 +335,9 @@ def _fit_batch(times, positions, valid, sigma, alpha, reject, *, max_order, rule
     )
 
 
-def fit_samples(samples: Samples, sigma, *, max_order: int = 2, rule: str = "lrt", alpha=0.01,
-                robust: bool = True, reject=5.0, min_dof: int = 3, lookahead: int = 2) -> TrackFit:
+def fit_samples(samples: Samples, sigma: ArrayLike, *, max_order: int = 2, rule: str = "lrt",
+                alpha: float = 0.01, robust: bool = True, reject: float = 5.0, min_dof: int = 3,
+                lookahead: int = 2) -> TrackFit:
     """Checked, jitted :func:`fit_track` over any leading batch axes of ``samples``."""
     check_fit_input(samples, sigma, max_order=max_order, rule=rule, alpha=alpha, reject=reject,
                     min_dof=min_dof, lookahead=lookahead)
@@ -354,21 +356,21 @@ def fit_samples(samples: Samples, sigma, *, max_order: int = 2, rule: str = "lrt
     return jax.tree_util.tree_map(lambda x: jnp.reshape(x, batch + x.shape[1:]), flat)
 
 
-def predict(fit: TrackFit, t):
+def predict(fit: TrackFit, t: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """Predicted centre ``(N, 3)`` metres and standard deviation ``(N,)`` metres at times ``t``.
 
     The standard deviation is ``sqrt(sum_axis phi^T cov phi)``, as in ``nlp.obstacle_safety``.
     """
     t = jnp.asarray(t, fit.coeffs.dtype)
-    phi = _powers(t, fit.coeffs.shape[-1])
+    phi = powers(t, fit.coeffs.shape[-1])
     mean = phi @ fit.coeffs.T
     var = jnp.einsum("nd,ade,ne->n", phi, fit.cov, phi)
     return mean, jnp.sqrt(jnp.maximum(var, 0.0))
 
 
-def track_velocity(fit: TrackFit, t):
+def track_velocity(fit: TrackFit, t: ArrayLike) -> jax.Array:
     """Predicted velocity ``(N, 3)`` m/s at times ``t`` (seconds)."""
     t = jnp.asarray(t, fit.coeffs.dtype)
     d = fit.coeffs.shape[-1]
     k = jnp.arange(1, d, dtype=t.dtype)
-    return _powers(t, d - 1) @ (fit.coeffs[:, 1:] * k).T
+    return powers(t, d - 1) @ (fit.coeffs[:, 1:] * k).T
