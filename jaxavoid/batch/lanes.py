@@ -1,23 +1,28 @@
-"""Batched solves: a lane scheduler with an iteration policy, sharded over local devices.
+"""Batched solves: a pool of lanes stepped with the solver's public ``init / step / finish``.
 
-See :mod:`jaxavoid.batch` for the user-facing description. This module holds the machinery:
+A *member* is one problem to solve; a *lane* is a slot of the compiled, vmapped solver. A
+:class:`LanePool` keeps ``policy.chunk_size`` lanes in flight and repeats:
 
-* :class:`IterationPolicy` and the host-side scheduler :func:`run_lanes`;
-* :func:`solve_batch`, the batched counterpart of :func:`jaxavoid.solver.solve`;
-* pytree helpers to stack, broadcast and index batched problems (numpy on the host).
+1. **fill**: lanes without a member take the next waiting members; their solver state starts
+   with :func:`jaxavoid.solver.init` inside the same compiled call (no extra round trip);
+2. **step**: one compiled call advances every lane by at most ``policy.slice_iters``
+   :func:`jaxavoid.solver.step`\ s (a ``while_loop`` that stops when every lane is done; a
+   finished lane's step is a no-op, so it never changes);
+3. **retire**: lanes whose state is done hand it to the *finisher queue* and become free;
+4. **compact**: when no member waits and few lanes are busy, the busy lanes move to a smaller
+   pool (one more compiled shape), so the tail does not keep a wide batch busy;
+5. **finish**: queued states pass through :func:`jaxavoid.solver.finish` (the exact verifier)
+   and the caller's ``evaluate`` in batches of the pool width.
 
-A *member* is one problem to solve. The scheduler keeps ``lanes`` members in flight; each call
-of the compiled *iterate* program advances every lane by at most ``slice_iters`` interior-point
-iterations (``jax.vmap`` of the solver's start :func:`jaxavoid.solver._initial_point` and loop
-:func:`jaxavoid.solver._iterate` with ``max_iter = slice_iters``) and returns. Lanes whose
-member ended (converged, failed for good, or out of total budget) are refilled from the queue;
-the others continue warm-started from their iterate, slacks and multipliers, exactly as
-``solve(..., init=Solution)`` continues. When the queue is empty and few lanes are still
-busy, they are compacted into a smaller lane pool (one more compiled shape), so the tail does
-not keep a wide batch busy for one slow member. Ended members go through the *finish* program
-(:func:`finalize`: the exact verification of :func:`jaxavoid.solver.finish`)
-once, in batches of ``chunk_size``, instead of at every slice (a verification costs about
-1.3 iterations, measured by ``bench/batch.py``).
+A member's state carries every counter of the solver (iterations, stall and acceptable-level
+counts), so its iterates, iterations and result are those of :func:`jaxavoid.solve` on its own,
+whichever lanes it shared and however its steps were sliced. Only the ``done`` flags and
+iteration counts travel to the host after a call; :class:`BatchStats` records the host time per
+call beside the device time.
+
+Also here: :func:`solve_batch`, the batched counterpart of :func:`jaxavoid.solve`, pytree
+helpers to stack, broadcast and index batched problems (numpy on the host), and sharding over
+local devices.
 """
 
 from __future__ import annotations
@@ -32,17 +37,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InvalidProblemError
+from ..nlp.model import num_variables
 from ..problem import Config, Problem
-from ..solver import interior as solver
+from ..solver import interior
 from ..solver.solution import Solution, SolverOptions, Status
+from ..solver.state import where as state_where
 from ..validate import check_problem
 
-# Lane modes passed to the compiled program.
-MODE_DEFAULT = 0  # start from the scheduled straight line (slightly perturbed), like solve()
-MODE_GUESS = 1  # start from the member's own decision vector
-MODE_CONTINUE = 2  # continue from the lane's (x, slacks, multipliers)
-
-_STATE_FIELDS = ("slacks", "multipliers")
+MODE_DEFAULT = 0
+"""Lane mode: start from the solver's default seed, like ``solve(init=None)``."""
+MODE_GUESS = 1
+"""Lane mode: start from the member's own decision vector."""
 
 
 # ----------------------------------------------------------------------------- policy
@@ -52,30 +57,19 @@ _STATE_FIELDS = ("slacks", "multipliers")
 class IterationPolicy:
     """How a batch spends its iterations (static, hashable).
 
-    Under ``vmap`` a ``while_loop`` runs until its slowest lane is done, and a fixed iteration
-    cap leaves slow members unconverged. The scheduler therefore runs *slices*: every call of
-    the compiled solve advances each lane by at most ``slice_iters`` iterations; finished lanes
-    are refilled with waiting members, unfinished ones continue warm-started (their iterate,
-    slacks and multipliers). A member is only ever reported as a result when its final status is
-    ``CONVERGED`` (solved and verified); a member that fails keeps its failure status.
-
     Attributes:
-      chunk_size: lanes in flight (the batch shape of the compiled solve); bounds the memory of
+      chunk_size: lanes in flight (the batch shape of the compiled step); bounds the memory of
         one call. Rounded up to a multiple of the number of devices.
-      slice_iters: iteration cap of one call (``SolverOptions.max_iter`` of the compiled solve).
-        It must exceed ``options.acceptable_iter`` (10): the solver's counters restart with
-        every slice (the stall count is carried across slices by the scheduler, the count of
-        consecutive acceptable iterations is not).
-      max_iter: total iteration budget of a member (default: ``options.max_iter``, as a single
-        :func:`~jaxavoid.solver.solve`). A member gets whole slices until its total reaches it,
-        so the effective budget is ``max_iter`` rounded up to a multiple of ``slice_iters``.
+      slice_iters: steps per compiled call; after each call finished lanes are refilled. Short
+        slices keep lanes busy, long ones save host round trips.
+      max_iter: iteration budget of a member (default: ``options.max_iter``, as a single solve).
       compact_below: when no member waits and at most this fraction of the lanes is busy, the
         busy lanes move to a pool ``1 / compact_below`` times smaller (0 disables compaction).
       min_lanes: smallest pool compaction goes down to.
     """
 
     chunk_size: int = 64
-    slice_iters: int = 25
+    slice_iters: int = 10
     max_iter: int | None = None
     compact_below: float = 0.5
     min_lanes: int = 4
@@ -92,9 +86,8 @@ class IterationPolicy:
                                       "must be in [0, 1)")
 
     def total_budget(self, options: SolverOptions) -> int:
-        """Total iterations a member may use (a multiple of ``slice_iters``)."""
-        budget = options.max_iter if self.max_iter is None else self.max_iter
-        return self.slice_iters * max(1, math.ceil(budget / self.slice_iters))
+        """Iterations a member may use."""
+        return options.max_iter if self.max_iter is None else self.max_iter
 
     def ladder(self, ndev: int = 1) -> tuple:
         """Pool sizes, largest first: ``chunk_size`` shrunk by the compaction factor."""
@@ -117,13 +110,15 @@ class BatchStats(NamedTuple):
 
     Attributes:
       members: problems solved.
-      calls: calls of the compiled solve.
-      lane_iterations: iterations executed, summed over lanes (padding lanes included): the
-        cost of the run on hardware where a lane costs the same busy or idle.
-      useful_iterations: iterations the members themselves needed (sum of their counts, plus
-        the converging iteration, which runs but is not counted in ``Solution.iterations``).
+      calls: calls of the compiled step program.
+      lane_iterations: steps executed, summed over lanes (idle lanes included): the cost of
+        the run on hardware where a lane costs the same busy or idle.
+      useful_iterations: steps the members themselves needed (their iterations, plus the
+        converging step, which runs but is not counted in ``Solution.iterations``).
       wall_s: wall time of the run, seconds (compilation included on first use).
       pools: lane-pool sizes used.
+      device_s: time spent inside the compiled step calls, seconds.
+      host_s: time spent between them (filling, retiring, finishing), seconds.
     """
 
     members: int
@@ -132,6 +127,8 @@ class BatchStats(NamedTuple):
     useful_iterations: int
     wall_s: float
     pools: tuple
+    device_s: float = 0.0
+    host_s: float = 0.0
 
     @property
     def efficiency(self) -> float:
@@ -210,107 +207,81 @@ def local_members(n: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- the programs
 
 
-class LaneState(NamedTuple):
-    """What the iterate program returns per lane (the solver's state after the slice)."""
-
-    x: jnp.ndarray
-    s: jnp.ndarray
-    lam: jnp.ndarray
-    iteration: jnp.ndarray
-    status: jnp.ndarray
-    kkt: jnp.ndarray
-    best_violation: jnp.ndarray
-    stall: jnp.ndarray
-
-
-def _solution_init(x, s, lam):
-    """A :class:`Solution` carrying only a warm start (the fields ``_initial_point`` reads)."""
-    empty = dict.fromkeys(Solution._fields)
-    empty.update(x=x, slacks=s, multipliers=lam)
-    return Solution(**empty)
-
-
-def _lane_iterate(config, options, build, context, member, x, s, lam, mode):
-    """One lane, one slice: build the member's problem, start or continue it, iterate.
-
-    Starts as :func:`jaxavoid.solver._solve` does: the default start (``init=None``), the
-    member's guess (``init=x``) or the warm start ``init=Solution`` of a continued lane.
-    """
+def _lane_start(config, options, build, context, member, mode):
+    """The solver state of a member at its start (default seed, or its guess)."""
     problem, guess, _ = build(context, member)
-    xd, sd, ld = solver._initial_point(problem, config, options, None)
-    if guess is not None:
-        xg, sg, lg = solver._initial_point(problem, config, options, guess)
-        use = mode == MODE_GUESS
-        xd, sd, ld = (jnp.where(use, a, b) for a, b in ((xg, xd), (sg, sd), (lg, ld)))
-    xc, sc, lc = solver._initial_point(problem, config, options, _solution_init(x, s, lam))
-    cont = mode == MODE_CONTINUE
-    x0, s0, l0 = (jnp.where(cont, a, b) for a, b in ((xc, xd), (sc, sd), (lc, ld)))
-    st = solver._iterate(problem, config, options, x0, s0, l0)
-    return LaneState(st.x, st.s, st.lam, st.iteration, st.status, st.kkt, st.best_violation,
-                     st.stall)
-
-
-def finalize(problem, config, options, state: LaneState) -> Solution:
-    """The :class:`Solution` of a finished lane: :func:`jaxavoid.solver.finish`."""
-    return solver.finish(problem, config, options, state)
-
-
-def _lane_finish(config, options, build, evaluate, context, member, state):
-    problem, _, aux = build(context, member)
-    sol = finalize(problem, config, options, state)
-    extra = None if evaluate is None else evaluate(context, member, aux, problem, sol)
-    return sol, extra
-
-
-_PROGRAMS: dict = {}
+    state = interior.init(problem, config, options, None)
+    if guess is None:
+        return state
+    guessed = interior.init(problem, config, options, guess)
+    return state_where(mode == MODE_GUESS, guessed, state)
 
 
 def _shard(fn, mesh, n_args):
     """``shard_map`` over the lane axis of every argument but the first (the context)."""
     if mesh is None:
         return fn
-    P = jax.sharding.PartitionSpec
-    return jax.shard_map(fn, mesh=mesh, in_specs=(P(),) + (P("lanes"),) * n_args,
-                         out_specs=P("lanes"), check_vma=False)
+    spec = jax.sharding.PartitionSpec
+    return jax.shard_map(fn, mesh=mesh, in_specs=(spec(),) + (spec("lanes"),) * n_args,
+                         out_specs=spec("lanes"), check_vma=False)
 
 
-def _programs(config, options, build, evaluate, mesh):
-    """The jitted, vmapped (and, over several devices, shard_mapped) iterate / finish programs."""
-    key = (config, options, build, evaluate, None if mesh is None else tuple(mesh.devices.flat))
+class Programs(NamedTuple):
+    """The compiled programs of a lane pool (one set per configuration, cached)."""
+
+    start: Callable  # (context, members, modes) -> states
+    advance: Callable  # (context, states, members, modes, refill) -> (states, trips)
+    finish: Callable  # (context, members, states) -> (solutions, extras)
+
+
+_PROGRAMS: dict = {}
+
+
+def programs(config: Config, options: SolverOptions, build, evaluate, slice_iters: int,
+             mesh=None) -> Programs:
+    """The jitted (and, over several devices, shard_mapped) programs of a lane pool."""
+    key = (config, options, build, evaluate, slice_iters,
+           None if mesh is None else tuple(mesh.devices.flat))
     progs = _PROGRAMS.get(key)
     if progs is not None:
         return progs
 
-    def iterate(context, member, x, s, lam, mode):
-        one = lambda m, xx, ss, ll, md: _lane_iterate(  # noqa: E731
-            config, options, build, context, m, xx, ss, ll, md
-        )
-        return jax.vmap(one)(member, x, s, lam, mode)
+    def start(context, members, modes):
+        return jax.vmap(lambda m, md: _lane_start(config, options, build, context, m, md))(
+            members, modes)
 
-    def finish(context, member, state):
-        def one(m, st):
-            return _lane_finish(config, options, build, evaluate, context, m, st)
+    def advance(context, states, members, modes, refill):
+        fresh = start(context, members, modes)
+        states = jax.vmap(state_where)(refill, fresh, states)
 
-        return jax.vmap(one)(member, state)
+        def cond(carry):
+            k, st = carry
+            return (k < slice_iters) & ~jnp.all(st.done)
 
-    progs = (jax.jit(_shard(iterate, mesh, 5)), jax.jit(_shard(finish, mesh, 2)))
+        def body(carry):
+            k, st = carry
+            return k + 1, jax.vmap(interior.step)(st)
+
+        trips, states = jax.lax.while_loop(cond, body, (jnp.asarray(0), states))
+        return states, jnp.broadcast_to(trips, refill.shape)
+
+    def finish(context, members, states):
+        def one(member, state):
+            sol = interior.finish(state)
+            if evaluate is None:
+                return sol, None
+            problem, _, aux = build(context, member)
+            return sol, evaluate(context, member, aux, problem, sol)
+
+        return jax.vmap(one)(members, states)
+
+    progs = Programs(jax.jit(_shard(start, mesh, 2)), jax.jit(_shard(advance, mesh, 4)),
+                     jax.jit(_shard(finish, mesh, 2)))
     _PROGRAMS[key] = progs
     return progs
 
 
-def state_shapes(config, options, build, context, member_row):
-    """``(nvar, m, dtype)``: sizes of the decision vector and of the slack vector of a member."""
-
-    def f(member):
-        problem, _, _ = build(context, member)
-        x0, s0, _ = solver._initial_point(problem, config, options, None)
-        return x0, s0
-
-    x0, s0 = jax.eval_shape(f, member_row)
-    return x0.shape[0], s0.shape[0], x0.dtype
-
-
-# ----------------------------------------------------------------------------- scheduler
+# ----------------------------------------------------------------------------- the pool
 
 
 class LaneRun(NamedTuple):
@@ -347,26 +318,16 @@ def _progress_bar(progress, total, desc):
     return _Callback(progress)
 
 
-def run_lanes(
-    context,
-    members,
-    build: Callable,
-    config: Config,
-    options: SolverOptions,
-    policy: IterationPolicy,
-    *,
-    evaluate: Callable | None = None,
-    modes=None,
-    devices=None,
-    keep_state: bool = False,
-    progress=None,
-    desc: str = "solve",
-) -> LaneRun:
-    """Solves every member under ``policy``; the generic engine behind the batch functions.
+@dataclasses.dataclass
+class _Counters:
+    calls: int = 0
+    lane_iterations: int = 0
+    useful_iterations: int = 0
+    device_s: float = 0.0
 
-    Two compiled programs: *iterate* (one slice of interior-point iterations on every lane,
-    at each lane-pool size) and *finish* (exact verification, objective, ``evaluate``; once per
-    member, in batches of ``chunk_size``), so the verification is not paid at every slice.
+
+class LanePool:
+    """A pool of solver lanes over a queue of members (see the module docstring).
 
     Args:
       context: pytree shared by all members (replicated on every device).
@@ -375,178 +336,199 @@ def run_lanes(
         ``guess`` is an initial decision vector (used where ``modes == MODE_GUESS``), ``aux``
         anything ``evaluate`` needs. Must be a module-level function (it keys the compile cache).
       evaluate: optional ``evaluate(context, member_row, aux, problem, solution) -> pytree``,
-        computed in the finish program.
-      modes: ``(N,)`` MODE_DEFAULT / MODE_GUESS per member (default: all MODE_DEFAULT, or all
-        MODE_GUESS when ``build`` returns a guess).
-      devices: see :func:`local_mesh`.
-      keep_state: keep the slacks and multipliers of every member (memory: N x m).
-      progress: True for a tqdm bar, a callable ``f(n_finished_now)``, or None.
+        computed with the finish.
+      modes: ``(N,)`` MODE_DEFAULT / MODE_GUESS per member.
     """
-    t_start = time.perf_counter()
-    n = batch_size(members)
-    mesh = local_mesh(devices)
-    ndev = 1 if mesh is None else mesh.devices.size
-    ladder = policy.ladder(ndev)
-    budget = policy.total_budget(options)
-    if policy.slice_iters <= getattr(options, "acceptable_iter", 0):
-        raise InvalidProblemError(
-            "policy.slice_iters", policy.slice_iters,
-            f"must exceed options.acceptable_iter = {options.acceptable_iter}: the solver's "
-            "acceptable-level stop counts consecutive iterations within one slice",
-        )
-    slice_opts = dataclasses.replace(options, max_iter=policy.slice_iters)
-    iterate, finish = _programs(config, slice_opts, build, evaluate, mesh)
-    first = take(members, 0)
-    nvar, m, dtype = state_shapes(config, slice_opts, build, context, first)
-    has_guess = jax.eval_shape(lambda mm: build(context, mm)[1], first) is not None
-    if modes is None:
-        modes = np.full(n, MODE_GUESS if has_guess else MODE_DEFAULT, np.int32)
-    modes = np.asarray(modes, np.int32)
-    if modes.shape != (n,):
-        raise InvalidProblemError("modes", modes.shape, f"must have shape ({n},)")
 
-    if mesh is not None:
-        lane_sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("lanes"))
-        context_dev = jax.device_put(
-            context, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-        )
-    else:
-        lane_sharding = None
-        context_dev = jax.device_put(context)
+    def __init__(self, context, members, build: Callable, config: Config,
+                 options: SolverOptions, policy: IterationPolicy, *, evaluate=None, modes=None,
+                 devices=None, keep_state: bool = False):
+        self.n = batch_size(members)
+        if policy.max_iter is not None:
+            options = dataclasses.replace(options, max_iter=policy.max_iter)
+        self.members, self.context = members, context
+        self.build, self.evaluate, self.keep_state = build, evaluate, keep_state
+        self.mesh = local_mesh(devices)
+        ndev = 1 if self.mesh is None else self.mesh.devices.size
+        self.ladder = policy.ladder(ndev)
+        self.policy = policy
+        self.programs = programs(config, options, build, evaluate, policy.slice_iters,
+                                 self.mesh)
+        first = take(members, 0)
+        has_guess = jax.eval_shape(lambda m: build(context, m)[1], first) is not None
+        if modes is None:
+            modes = np.full(self.n, MODE_GUESS if has_guess else MODE_DEFAULT, np.int32)
+        self.modes = np.asarray(modes, np.int32)
+        if self.modes.shape != (self.n,):
+            raise InvalidProblemError("modes", self.modes.shape, f"must have shape ({self.n},)")
+        self.context_dev = self._put_replicated(context)
+        self.lanes = self.ladder[0]
+        self.width = self.ladder[0]  # the finish program's batch
+        self.lane_member = np.full(self.lanes, -1, np.int64)
+        self.states = None
+        self.next_member = 0
+        self.finished: list = []  # (member, host state) awaiting finish
+        self.iterations = np.zeros(self.n, np.int64)
+        self.slices = np.zeros(self.n, np.int64)
+        self.counters = _Counters()
+        self.pools = [self.lanes]
+        self.store = None
+        self.treedef = None
 
-    def put(args):
-        return args if lane_sharding is None else jax.device_put(args, lane_sharding)
+    # -- devices --------------------------------------------------------------------------
 
-    lanes = ladder[0]
-    width = ladder[0]  # the finish program's batch
-    lane_member = np.full(lanes, -1, np.int64)
-    lane_x = np.zeros((lanes, nvar), dtype)
-    lane_s = np.ones((lanes, m), dtype)
-    lane_l = np.ones((lanes, m), dtype)
-    lane_mode = np.zeros(lanes, np.int32)
-    total = np.zeros(n, np.int64)
-    slices = np.zeros(n, np.int64)
-    best_violation = np.full(n, np.inf)
-    since = np.zeros(n, np.int64)
-    pending = []  # finished members awaiting finish: (member, x, s, lam, status, kkt)
-    store = None
-    treedef = None
-    next_member = 0
-    calls = 0
-    lane_iterations = 0
-    useful_iterations = 0
-    pools = [lanes]
-    bar = _progress_bar(progress, n, desc)
+    def _put_replicated(self, tree):
+        if self.mesh is None:
+            return jax.device_put(tree)
+        spec = jax.sharding.PartitionSpec()
+        return jax.device_put(tree, jax.sharding.NamedSharding(self.mesh, spec))
 
-    def record(idx, sol_host, extra_host, rows):
-        nonlocal store, treedef
-        sol_kept = sol_host if keep_state else sol_host._replace(slacks=None, multipliers=None)
-        leaves, td = jax.tree_util.tree_flatten((sol_kept, extra_host))
-        if store is None:
-            treedef = td
-            store = [np.zeros((n,) + leaf.shape[1:], leaf.dtype) for leaf in leaves]
-        for buf, leaf in zip(store, leaves, strict=True):
-            buf[idx] = leaf[rows]
+    def _put_lanes(self, tree):
+        if self.mesh is None:
+            return tree
+        spec = jax.sharding.PartitionSpec("lanes")
+        return jax.device_put(tree, jax.sharding.NamedSharding(self.mesh, spec))
 
-    def flush(final=False):
-        while len(pending) >= width or (final and pending):
-            group, pending[:] = pending[:width], pending[width:]
+    # -- the steps of the loop --------------------------------------------------------------
+
+    def fill(self) -> np.ndarray:
+        """Assigns waiting members to free lanes; returns the ``(lanes,)`` refill mask."""
+        free = np.flatnonzero(self.lane_member < 0)
+        count = min(len(free), self.n - self.next_member)
+        slots = free[:count]
+        self.lane_member[slots] = np.arange(self.next_member, self.next_member + count)
+        self.next_member += count
+        refill = np.zeros(self.lanes, bool)
+        refill[slots] = True
+        return refill
+
+    def _lane_rows(self):
+        """Member row per lane (idle lanes repeat a busy lane's member, so they cost no extra
+        loop trips), and the mode per lane."""
+        busy = np.flatnonzero(self.lane_member >= 0)
+        src = np.where(self.lane_member >= 0, self.lane_member, self.lane_member[busy[0]])
+        return take(self.members, src), self.modes[src]
+
+    def step(self, refill: np.ndarray) -> np.ndarray:
+        """One compiled call: refills the marked lanes and advances every lane by at most
+        ``slice_iters`` steps. Returns the ``(lanes,)`` done flags."""
+        rows, modes = self._lane_rows()
+        t0 = time.perf_counter()
+        if self.states is None:
+            self.states = self.programs.start(self.context_dev, *self._put_lanes((rows, modes)))
+        self.states, trips = self.programs.advance(
+            self.context_dev, self.states, *self._put_lanes((rows, modes, refill)))
+        done, iteration, status, trips = jax.device_get(
+            (self.states.done, self.states.iteration, self.states.status, trips))
+        self.counters.device_s += time.perf_counter() - t0
+        busy = np.flatnonzero(self.lane_member >= 0)
+        trips = int(np.max(trips))
+        self.counters.calls += 1
+        self.counters.lane_iterations += self.lanes * trips
+        ids = self.lane_member[busy]
+        self.slices[ids] += 1
+        self.iterations[ids] = iteration[busy]
+        return done
+
+    def retire(self, done: np.ndarray) -> None:
+        """Moves the states of finished lanes to the finisher queue and frees the lanes."""
+        ended = np.flatnonzero(done & (self.lane_member >= 0))
+        if ended.size == 0:
+            return
+        host = jax.device_get(self.states)
+        status = np.asarray(host.status)
+        for lane in ended:
+            member = self.lane_member[lane]
+            self.finished.append((member, jax.tree_util.tree_map(lambda a, i=lane: a[i], host)))
+            self.counters.useful_iterations += int(self.iterations[member]) + int(
+                status[lane] == Status.CONVERGED)
+            self.lane_member[lane] = -1
+
+    def compact(self) -> None:
+        """Moves the busy lanes to a smaller pool when no member waits and few are busy."""
+        busy = np.flatnonzero(self.lane_member >= 0)
+        if self.next_member < self.n or busy.size == 0 or len(self.ladder) == 1:
+            return
+        target = min((size for size in self.ladder if size >= busy.size), default=self.lanes)
+        if target >= self.lanes or busy.size > self.policy.compact_below * self.lanes:
+            return
+        keep = np.concatenate([busy, np.full(target - busy.size, busy[0])])
+        host = jax.device_get(self.states)
+        self.states = self._put_lanes(jax.tree_util.tree_map(lambda a: np.asarray(a)[keep],
+                                                             host))
+        self.lane_member = np.concatenate([self.lane_member[busy],
+                                           np.full(target - busy.size, -1)])
+        self.lanes = target
+        self.pools.append(target)
+
+    def gather(self, final: bool = False) -> int:
+        """Finishes queued states in batches of the pool width; returns how many."""
+        count = 0
+        while len(self.finished) >= self.width or (final and self.finished):
+            group, self.finished = self.finished[: self.width], self.finished[self.width :]
             k = len(group)
-            src = np.arange(width) % k  # pad by repeating
-            idx = np.array([g[0] for g in group])[src]
-            state = LaneState(
-                x=np.stack([g[1] for g in group])[src],
-                s=np.stack([g[2] for g in group])[src],
-                lam=np.stack([g[3] for g in group])[src],
-                iteration=total[idx].astype(np.int32),
-                status=np.array([g[4] for g in group], np.int32)[src],
-                kkt=np.array([g[5] for g in group], dtype)[src],
-                best_violation=np.zeros(width, dtype),
-                stall=np.zeros(width, np.int32),
-            )
-            sol, extra = finish(context_dev, *put((take(members, idx), state)))
+            src = np.arange(self.width) % k  # pad by repeating
+            ids = np.array([g[0] for g in group])[src]
+            states = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *[g[1] for g in group])
+            states = jax.tree_util.tree_map(lambda a: a[src], states)
+            sol, extra = self.programs.finish(self.context_dev,
+                                              *self._put_lanes((take(self.members, ids), states)))
             sol, extra = jax.device_get((sol, extra))
-            record(idx[:k], sol, extra, np.arange(k))
-            if bar is not None:
-                bar.update(int(k))
+            self._record(ids[:k], sol, extra, k)
+            count += k
+        return count
 
-    try:
-        while True:
-            free = np.flatnonzero(lane_member < 0)
-            take_n = min(len(free), n - next_member)
-            if take_n:
-                slots = free[:take_n]
-                lane_member[slots] = np.arange(next_member, next_member + take_n)
-                lane_mode[slots] = modes[next_member : next_member + take_n]
-                next_member += take_n
-            busy = np.flatnonzero(lane_member >= 0)
-            if busy.size == 0:
-                break
-            if next_member >= n and len(ladder) > 1:
-                target = min((size for size in ladder if size >= busy.size), default=lanes)
-                if target < lanes and busy.size <= policy.compact_below * lanes:
-                    keep = np.concatenate([busy, np.full(target - busy.size, -1)])
-                    sel = np.where(keep >= 0, keep, 0)
-                    lane_x, lane_s, lane_l, lane_mode = (
-                        a[sel] for a in (lane_x, lane_s, lane_l, lane_mode)
-                    )
-                    lane_member = np.where(keep >= 0, lane_member[sel], -1)
-                    lanes = target
-                    pools.append(lanes)
-                    busy = np.flatnonzero(lane_member >= 0)
-            # Idle lanes repeat a busy lane, so they never lengthen the call's while_loop.
-            src = np.where(lane_member >= 0, np.arange(lanes), busy[0])
-            args = (take(members, lane_member[src]), lane_x[src], lane_s[src], lane_l[src],
-                    lane_mode[src])
-            st = jax.device_get(iterate(context_dev, *put(args)))
-            calls += 1
-            it = np.asarray(st.iteration, np.int64)[busy]
-            status = np.asarray(st.status)[busy]
-            # Loop trips of this call: the converging iteration runs but is not counted.
-            need = it + (status == Status.CONVERGED)
-            lane_iterations += lanes * int(min(need.max(), policy.slice_iters))
-            useful_iterations += int(need.sum())
-            mids = lane_member[busy]
-            total[mids] += it
-            slices[mids] += 1
-            # The solver's stall test (no 10 % drop of the violation for stall_iters
-            # iterations) restarts with every slice; keep its count across slices here.
-            sb = np.asarray(st.best_violation)[busy]
-            improved = (sb < 0.9 * best_violation[mids]) | (sb < options.tol)
-            since[mids] = np.where(improved, np.asarray(st.stall)[busy], since[mids] + it)
-            best_violation[mids] = np.minimum(best_violation[mids], sb)
-            stalled = (since[mids] >= options.stall_iters) & (status != Status.CONVERGED)
-            hit_cap = it >= policy.slice_iters
-            resumable = np.isin(status, (Status.ITERATION_LIMIT, Status.INFEASIBLE))
-            again = hit_cap & resumable & (total[mids] < budget) & ~stalled
-            final_status = np.where(stalled & resumable, Status.INFEASIBLE, status)
-            for j, lane in enumerate(busy):
-                if again[j]:
-                    continue
-                pending.append((lane_member[lane], st.x[lane], st.s[lane], st.lam[lane],
-                                final_status[j], st.kkt[lane]))
-                lane_member[lane] = -1
-            cont = busy[again]
-            lane_x[cont] = st.x[cont]
-            lane_s[cont] = st.s[cont]
-            lane_l[cont] = st.lam[cont]
-            lane_mode[cont] = MODE_CONTINUE
-            flush()
-        flush(final=True)
-    finally:
-        if bar is not None and progress is True:
-            bar.close()
+    def _record(self, ids, sol, extra, k):
+        kept = sol if self.keep_state else sol._replace(slacks=None, multipliers=None,
+                                                         candidates=None)
+        leaves, treedef = jax.tree_util.tree_flatten((kept, extra))
+        if self.store is None:
+            self.treedef = treedef
+            self.store = [np.zeros((self.n,) + np.shape(leaf)[1:], np.asarray(leaf).dtype)
+                          for leaf in leaves]
+        for buf, leaf in zip(self.store, leaves, strict=True):
+            buf[ids] = np.asarray(leaf)[:k]
 
-    sol_all, extras = jax.tree_util.tree_unflatten(treedef, store)
-    stats = BatchStats(
-        members=n,
-        calls=calls,
-        lane_iterations=lane_iterations,
-        useful_iterations=useful_iterations,
-        wall_s=time.perf_counter() - t_start,
-        pools=tuple(dict.fromkeys(pools)),
-    )
-    return LaneRun(sol_all, extras, total, slices, stats)
+    def run(self, progress=None, desc: str = "solve") -> LaneRun:
+        """Fills, steps, retires, compacts and finishes until every member is done."""
+        t_start = time.perf_counter()
+        bar = _progress_bar(progress, self.n, desc)
+        try:
+            while True:
+                refill = self.fill()
+                if not np.any(self.lane_member >= 0):
+                    break
+                self.retire(self.step(refill))
+                self.compact()
+                done = self.gather()
+                if bar is not None and done:
+                    bar.update(done)
+            done = self.gather(final=True)
+            if bar is not None and done:
+                bar.update(done)
+        finally:
+            if bar is not None and progress is True:
+                bar.close()
+        wall = time.perf_counter() - t_start
+        sol, extras = jax.tree_util.tree_unflatten(self.treedef, self.store)
+        c = self.counters
+        stats = BatchStats(self.n, c.calls, c.lane_iterations, c.useful_iterations, wall,
+                           tuple(dict.fromkeys(self.pools)), c.device_s, wall - c.device_s)
+        return LaneRun(sol, extras, self.iterations.copy(), self.slices.copy(), stats)
+
+
+def run_lanes(context, members, build: Callable, config: Config, options: SolverOptions,
+              policy: IterationPolicy, *, evaluate: Callable | None = None, modes=None,
+              devices=None, keep_state: bool = False, progress=None,
+              desc: str = "solve") -> LaneRun:
+    """Solves every member with a :class:`LanePool`; the engine behind the batch functions.
+
+    See :class:`LanePool` for the arguments; ``progress`` is True for a tqdm bar, a callable
+    ``f(n_finished_now)``, or None.
+    """
+    pool = LanePool(context, members, build, config, options, policy, evaluate=evaluate,
+                    modes=modes, devices=devices, keep_state=keep_state)
+    return pool.run(progress, desc)
 
 
 # ----------------------------------------------------------------------------- results
@@ -647,7 +629,7 @@ def solve_batch(
     if options is None:
         options = default_options(problems)
     dtype = np.asarray(problems.leg.start).dtype
-    nvar = 3 * (config.nstep - 2) + 1
+    nvar = num_variables(config.nstep)
     # Always carry a guess slot, so default and guessed starts share one compiled program.
     if init is None:
         x = np.full((n, nvar), np.nan, dtype)
@@ -664,8 +646,3 @@ def solve_batch(
         devices=devices, keep_state=keep_state, progress=progress,
     )
     return _finish(run)
-
-
-def chunks(n: int, size: int):
-    """``[(start, stop), ...]`` covering ``range(n)`` in blocks of ``size``."""
-    return [(i, min(i + size, n)) for i in range(0, n, size)]

@@ -92,7 +92,7 @@ def speed_profile(problem: Problem, config: Config, duration):
     peak = jnp.sqrt(a_max * length + 0.5 * (v0 * v0 + v1 * v1))  # triangular profile's top
     top = jnp.minimum(v_max, peak)
 
-    def cruise_for(free_start, free_end):
+    def cruise_speed():
         lo = jnp.maximum(jnp.maximum(v0, v1), 1e-6 * v_max)
 
         def body(_, bracket):
@@ -108,7 +108,7 @@ def speed_profile(problem: Problem, config: Config, duration):
     end_free = ~leg.fix_v_end
     v0 = jnp.where(start_free, top, v0)
     v1 = jnp.where(end_free, top, v1)
-    cruise = cruise_for(start_free, end_free)
+    cruise = cruise_speed()
     total = jnp.maximum(_profile_time(length, v0, v1, cruise, a_max), 1e-9)
     t = jnp.linspace(0.0, 1.0, config.nstep, dtype=dtype) * total
     t_acc = (cruise - v0) / a_max

@@ -163,7 +163,8 @@ def init(problem: Problem, config: Config, options: SolverOptions | None = None,
         candidates=cand, mu=f(mu0), kkt=f(jnp.inf), violation=f(jnp.inf),
         best_violation=f(jnp.inf), stall=jnp.asarray(0, jnp.int32),
         acceptable=jnp.asarray(0, jnp.int32), iteration=jnp.asarray(0, jnp.int32),
-        step_size=f(0.0), status=jnp.asarray(Status.ITERATION_LIMIT, jnp.int32),
+        step_size=f(0.0), trials=jnp.asarray(0, jnp.int32),
+        status=jnp.asarray(Status.ITERATION_LIMIT, jnp.int32),
         done=jnp.asarray(False), config=config, options=options)
 
 
@@ -330,10 +331,17 @@ def step(state: State) -> State:
     steps = jnp.asarray(_ALPHAS, dtype) * ap_max
     gamma = 1e-5
 
+    # Below this infeasibility (the solver's tolerance, summed over rows) a step only needs
+    # to keep phi from rising: near a solution the second-order error of a full step in the
+    # constraints would otherwise always fail the pure decrease test.
+    theta_small = options.tol * m_total
+
     def acceptable_step(theta, phi):
         finite = jnp.isfinite(theta) & jnp.isfinite(phi)
         better = (theta <= (1.0 - gamma) * theta0) | (phi <= phi0 - gamma * theta0)
-        return finite & better & (theta <= jnp.maximum(1e4, 10.0 * theta0))
+        tiny = (theta <= theta_small) & (phi <= phi0 + 1e-12 * jnp.abs(phi0))
+        bounded = theta <= options.infeasibility_growth * jnp.maximum(theta0, theta_small)
+        return finite & (better | tiny) & bounded
 
     def trial(k):
         a = steps[k]
@@ -391,7 +399,8 @@ def step(state: State) -> State:
         mu=mu, kkt=kkt, violation=jnp.where(take, violation_new, violation),
         best_violation=jnp.minimum(state.best_violation, violation_new), stall=stall,
         acceptable=acceptable, iteration=jnp.where(converged, state.iteration, iteration),
-        step_size=jnp.where(accepted, alpha, -alpha), status=status, done=done)
+        step_size=jnp.where(accepted, alpha, -alpha), trials=(first + 1).astype(jnp.int32),
+        status=status, done=done)
     return where(state0.done, state0, new)
 
 

@@ -59,7 +59,11 @@ class SolverOptions:
         corner), and a floor keeps its curvature bounded where two faces meet, so the last
         iterations do not stall at corners.
       mu_init: initial barrier parameter. mu_min: its floor.
-      regularization: multiple of the identity added to the Gauss-Newton Hessian.
+      regularization: multiple of the identity added to the Gauss-Newton Hessian (a proximal
+        term: it damps steps along directions the cost leaves free, such as the spacing of the
+        points along the leg, without moving the solution).
+      infeasibility_growth: a trial step may raise the summed infeasibility ``sum |c - s + v|``
+        by at most this factor (the line search's bound on the filter's infeasibility axis).
       verify_tol: distance tolerance of the exact verification (metres); the speed and
         acceleration limits use it relative to their value.
       stall_iters: consecutive iterations with a violation above ``infeasible_violation`` and
@@ -83,7 +87,8 @@ class SolverOptions:
     min_smoothing: float = 1e-4
     mu_init: float = 0.1
     mu_min: float = 1e-11
-    regularization: float = 1e-8
+    regularization: float = 1e-5
+    infeasibility_growth: float = 2.0
     verify_tol: float = 1e-5
     stall_iters: int = 25
     infeasible_violation: float = 1e-3

@@ -20,7 +20,7 @@ from .solution import SolverOptions
 
 _DATA = ("problem", "x", "slacks", "multipliers", "elastic", "elastic_duals", "candidates",
          "mu", "kkt", "violation", "best_violation", "stall", "acceptable", "iteration",
-         "step_size", "status", "done")
+         "step_size", "trials", "status", "done")
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=list(_DATA),
@@ -49,6 +49,7 @@ class State:
       iteration: ``()`` int32 steps taken.
       step_size: ``()`` primal step length of the last step (negative when the line search
         failed and the shortest trial was taken).
+      trials: ``()`` int32 line-search trials of the last step.
       status: ``()`` int32 :class:`~jaxavoid.solver.solution.Status` so far.
       done: ``()`` bool, the solve has ended.
       config, options: static :class:`~jaxavoid.problem.Config` and
@@ -70,6 +71,7 @@ class State:
     acceptable: jnp.ndarray
     iteration: jnp.ndarray
     step_size: jnp.ndarray
+    trials: jnp.ndarray
     status: jnp.ndarray
     done: jnp.ndarray
     config: Config
