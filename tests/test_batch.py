@@ -142,8 +142,8 @@ def test_policy_ladder():
     assert IterationPolicy(chunk_size=64, compact_below=0.25).ladder() == (64, 16, 4)
     assert IterationPolicy(chunk_size=64).ladder() == (64, 32, 16, 8, 4)
     assert IterationPolicy(chunk_size=10, compact_below=0).ladder(4) == (12,)
-    assert IterationPolicy(slice_iters=40).total_budget(SolverOptions()) == 160
-    assert IterationPolicy().total_budget(SolverOptions()) == 150
+    assert IterationPolicy(slice_iters=40).total_budget(SolverOptions()) == 150
+    assert IterationPolicy(max_iter=40).total_budget(SolverOptions()) == 40
 
 
 # ----------------------------------------------------------------------------- Monte Carlo
@@ -332,6 +332,5 @@ def test_solve_batch_checks_problems(hall):
     problems = batch.with_weights(hall.problem(), np.array([1.0, 1.0]), np.array([0.0, -1.0]))
     with pytest.raises(InvalidProblemError, match=r"weights.b\[batch \(1,\)\]"):
         batch.solve_batch(problems, hall.config(NSTEP), policy=POLICY)
-    with pytest.raises(InvalidProblemError, match="acceptable_iter"):
-        batch.solve_batch(batch.take(problems, [0]), hall.config(NSTEP),
-                          policy=IterationPolicy(chunk_size=4, slice_iters=5))
+    with pytest.raises(InvalidProblemError, match="policy.slice_iters"):
+        IterationPolicy(chunk_size=4, slice_iters=0)

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from jaxavoid import nlp
+from jaxavoid.nlp import stencil
 from jaxavoid.nlp.verifier import verify
 from jaxavoid.problem import Config, make_leg, make_obstacles, make_problem, make_room
-from jaxavoid.solver import interior as solver, reference
+from jaxavoid.solver import reference
 from jaxavoid.world.scenario import PAPER_CASES, paper_scenarios
 
 needs_casadi = pytest.mark.skipif(
@@ -140,7 +141,7 @@ def test_segments_are_the_jax_solvers_constraint_set(name):
     problem = sc.problem(a=1.0, b=1.0)
     config = sc.config(25, between_nodes=True)
     ref, _ = reference.reference_for(problem, config)
-    rows = jax.jit(solver._all_constraints, static_argnums=(2, 3))
+    rows = jax.jit(stencil.values, static_argnums=(2, 3))
     rng = np.random.default_rng(5)
     for x in _random_points(problem, config, rng, 6):
         theirs = np.asarray(rows(jnp.asarray(x), problem, config, None))

@@ -15,7 +15,7 @@ from jaxavoid import (
     nlp,
     paper_scenarios,
 )
-from jaxavoid.solver.interior import _solve_jit, solve
+from jaxavoid.solver import cache_size, solve
 from jaxavoid.solver.solution import SolverOptions, Status
 
 WEIGHTS = [(1.0, 0.0), (1.0, 1.0), (1.0, 10.0)]
@@ -111,7 +111,7 @@ def test_vmap_equals_python_loop_and_no_recompile():
     config = scenario.config(25)
     options = SolverOptions()
     batched = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *problems)
-    vsolve = jax.jit(jax.vmap(lambda p: _solve_jit(p, config, options, None)))
+    vsolve = jax.jit(jax.vmap(lambda p: solve(p, config, options)))
     out = vsolve(batched)
     for i, p in enumerate(problems):
         single = solve(p, config, options)
@@ -119,10 +119,10 @@ def test_vmap_equals_python_loop_and_no_recompile():
         np.testing.assert_allclose(out.positions[i], single.positions, atol=1e-6)
         np.testing.assert_allclose(float(out.objective[i]), float(single.objective), rtol=1e-6)
     assert np.all(np.asarray(out.status) == Status.CONVERGED)
-    before = _solve_jit._cache_size()
+    before = cache_size()
     solve(problems[3]._replace(weights=problems[3].weights._replace(b=jnp.float64(7.0))), config,
           options)
-    assert _solve_jit._cache_size() == before
+    assert cache_size() == before
 
 
 def test_warm_start_from_previous_solution():

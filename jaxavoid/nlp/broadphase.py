@@ -63,7 +63,8 @@ def distance_bounds(positions, room: Room, config: Config):
 
 
 def _closest_by_ratio(points, room: Room, horizontal_only: bool):
-    """The paper's closest prism per point: smallest ``max_axis |P - c| / (half + d_cl)``."""
+    """The paper's closest prism per point: smallest ``max_axis |P - c| / (half + d_cl)``,
+    ``(1, R)``."""
     inflated = room.halves + room.clearance
     ratio = jnp.abs(points[:, None, :] - room.centers[None]) / inflated[None]
     counts = room.mask[None]
@@ -71,11 +72,11 @@ def _closest_by_ratio(points, room: Room, horizontal_only: bool):
         counts = counts & (ratio[..., 2] < 1.0)
         ratio = ratio[..., :2]
     ratio = jnp.where(counts, jnp.max(ratio, -1), jnp.inf)
-    return jnp.argmin(ratio, axis=-1)[:, None].astype(jnp.int32)
+    return jnp.argmin(ratio, axis=-1)[None].astype(jnp.int32)
 
 
 def select(positions, room: Room, config: Config):
-    """Candidate prism indices per row, ``(R, num_candidates)`` int32 (see the module doc)."""
+    """Candidate prism indices per row, ``(num_candidates, R)`` int32 (see the module doc)."""
     if not config.between_nodes and config.prism_form == "closest":
         return _closest_by_ratio(positions[1:-1], room, config.horizontal_only)
     k = num_candidates(config, room.centers.shape[0])
@@ -86,29 +87,29 @@ def select(positions, room: Room, config: Config):
         best = jnp.argmin(bounds, axis=-1)
         picked.append(best)
         bounds = jnp.where(jnp.arange(bounds.shape[-1])[None] == best[:, None], jnp.inf, bounds)
-    return jnp.stack(picked, -1).astype(jnp.int32)
+    return jnp.stack(picked).astype(jnp.int32)
 
 
 def carry_rows(old, new, values, fresh):
     """Per-row values that follow their prism from the ``old`` to the ``new`` selection.
 
     Args:
-      old, new: ``(R, k)`` prism indices. values: ``(R, k)`` values aligned with ``old``.
-      fresh: ``(R, k)`` values for rows whose prism is new.
+      old, new: ``(k, R)`` prism indices. values: ``(k, R)`` values aligned with ``old``.
+      fresh: ``(k, R)`` values for rows whose prism is new.
 
     Returns:
-      ``(R, k)`` values aligned with ``new``, and the ``(R, k)`` bool mask of carried rows.
+      ``(k, R)`` values aligned with ``new``, and the ``(k, R)`` bool mask of carried rows.
     """
-    same = new[:, :, None] == old[:, None, :]  # (R, k_new, k_old)
-    carried = jnp.any(same, axis=-1)
-    moved = jnp.sum(jnp.where(same, values[:, None, :], 0.0), axis=-1)
+    same = new[:, None, :] == old[None, :, :]  # (k_new, k_old, R)
+    carried = jnp.any(same, axis=1)
+    moved = jnp.sum(jnp.where(same, values[None, :, :], 0.0), axis=1)
     return jnp.where(carried, moved, fresh), carried
 
 
 def left_out_clearance(positions, room: Room, config: Config, candidates):
     """Smallest distance bound between the path and any prism that is not a candidate of its
     row, metres (``inf`` when every prism is a candidate)."""
-    bounds = distance_bounds(positions, room, config)
+    bounds = distance_bounds(positions, room, config)  # (R, P)
     p = room.centers.shape[0]
-    chosen = jnp.any(candidates[:, :, None] == jnp.arange(p)[None, None, :], axis=1)
-    return jnp.min(jnp.where(chosen, jnp.inf, bounds))
+    chosen = jnp.any(candidates[:, None, :] == jnp.arange(p)[None, :, None], axis=0)  # (P, R)
+    return jnp.min(jnp.where(chosen.T, jnp.inf, bounds))

@@ -1,11 +1,30 @@
 """The interior-point solver of the collocation NLP, its result types and the IPOPT reference.
 
 In: a :class:`~jaxavoid.problem.Problem`, a static :class:`~jaxavoid.problem.Config` and
-:class:`SolverOptions`. Out: a :class:`Solution` with a :class:`Status`. The CasADi+IPOPT
-reference (``jaxavoid.solver.reference``) loads CasADi on first use.
+:class:`SolverOptions`. Out: a :class:`Solution` with a :class:`Status`.
+
+The solver is a public seam in the shape of optimistix's iterative solvers::
+
+    state = init(problem, config, options, init=None)   # a State pytree
+    while not terminate(state)[0]:
+        state = step(state)                              # one interior-point iteration
+    solution = finish(state)                             # exact verification, Solution
+
+:func:`solve` is that loop compiled once (``finish(iterate(init(...)))``); the batch lane pool,
+multi-start and the mission planner drive the same functions. The CasADi+IPOPT reference
+(``jaxavoid.solver.reference``) loads CasADi on first use.
 """
 
-from .interior import solve as solve
+from .interior import (
+    cache_size as cache_size,
+    finish as finish,
+    init as init,
+    iterate as iterate,
+    solve as solve,
+    step as step,
+    terminate as terminate,
+)
+from .state import State as State
 from .solution import (
     STATUS_MESSAGES as STATUS_MESSAGES,
     Solution as Solution,

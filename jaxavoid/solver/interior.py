@@ -307,19 +307,33 @@ def step(state: State) -> State:
         dv = -ef * (rc_v + v * dw) / w_safe
         return dx, ds, dlam, dv, dw
 
-    # Predictor (affine scaling), then Mehrotra's corrector on the same factorisation.
-    dx_a, ds_a, dl_a, dv_a, dw_a = direction(s * lam, ef * v * w)
-    ap = jnp.minimum(_max_step(s, ds_a, 1.0), _max_step(jnp.where(e, v, 1.0), dv_a, 1.0))
-    ad = jnp.minimum(_max_step(lam, dl_a, 1.0), _max_step(w_safe, dw_a, 1.0))
-    mu_aff = (jnp.dot(s + ap * ds_a, lam + ad * dl_a)
-              + jnp.dot(ef * (v + ap * dv_a), w + ad * dw_a)) / m_total
-    centering = jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0)
-    mu_t = jnp.maximum(centering * mu, options.mu_min)
-    dx, ds, dlam, dv, dw = direction(s * lam + ds_a * dl_a - mu_t,
-                                     ef * (v * w + dv_a * dw_a - mu_t))
-    tau = jnp.maximum(0.99, 1.0 - mu_t)
-    ap_max = jnp.minimum(_max_step(s, ds, tau), _max_step(jnp.where(e, v, 1.0), dv, tau))
-    ad_max = jnp.minimum(_max_step(lam, dlam, tau), _max_step(w_safe, dw, tau))
+    def step_bounds(d, tau):
+        _, ds, dlam, dv, dw = d
+        primal = jnp.minimum(_max_step(s, ds, tau), _max_step(jnp.where(e, v, 1.0), dv, tau))
+        dual = jnp.minimum(_max_step(lam, dlam, tau), _max_step(w_safe, dw, tau))
+        return primal, dual
+
+    # Mehrotra: the predictor (affine scaling) sets the centering and the second-order term of
+    # the corrector; both solve with the same factorisation (a loop of two, compiled once).
+    def predictor_corrector(i, carry):
+        rc_s, rc_v, mu_t, _ = carry
+        d = direction(rc_s, rc_v)
+        _, ds_a, dl_a, dv_a, dw_a = d
+        ap, ad = step_bounds(d, 1.0)
+        mu_aff = (jnp.dot(s + ap * ds_a, lam + ad * dl_a)
+                  + jnp.dot(ef * (v + ap * dv_a), w + ad * dw_a)) / m_total
+        mu_c = jnp.maximum(jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0) * mu, options.mu_min)
+        predictor = i == 0
+        return (jnp.where(predictor, s * lam + ds_a * dl_a - mu_c, rc_s),
+                jnp.where(predictor, ef * (v * w + dv_a * dw_a - mu_c), rc_v),
+                jnp.where(predictor, mu_c, mu_t), d)
+
+    zeros = (jnp.zeros_like(x), jnp.zeros_like(s), jnp.zeros_like(s), jnp.zeros_like(s),
+             jnp.zeros_like(s))
+    _, _, mu_t, d = jax.lax.fori_loop(0, 2, predictor_corrector,
+                                      (s * lam, ef * v * w, mu, zeros))
+    dx, ds, dlam, dv, dw = d
+    ap_max, ad_max = step_bounds(d, jnp.maximum(0.99, 1.0 - mu_t))
 
     def merit(ct, xt, st, vt):
         theta = jnp.sum(jnp.abs(ct - st + ef * vt))
@@ -330,7 +344,6 @@ def step(state: State) -> State:
     theta0, phi0 = merit(c, x, s, v)
     steps = jnp.asarray(_ALPHAS, dtype) * ap_max
     gamma = 1e-5
-
     # Below this infeasibility (the solver's tolerance, summed over rows) a step only needs
     # to keep phi from rising: near a solution the second-order error of a full step in the
     # constraints would otherwise always fail the pure decrease test.
@@ -343,24 +356,21 @@ def step(state: State) -> State:
         bounded = theta <= options.infeasibility_growth * jnp.maximum(theta0, theta_small)
         return finite & (better | tiny) & bounded
 
-    def trial(k):
-        a = steps[k]
-        xt, st, vt = x + a * dx, s + a * ds, v + a * dv
-        ct = stencil.values(xt, problem, config, smoothing, cand)
-        return (*merit(ct, xt, st, vt), ct)
-
+    # Backtracking over the fixed list of step lengths, one trial at a time (most steps
+    # accept the first).
     def search_cond(carry):
         k, ok, _ = carry
         return ~ok & (k < len(_ALPHAS) - 1)
 
     def search_body(carry):
         k, _, _ = carry
-        theta, phi, ct = trial(k + 1)
-        return k + 1, acceptable_step(theta, phi), ct
+        a = steps[k + 1]
+        xt, st, vt = x + a * dx, s + a * ds, v + a * dv
+        ct = stencil.values(xt, problem, config, smoothing, cand)
+        return k + 1, acceptable_step(*merit(ct, xt, st, vt)), ct
 
-    theta_1, phi_1, c_1 = trial(0)
     first, accepted, c_new = jax.lax.while_loop(
-        search_cond, search_body, (jnp.asarray(0), acceptable_step(theta_1, phi_1), c_1))
+        search_cond, search_body, (jnp.asarray(-1), jnp.asarray(False), c))
     alpha = steps[first]
     x_new = x + alpha * dx
     s_new = s + alpha * ds
@@ -459,6 +469,12 @@ def _solve(problem, config, options, init_value):
 
 
 _solve_jit = jax.jit(_solve, static_argnums=(1, 2))
+
+
+def cache_size() -> int:
+    """Compiled variants of :func:`solve` in this process: a testing and diagnosis hook (a new
+    value of a dynamic field must not add one; a new static configuration or shape does)."""
+    return _solve_jit._cache_size()
 
 
 def solve(problem: Problem, config: Config, options: SolverOptions | None = None, init=None,

@@ -1,0 +1,234 @@
+"""Values and hand-derived derivatives of the geometric constraint rows, batched over rows.
+
+"Structure of arrays": a point or vector is a tuple of its three component arrays; a row
+quantity is an ``(m, R)`` array, m constraints (prisms, obstacles) by R rows (segments or
+points), the rows along the minor axis. Every operation is elementwise over ``(m, R)`` (and,
+under ``vmap``, over the batch), so XLA fuses and vectorises it, and reductions run over the
+major axis. The formulas are those of :mod:`jaxavoid.nlp.model` (the tests compare values and
+derivatives with ``jax.jacfwd`` of the model's functions); units are metres and seconds.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax.numpy as jnp
+
+from .model import INACTIVE
+from .numerics import powers
+
+_EPS = 1e-9  # as numerics.safe_norm
+
+
+def smoothing_length(smoothing):
+    """``None`` (exact constraints) or the smoothing length, floored at 1e-12 m."""
+    return None if smoothing is None else jnp.maximum(smoothing, 1e-12)
+
+
+def soft_abs(v, s):
+    """``sqrt(v^2 + s^2)`` (so ``sabs = result - s``) and ``d sabs / dv``; ``s = None`` is the
+    exact absolute value."""
+    if s is None:
+        return jnp.abs(v), jnp.sign(v)
+    root = jnp.sqrt(v * v + s * s)
+    return root, v / root
+
+
+def soft_max(values, s):
+    """Conservative smooth max of a list of equally shaped arrays: ``s log sum exp(g / s) -
+    s log n`` and its softmax weights. ``s = None`` is the exact max, with the weight on the
+    first maximal entry."""
+    top = functools.reduce(jnp.maximum, values)
+    if s is None:
+        weights, taken = [], jnp.zeros(top.shape, bool)
+        for g in values:
+            pick = (g == top) & ~taken
+            weights.append(pick.astype(top.dtype))
+            taken = taken | pick
+        return top, weights
+    es = [jnp.exp((g - top) / s) for g in values]
+    total = sum(es)
+    return top + s * jnp.log(total) - s * math.log(len(values)), [e / total for e in es]
+
+
+def segment_prism(pa, pb, centers, inflated, mask, smoothing):
+    """Segment-box separation of :func:`jaxavoid.nlp.model.segment_prism_margin`.
+
+    Args:
+      pa, pb: segment end points, tuples of three ``(R,)`` arrays, metres.
+      centers, inflated: prism centres and inflated half sizes, tuples of three ``(m, R)``.
+      mask: ``(m, R)`` real prisms. smoothing: length s > 0 (metres), or None for the exact
+        separation.
+
+    Returns:
+      ``(margin (m, R), d/dpa, d/dpb)``, the derivatives tuples of three ``(m, R)`` arrays.
+
+    Separating axes: the box normals ``e_k`` (gap ``sabs(r_k) - H_k - |d_k| / 2``) and
+    ``d x e_k`` (gap ``sabs(r . u_k) - H . |u_k|``), with ``r`` the segment midpoint relative to
+    the centre, ``d`` the segment and ``sabs(v) = sqrt(v^2 + s^2) - s``; the max over the six
+    is a log-sum-exp at temperature s. Axes with ``|d x e_k|^2 <= 1e-12 (1 + |d|^2)`` are
+    skipped, as in the model.
+    """
+    s = smoothing_length(smoothing)
+    s0 = 0.0 if s is None else s
+    d = [(b - a)[None] for a, b in zip(pa, pb, strict=True)]
+    r = [0.5 * (a + b)[None] - c for a, b, c in zip(pa, pb, centers, strict=True)]
+    soft = [soft_abs(v, s) for v in r]
+    gaps = [soft[k][0] - s0 - inflated[k] - 0.5 * jnp.abs(d[k]) for k in range(3)]
+    nd2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    cross = []
+    for k in range(3):
+        i, j = (k + 1) % 3, (k + 2) % 3
+        n2 = d[i] * d[i] + d[j] * d[j]
+        usable = n2 > 1e-12 * (1.0 + nd2)
+        inv = 1.0 / jnp.sqrt(jnp.where(usable, n2, 1.0))
+        proj = (r[i] * d[j] - r[j] * d[i]) * inv
+        radius = (inflated[i] * jnp.abs(d[j]) + inflated[j] * jnp.abs(d[i])) * inv
+        root, slope = soft_abs(proj, s)
+        gaps.append(jnp.where(usable, root - s0 - radius, -1e6))
+        cross.append((i, j, usable, inv, proj, radius, slope))
+    margin, weights = soft_max(gaps, s)
+    grad_r = [weights[k] * soft[k][1] for k in range(3)]
+    grad_d = [-0.5 * weights[k] * jnp.sign(d[k]) for k in range(3)]
+    for k, (i, j, usable, inv, proj, radius, slope) in enumerate(cross):
+        wk = jnp.where(usable, weights[3 + k], 0.0)
+        sp = wk * slope
+        grad_r[i] = grad_r[i] + sp * d[j] * inv
+        grad_r[j] = grad_r[j] - sp * d[i] * inv
+        inv2 = inv * inv
+        grad_d[j] = grad_d[j] + sp * (r[i] * inv - proj * d[j] * inv2) - wk * (
+            inflated[i] * jnp.sign(d[j]) * inv - radius * d[j] * inv2)
+        grad_d[i] = grad_d[i] + sp * (-r[j] * inv - proj * d[i] * inv2) - wk * (
+            inflated[j] * jnp.sign(d[i]) * inv - radius * d[i] * inv2)
+    ga = tuple(jnp.where(mask, 0.5 * gr - gd, 0.0) for gr, gd in zip(grad_r, grad_d, strict=True))
+    gb = tuple(jnp.where(mask, 0.5 * gr + gd, 0.0) for gr, gd in zip(grad_r, grad_d, strict=True))
+    return jnp.where(mask, margin, INACTIVE), ga, gb
+
+
+def point_prism(points, centers, inflated, mask, smoothing, horizontal_only):
+    """Point-outside-box margin of :func:`jaxavoid.nlp.model.smooth_prism_margin` (smoothed) or
+    :func:`~jaxavoid.nlp.model.prism_margin` (``smoothing=None``).
+
+    Args:
+      points: tuple of three ``(R,)`` arrays. centers, inflated: tuples of three ``(m, R)``.
+      mask: ``(m, R)``.
+
+    Returns:
+      ``(margin (m, R), d/dpoint)``, the derivative a tuple of three ``(m, R)`` arrays.
+    """
+    s = smoothing_length(smoothing)
+    s0 = 0.0 if s is None else s
+    delta = [p[None] - c for p, c in zip(points, centers, strict=True)]
+    soft = [soft_abs(v, s) for v in delta]
+    margins = [soft[k][0] - s0 - inflated[k] for k in range(3)]
+    active = mask
+    axes = 3
+    if horizontal_only:
+        active = active & (jnp.abs(delta[2]) - inflated[2] < 0.0)
+        axes = 2
+    value, weights = soft_max(margins[:axes], s)
+    grad = [weights[k] * soft[k][1] for k in range(axes)]
+    if horizontal_only:
+        grad.append(jnp.zeros_like(grad[0]))
+    return (jnp.where(active, value, INACTIVE), tuple(jnp.where(active, g, 0.0) for g in grad))
+
+
+def obstacle_path(obstacles, t):
+    """Predicted centres and velocities at times ``t (R,)`` (tuples of three ``(K, R)``), and
+    the safety distances with their time derivative, ``(K, R)``."""
+    coeffs = obstacles.coeffs  # (K, 3, D)
+    ncoef = coeffs.shape[-1]
+    phi = powers(t, ncoef)  # (R, D)
+    i = jnp.arange(ncoef, dtype=t.dtype)
+    dphi = i * jnp.concatenate([jnp.zeros_like(phi[:, :1]), phi[:, :-1]], axis=1)
+    pos = tuple(coeffs[:, a, :] @ phi.T for a in range(3))
+    vel = tuple(coeffs[:, a, :] @ dphi.T for a in range(3))
+    cov = jnp.sum(obstacles.cov, axis=1)  # (K, D, D): summed over axes
+    var = jnp.einsum("rd,kde,re->kr", phi, cov, phi)
+    dvar = 2.0 * jnp.einsum("rd,kde,re->kr", phi, cov, dphi)
+    root = jnp.sqrt(jnp.maximum(var, 0.0) + 1e-18)
+    dsigma = jnp.where(var > 0.0, dvar / (2.0 * root), 0.0)
+    k = obstacles.inflation[:, None]
+    return pos, vel, obstacles.d_safety[:, None] + k * (root - 1e-9), k * dsigma
+
+
+def obstacle_bow(obstacles, tm):
+    """``|o''(tm)|`` and its derivative in tm, ``(K, R)``: the chord of one step bows away from
+    the polynomial path by at most ``|o''| dt^2 / 8``."""
+    coeffs = obstacles.coeffs
+    ncoef = coeffs.shape[-1]
+    i = jnp.arange(ncoef, dtype=tm.dtype)
+    phi = powers(tm, ncoef)
+    shift2 = jnp.pad(phi[:, : max(ncoef - 2, 0)], ((0, 0), (2, 0)))[:, :ncoef]
+    shift3 = jnp.pad(phi[:, : max(ncoef - 3, 0)], ((0, 0), (3, 0)))[:, :ncoef]
+    acc = [coeffs[:, a, :] @ (i * (i - 1) * shift2).T for a in range(3)]
+    jerk = [coeffs[:, a, :] @ (i * (i - 1) * (i - 2) * shift3).T for a in range(3)]
+    root = jnp.sqrt(sum(v * v for v in acc) + _EPS * _EPS)
+    return root - _EPS, sum(a * j for a, j in zip(acc, jerk, strict=True)) / root
+
+
+def segment_obstacle(pa, pb, ta, tb, obstacles):
+    """Segment closest approach of :func:`jaxavoid.nlp.model.segment_obstacle_margin`.
+
+    Args:
+      pa, pb: tuples of three ``(R,)`` arrays. ta, tb: ``(R,)`` times of the end points, s.
+
+    Returns:
+      ``(margin (K, R), d/dpa, d/dpb, d/dta (K, R), d/dtb (K, R))``, the point derivatives
+      tuples of three ``(K, R)`` arrays. The distance's derivatives follow from the envelope
+      theorem (the closest-approach fraction is optimal, so its own variation does not count).
+    """
+    oa, va, da, dda = obstacle_path(obstacles, ta)
+    ob, vb, db, ddb = obstacle_path(obstacles, tb)
+    r0 = [p[None] - o for p, o in zip(pa, oa, strict=True)]
+    r1 = [p[None] - o for p, o in zip(pb, ob, strict=True)]
+    dr = [b - a for a, b in zip(r0, r1, strict=True)]
+    den = sum(v * v for v in dr)
+    ok = den > 1e-18
+    num = -sum(a * b for a, b in zip(r0, dr, strict=True))
+    frac = jnp.where(ok, jnp.clip(num / jnp.where(ok, den, 1.0), 0.0, 1.0), 0.0)
+    closest = [a + frac * b for a, b in zip(r0, dr, strict=True)]
+    root = jnp.sqrt(sum(v * v for v in closest) + _EPS * _EPS)
+    unit = [v / root for v in closest]
+    first = da >= db  # the larger safety distance counts
+    h = (tb - ta)[None]
+    bow, dbow = obstacle_bow(obstacles, 0.5 * (ta + tb))
+    margin = root - _EPS - jnp.where(first, da, db) - bow * h * h / 8.0
+    g_pa = [(1.0 - frac) * u for u in unit]
+    g_pb = [frac * u for u in unit]
+    g_ta = -sum(g * v for g, v in zip(g_pa, va, strict=True)) - jnp.where(first, dda, 0.0)
+    g_tb = -sum(g * v for g, v in zip(g_pb, vb, strict=True)) - jnp.where(first, 0.0, ddb)
+    g_ta = g_ta - 0.5 * dbow * h * h / 8.0 + bow * h / 4.0
+    g_tb = g_tb - 0.5 * dbow * h * h / 8.0 - bow * h / 4.0
+    on = obstacles.mask[:, None]
+    return (jnp.where(on, margin, INACTIVE), tuple(jnp.where(on, g, 0.0) for g in g_pa),
+            tuple(jnp.where(on, g, 0.0) for g in g_pb), jnp.where(on, g_ta, 0.0),
+            jnp.where(on, g_tb, 0.0))
+
+
+def point_obstacle(points, t, obstacles):
+    """Point distance of :func:`jaxavoid.nlp.model.obstacle_margin`: ``(margin (K, R),
+    d/dpoint (tuple of three (K, R)), d/dt (K, R))``."""
+    pos, vel, safety, dsafety = obstacle_path(obstacles, t)
+    rel = [p[None] - o for p, o in zip(points, pos, strict=True)]
+    root = jnp.sqrt(sum(v * v for v in rel) + _EPS * _EPS)
+    unit = [v / root for v in rel]
+    on = obstacles.mask[:, None]
+    g_t = -sum(u * v for u, v in zip(unit, vel, strict=True)) - dsafety
+    return (jnp.where(on, root - _EPS - safety, INACTIVE),
+            tuple(jnp.where(on, u, 0.0) for u in unit), jnp.where(on, g_t, 0.0))
+
+
+def gather_prisms(room, candidates, rows: int):
+    """Centres, inflated halves (tuples of three ``(m, R)`` arrays) and mask ``(m, R)`` of the
+    prisms each row is constrained against: ``candidates (m, R)`` prism indices, or None for
+    every prism."""
+    inflated = room.halves + room.clearance
+    if candidates is None:
+        shape = (room.centers.shape[0], rows)
+        return (tuple(jnp.broadcast_to(room.centers[:, a, None], shape) for a in range(3)),
+                tuple(jnp.broadcast_to(inflated[:, a, None], shape) for a in range(3)),
+                jnp.broadcast_to(room.mask[:, None], shape))
+    return (tuple(room.centers[:, a][candidates] for a in range(3)),
+            tuple(inflated[:, a][candidates] for a in range(3)), room.mask[candidates])
