@@ -53,3 +53,48 @@ class ScanError(JaxavoidError, ValueError):
 
 class RouteError(JaxavoidError, ValueError):
     """No route exists, or the start or goal lies inside an obstacle."""
+
+
+class PreflightError(RouteError):
+    """A leg of a mission's route fails the pre-flight check (before anything is flown).
+
+    Attributes:
+      field: the route field at fault, e.g. ``"route.waypoints[2]"`` or ``"route.leg[1]"``.
+      value: its value (the waypoint in metres, or the leg's end points).
+      waypoint: index of the waypoint at fault (for a leg: the waypoint it leaves).
+      leg: index of the leg at fault, or None for a check of one waypoint.
+      prism: name of the prism involved, or None.
+      check: which check failed: ``"height"``, ``"inside_prism"``, ``"crosses_prism"``,
+        ``"speed"`` or ``"boundary"``.
+      reason: the explanation, with units.
+    """
+
+    def __init__(self, field: str, value, reason: str, *, check: str, waypoint: int,
+                 leg: int | None = None, prism: str | None = None):
+        self.field = field
+        self.value = value
+        self.reason = reason
+        self.check = check
+        self.waypoint = waypoint
+        self.leg = leg
+        self.prism = prism
+        super().__init__(f"{field} = {value!r}: {reason}")
+
+
+class UnsafeExportError(JaxavoidError, RuntimeError):
+    """Refused to write a flight plan or trajectory of a mission that is not completed and safe.
+
+    Attributes:
+      status: the mission's status (``"completed"``, ``"aborted"``, ``"timeout"``).
+      safe: whether the flown path kept every safety distance and prism clearance.
+    """
+
+    def __init__(self, status: str, safe: bool, reason: str):
+        self.status = status
+        self.safe = safe
+        self.reason = reason
+        super().__init__(f"mission status = {status!r}, safe = {safe}: {reason}")
+
+
+class PrecisionError(InvalidProblemError):
+    """``dtype="float64"`` was asked for while JAX's 64-bit mode is off."""

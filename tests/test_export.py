@@ -84,7 +84,7 @@ def test_csv_columns_and_velocities(tmp_path):
     n = export.write_csv(path, file, dt=0.1)
     with open(file) as f:
         rows = list(csv.reader(f))
-    assert rows[0] == ["t", "x", "y", "z", "vx", "vy", "vz"]
+    assert rows[0] == ["t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s"]  # units
     data = np.array(rows[1:], float)
     assert len(data) == n and data[0, 0] == 0.0 and data[-1, 0] == pytest.approx(11.0)
     first = data[data[:, 0] < 2.95]

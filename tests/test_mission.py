@@ -279,6 +279,12 @@ def test_cli_run_reports_an_abort_with_exit_code_1(tmp_path, capsys):
                  "--no-cache"])
     assert code == 1
     assert "aborted" in capsys.readouterr().out
+    assert (tmp_path / "report.json").exists()
+    assert not (tmp_path / "mission.plan").exists() and not (tmp_path / "trajectory.csv").exists()
+    code = main(["run", extra("hall_parked"), "--out", str(tmp_path), "--nstep", str(NSTEP),
+                 "--no-cache", "--force"])
+    assert code == 1
+    assert "NOT SAFE" in json.loads((tmp_path / "mission.plan").read_text())["warning"]
 
 
 @pytest.mark.slow

@@ -3,7 +3,12 @@
 Writes to DIR: ``report.json`` (events, solves, true distances), ``trajectory.csv``
 (t, x, y, z, vx, vy, vz), ``mission.plan`` (QGroundControl), ``mission.png`` (paths and speed)
 and, with ``--gif``, ``maneuver.gif``. Exit code 0 when the mission completed safely, 1 when it
-aborted or timed out (the report says why), 2 on bad input.
+aborted, timed out or was unsafe (the report says why), 2 on bad input, including a route that
+fails the pre-flight check (a waypoint out of the band or in a prism, a leg through a prism, a
+leg faster than v_max, a waypoint where the UAV cannot brake): then nothing is flown or written.
+
+The flight plan and the trajectory CSV are written only for a mission that completed safely;
+``--force`` writes them anyway, with a warning inside, and the exit code stays 1.
 """
 
 from __future__ import annotations
@@ -72,6 +77,12 @@ def register(subparsers):
                    help="room x axis, degrees counter-clockwise from east (.plan)")
     p.add_argument("--firmware", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--gif", action="store_true", help="also write an animated GIF")
+    p.add_argument("--force", action="store_true",
+                   help="write the .plan and CSV even for a mission that is not completed and "
+                        "safe (they then carry a warning; the exit code stays 1)")
+    p.add_argument("--plan-around", action="store_true",
+                   help="detour route legs that cross a prism (voxel A*, hovering at each turn) "
+                        "instead of refusing the route")
     p.set_defaults(func=main)
 
 
@@ -112,7 +123,9 @@ def _fmt(v):
 
 
 def write_outputs(result, out, *, home=(42.1699, -8.6874), heading=0.0, firmware="px4",
-                  gif=False, stem=""):
+                  gif=False, stem="", force=False):
+    """Writes the report, figure (and GIF) and, for a completed safe mission or with ``force``,
+    the trajectory CSV and the ``.plan``; returns ``{kind: path}``."""
     from ..output import export, plot
 
     out = Path(out)
@@ -121,11 +134,13 @@ def write_outputs(result, out, *, home=(42.1699, -8.6874), heading=0.0, firmware
     files["report"] = out / f"{stem}report.json"
     with open(files["report"], "w") as f:
         json.dump(result.report(), f, indent=1, allow_nan=False)
-    files["csv"] = out / f"{stem}trajectory.csv"
-    export.write_csv(result.path, files["csv"])
-    files["plan"] = out / f"{stem}mission.plan"
-    export.write_plan(export.result_plan(result, home_lat=home[0], home_lon=home[1],
-                                         heading_deg=heading, firmware=firmware), files["plan"])
+    if force or (result.completed and result.safe):
+        files["csv"] = out / f"{stem}trajectory.csv"
+        export.write_result_csv(result, files["csv"], force=force)
+        files["plan"] = out / f"{stem}mission.plan"
+        export.write_plan(export.result_plan(result, home_lat=home[0], home_lon=home[1],
+                                             heading_deg=heading, firmware=firmware,
+                                             force=force), files["plan"])
     files["figure"] = plot.scenario_figure([result], out / f"{stem}mission.png",
                                            labels=[f"b = {_b(result):g}"])
     if gif:
@@ -147,11 +162,20 @@ def main(args) -> int:
     if scenario.route is None:
         print(f"note: {scenario.name} has no [route]; flying its avoidance leg alone")
     options = MissionOptions(nstep=args.nstep, a=args.a, b=args.b, seed=args.seed,
-                             occlusion=args.occlusion)
+                             occlusion=args.occlusion,
+                             preflight="plan" if args.plan_around else "refuse")
     result = run_mission(scenario, options)
     files = write_outputs(result, args.out, home=parse_home(args.home), heading=args.heading,
-                          firmware=args.firmware, gif=args.gif)
+                          firmware=args.firmware, gif=args.gif, force=args.force)
     print("\n".join(summary_lines(result)))
     print("wrote " + ", ".join(str(p) for p in files.values()))
+    if not (result.completed and result.safe):
+        if args.force:
+            print("warning: the mission is not completed and safe; trajectory.csv and "
+                  "mission.plan were written because of --force and carry a warning",
+                  file=sys.stderr)
+        else:
+            print("not written: trajectory.csv, mission.plan (the mission is not completed and "
+                  "safe; --force writes them with a warning)", file=sys.stderr)
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0 if (result.completed and result.safe) else 1

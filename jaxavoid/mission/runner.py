@@ -55,6 +55,7 @@ from ..perception.sensor import num_samples
 from ..problem import Config, make_leg
 from ..solver.interior import solve
 from ..solver.solution import SolverOptions, Status
+from ..world.preflight import preflight
 from ..world.scenario import Route, Scenario
 from . import tracks as mt
 from .geometry import (
@@ -117,6 +118,8 @@ class MissionOptions:
         ``"single"``: the scheduled line only (solver's own perturbation).
       max_time: mission time limit, s.
       solver: solver options (None: defaults).
+      preflight: ``"refuse"`` raises :class:`~jaxavoid.errors.PreflightError` for a route that
+        fails :func:`jaxavoid.world.preflight.preflight`; ``"plan"`` detours legs through prisms.
     """
 
     nstep: int = 40
@@ -147,6 +150,7 @@ class MissionOptions:
     starts: str = "auto"
     max_time: float = 120.0
     solver: SolverOptions | None = None
+    preflight: str = "refuse"
 
 
 @dataclasses.dataclass
@@ -939,9 +943,11 @@ def run_mission(scenario: Scenario, options: MissionOptions | None = None) -> Mi
     """Flies ``scenario``'s route in closed loop (see the module docstring).
 
     Raises:
+      PreflightError: a leg of the route fails the pre-flight check (nothing is flown).
       JaxavoidError: invalid scenario data (e.g. a route whose legs cannot be built).
     """
     options = options or MissionOptions()
+    scenario = preflight(scenario, mode=options.preflight)
     if not jax.config.jax_enable_x64:
         raise JaxavoidError("run_mission needs float64: call "
                             "jax.config.update('jax_enable_x64', True) first")

@@ -1,7 +1,8 @@
 """Export of flown trajectories: CSV samples and QGroundControl ``.plan`` missions.
 
-* :func:`trajectory_rows` / :func:`write_csv`: ``t, x, y, z, vx, vy, vz`` (seconds, metres, m/s)
-  sampled along a piecewise-linear path (the velocity of the segment being flown);
+* :func:`trajectory_rows` / :func:`write_csv`: ``t, x, y, z, vx, vy, vz`` (seconds, metres, m/s;
+  the header names carry the units: ``t_s, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s``) sampled
+  along a piecewise-linear path (the velocity of the segment being flown);
 * :func:`mission_waypoints`: the path's nodes as waypoints (repeated nodes of a hover merged
   into one waypoint with a hold time);
 * :func:`plan_document` / :func:`write_plan`: a QGroundControl plan (``fileType "Plan"``,
@@ -15,6 +16,11 @@ longitude about a configurable home by the flat-earth approximation (metres per 
 the WGS-84 radii of curvature at the home latitude), optionally with the room's x axis rotated
 ``heading_deg`` counter-clockwise from east (see :func:`local_to_geodetic`). Good to
 centimetres over a building.
+
+Safety: :func:`result_plan` and :func:`write_result_csv` refuse (:class:`UnsafeExportError`) a
+mission that is not completed and safe; with ``force=True`` they write it with a warning in the
+file (a ``"warning"`` key in the plan, a ``# WARNING`` first line in the CSV).
+Every file is written atomically (:mod:`jaxavoid.output.files`).
 """
 
 from __future__ import annotations
@@ -22,12 +28,12 @@ from __future__ import annotations
 import csv
 import json
 import math
-from pathlib import Path as FsPath
 
 import numpy as np
 
-from ..errors import JaxavoidError
+from ..errors import JaxavoidError, UnsafeExportError
 from ..mission.geometry import Path
+from .files import atomic_open
 
 WGS84_A = 6378137.0
 WGS84_E2 = 6.69437999014e-3
@@ -35,6 +41,8 @@ FIRMWARE = {"px4": 12, "ardupilot": 3}  # MAV_AUTOPILOT
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 MAV_TYPE_QUADROTOR = 2
+CSV_HEADER = ("t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")
+DEFAULT_HOME = (42.1699, -8.6874)  # University of Vigo campus (the paper's site), degrees
 
 
 class ExportError(JaxavoidError, ValueError):
@@ -77,19 +85,68 @@ def _forward_velocity(path: Path, t):
     return out
 
 
-def write_csv(path: Path, file, dt: float | None = 0.05) -> int:
-    """Writes the trajectory CSV (header ``t,x,y,z,vx,vy,vz``); returns the row count."""
+def write_csv(path: Path, file, dt: float | None = 0.05, *, warning: str | None = None) -> int:
+    """Writes the trajectory CSV (header :data:`CSV_HEADER`, units in the names); returns the
+    row count. A ``warning`` becomes a first line ``# WARNING: ...``."""
     rows = trajectory_rows(path, dt)
-    FsPath(file).parent.mkdir(parents=True, exist_ok=True)
-    with open(file, "w", newline="") as f:
+    with atomic_open(file, "w", newline="") as f:
+        if warning:
+            f.write(f"# WARNING: {warning}\n")
         w = csv.writer(f)
-        w.writerow(["t", "x", "y", "z", "vx", "vy", "vz"])
+        w.writerow(CSV_HEADER)
         for r in rows:
             w.writerow([f"{v:.6f}" for v in r])
     return len(rows)
 
 
+def export_warning(result, force: bool = False) -> str | None:
+    """None for a completed, safe mission; else raises, or with ``force`` returns the warning.
+
+    Raises:
+      UnsafeExportError: the mission is not completed and safe and ``force`` is False.
+    """
+    if result.completed and result.safe:
+        return None
+    why = []
+    if not result.completed:
+        why.append(f"the mission ended {result.status!r}, not 'completed'")
+    if not result.safe:
+        why.append("the flown path broke a safety distance or a prism clearance (see the report)")
+    reason = "; ".join(why)
+    if not force:
+        raise UnsafeExportError(result.status, result.safe,
+                                f"{reason}: no flight plan or trajectory is written (force to "
+                                f"write one anyway)")
+    return f"NOT SAFE TO FLY: {reason}. Written only because it was forced."
+
+
+def write_result_csv(result, file, dt: float | None = 0.05, *, force: bool = False) -> int:
+    """The flown path of a :class:`~jaxavoid.mission.MissionResult` as CSV (see
+    :func:`export_warning` for the safety rule); returns the row count."""
+    return write_csv(result.path, file, dt, warning=export_warning(result, force))
+
+
 # ----------------------------------------------------------------------------- geodesy
+
+
+def check_home(home_lat, home_lon) -> tuple[float, float]:
+    """The home position as floats, degrees; raises :class:`ExportError` when out of range."""
+    lat0, lon0 = float(home_lat), float(home_lon)
+    if not (-90.0 < lat0 < 90.0) or not math.isfinite(lat0):
+        raise ExportError(f"home_lat = {home_lat!r}: must lie in (-90, 90) degrees")
+    if not (-180.0 <= lon0 <= 180.0) or not math.isfinite(lon0):
+        raise ExportError(f"home_lon = {home_lon!r}: must lie in [-180, 180] degrees")
+    return lat0, lon0
+
+
+def parse_home(text: str) -> tuple[float, float]:
+    """``"LAT,LON"`` (degrees) to a checked ``(lat, lon)``; raises :class:`ExportError`."""
+    try:
+        lat, lon = (float(v) for v in str(text).split(","))
+    except ValueError:
+        raise ExportError(f"--home = {text!r}: expected LAT,LON in degrees, e.g. "
+                          f"{DEFAULT_HOME[0]},{DEFAULT_HOME[1]}") from None
+    return check_home(lat, lon)
 
 
 def local_to_geodetic(xyz, home_lat, home_lon, home_alt=0.0, heading_deg=0.0):
@@ -98,11 +155,7 @@ def local_to_geodetic(xyz, home_lat, home_lon, home_alt=0.0, heading_deg=0.0):
     ``heading_deg`` rotates the room: its x axis points ``heading_deg`` degrees counter-clockwise
     from east (0: x east, y north). ``alt`` is ``home_alt + z`` (relative to home).
     """
-    lat0, lon0 = float(home_lat), float(home_lon)
-    if not (-90.0 < lat0 < 90.0) or not math.isfinite(lat0):
-        raise ExportError(f"home_lat = {home_lat!r}: must lie in (-90, 90) degrees")
-    if not (-180.0 <= lon0 <= 180.0) or not math.isfinite(lon0):
-        raise ExportError(f"home_lon = {home_lon!r}: must lie in [-180, 180] degrees")
+    lat0, lon0 = check_home(home_lat, home_lon)
     xyz = np.asarray(xyz, float).reshape(-1, 3)
     h = math.radians(heading_deg)
     east = math.cos(h) * xyz[:, 0] - math.sin(h) * xyz[:, 1]
@@ -210,28 +263,34 @@ def room_outline(scenario):
     return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
 
 
-def result_plan(result, *, home_lat=42.1699, home_lon=-8.6874, home_alt=0.0, heading_deg=0.0,
-                acceptance_radius=0.2, firmware="px4", avoidance_only=False):
+def result_plan(result, *, home_lat=DEFAULT_HOME[0], home_lon=DEFAULT_HOME[1], home_alt=0.0,
+                heading_deg=0.0, acceptance_radius=0.2, firmware="px4", avoidance_only=False,
+                force=False):
     """The plan of a :class:`~jaxavoid.mission.MissionResult`: its flown path's waypoints.
 
     With ``avoidance_only`` only the avoidance leg (from the maneuver start to its arrival).
-    The default home is the University of Vigo campus (the paper's site).
+    The default home is the University of Vigo campus (the paper's site). A mission that is
+    not completed and safe raises :class:`UnsafeExportError`, or with ``force`` gets a
+    ``"warning"`` key (see :func:`export_warning`).
     """
+    warning = export_warning(result, force)
     path = result.path
     if avoidance_only:
         leg = result.avoidance_leg()
         if leg is not None:
             path = path.slice(min(result.t_origin, leg["t_end"]), leg["t_end"])
     wp, holds = mission_waypoints(path)
-    return plan_document(wp, home_lat=home_lat, home_lon=home_lon, home_alt=home_alt,
-                         heading_deg=heading_deg, holds=holds,
-                         acceptance_radius=acceptance_radius, firmware=firmware,
-                         cruise_speed=result.scenario.v_max, hover_speed=result.scenario.v_max,
-                         fence=room_outline(result.scenario))
+    doc = plan_document(wp, home_lat=home_lat, home_lon=home_lon, home_alt=home_alt,
+                        heading_deg=heading_deg, holds=holds,
+                        acceptance_radius=acceptance_radius, firmware=firmware,
+                        cruise_speed=result.scenario.v_max, hover_speed=result.scenario.v_max,
+                        fence=room_outline(result.scenario))
+    if warning:
+        doc = {"warning": warning, **doc}
+    return doc
 
 
 def write_plan(document: dict, file) -> None:
-    """Writes a plan as JSON (NaN yaw already written as null)."""
-    FsPath(file).parent.mkdir(parents=True, exist_ok=True)
-    with open(file, "w") as f:
+    """Writes a plan as JSON, atomically (NaN yaw already written as null)."""
+    with atomic_open(file, "w") as f:
         json.dump(document, f, indent=2, allow_nan=False)
