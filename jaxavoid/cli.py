@@ -2,7 +2,8 @@
 
 Each sub-command lives in its own module under ``jaxavoid/commands/`` and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` to a function of the parsed
-arguments returning an exit code. Modules are imported lazily, so a command whose optional
+arguments returning an exit code; what the commands share is in ``commands/common.py`` (no
+``register``). Heavy modules are imported inside the commands, so a command whose optional
 dependency is missing does not break the others.
 """
 
@@ -26,7 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
         if info.name.startswith("_"):
             continue
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
-        module.register(sub)
+        if hasattr(module, "register"):
+            module.register(sub)
     return parser
 
 

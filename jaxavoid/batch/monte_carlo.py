@@ -502,6 +502,7 @@ def draw_problem(scenario, index: int, sigma: float, *, inflation: float = 0.0, 
 
 def save_montecarlo(result: MonteCarloResult, out_dir, stem: str = "montecarlo") -> dict:
     """``stem_draws.csv``, ``stem_summary.csv`` and ``stem.npz`` (both tables and the plans)."""
+    from ..output.files import atomic_open
     from .weight_sweep import write_csv
 
     out_dir = Path(out_dir)
@@ -515,7 +516,8 @@ def save_montecarlo(result: MonteCarloResult, out_dir, stem: str = "montecarlo")
     arrays.update({f"summary_{k}": v for k, v in result.summary.items()})
     if result.positions is not None:
         arrays["positions"] = result.positions
-    np.savez(paths["npz"], **arrays)
+    with atomic_open(paths["npz"], "wb") as f:
+        np.savez(f, **arrays)
     return paths
 
 

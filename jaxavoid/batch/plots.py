@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..output.files import save_figure
+
 
 def _pyplot():
     import matplotlib
@@ -45,7 +47,7 @@ def sweep_heatmap(result, column: str, path=None, *, title=None, label=None, ax=
     if own:
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path, dpi=120)
+            save_figure(fig, path, dpi=120)
             plt.close(fig)
     return fig
 
@@ -95,7 +97,6 @@ def collision_plot(summary: dict, path=None, *, which=("violation", "collision")
         ax.legend(title="inflation")
     fig.tight_layout()
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=120)
+        save_figure(fig, path, dpi=120)
         plt.close(fig)
     return fig

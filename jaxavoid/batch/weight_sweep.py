@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import InvalidProblemError
 from ..nlp import model as nlp
+from ..output.files import atomic_open
 from ..problem import Config, Problem
 from ..solver.solution import Status
 from ..world.scenario import Scenario, load_scenario
@@ -190,13 +191,25 @@ def sweep(
     return SweepResult(table, np.asarray(result.solution.positions), av, bv, grid, result, config)
 
 
+def failed_cells(result: SweepResult) -> list:
+    """The members that did not converge: ``[{"index", "a", "b", "status"}]`` in table order.
+
+    ``status`` is the :class:`~jaxavoid.solver.solution.Status` name, so a summary can say
+    which cells failed and why (e.g. ``(a=0, b=1) INFEASIBLE``).
+    """
+    t = result.table
+    bad = np.flatnonzero(~np.asarray(t["converged"], bool))
+    return [{"index": int(i), "a": float(t["a"][i]), "b": float(t["b"][i]),
+             "status": str(t["status_name"][i])} for i in bad]
+
+
 # ----------------------------------------------------------------------------- files
 
 
 def write_csv(table: dict, path) -> Path:
-    """Writes a dict of equal-length 1-D arrays as CSV (header = keys), returns the path."""
+    """Writes a dict of equal-length 1-D arrays as CSV (header = keys) atomically; returns the
+    path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     cols = list(table)
     data = [np.asarray(table[c]) for c in cols]
     n = {len(d) for d in data}
@@ -211,7 +224,7 @@ def write_csv(table: dict, path) -> Path:
             return repr(float(v))
         return str(v)
 
-    with open(path, "w", newline="") as f:
+    with atomic_open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(cols)
         for i in range(n.pop()):
@@ -249,7 +262,8 @@ def save_table(table: dict, out_dir, stem: str, **arrays) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = write_csv(table, out_dir / f"{stem}.csv")
     npz_path = out_dir / f"{stem}.npz"
-    np.savez(npz_path, **table, **{k: v for k, v in arrays.items() if v is not None})
+    with atomic_open(npz_path, "wb") as f:
+        np.savez(f, **table, **{k: v for k, v in arrays.items() if v is not None})
     return {"csv": csv_path, "npz": npz_path}
 
 

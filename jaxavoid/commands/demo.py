@@ -17,7 +17,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from .run import add_common, setup_jax
+from .common import Spinner, add_mission_options, compiling, setup_jax, write_or_fallback
 
 B_VALUES = (0.0, 1.0, 10.0)
 
@@ -26,7 +26,7 @@ def register(subparsers):
     p = subparsers.add_parser("demo", help="the six paper cases for b in {0, 1, 10}: table, "
                                            "figures, GIF", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="output directory")
-    add_common(p)
+    add_mission_options(p)
     p.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     p.add_argument("--gif-case", default="hall_perpendicular",
                    help="case animated in the GIF (b = 0)")
@@ -79,15 +79,15 @@ def _n(v, fmt="{:.3f}"):
 
 
 def main(args) -> int:
+    from ..output.files import check_dir
+
     t_start = time.perf_counter()
-    setup_jax(args.cache_dir, not args.no_cache)
+    out = check_dir(args.out, "--out")  # before the work
+    setup_jax(args)
     from ..mission import runner as mission, tracks as mission_track
     from ..mission.runner import MissionOptions, run_mission
-    from ..output import plot
     from ..world.scenario import paper_scenarios
 
-    out = Path(args.out)
-    (out / "reports").mkdir(parents=True, exist_ok=True)
     scenarios = paper_scenarios()
     groups = {}
     for sc in scenarios:
@@ -106,42 +106,46 @@ def main(args) -> int:
         mission_track.warmup(slots=sim.slots, max_samples=sim.max_samples)
         t_warm["tracks"] = time.perf_counter() - t0
 
-    def fly(cases, waits):
-        for w in waits:
-            w.result()
+    def fly(cases, bar):
         out_ = []
         for sc in cases:
             for b in B_VALUES:
                 out_.append((sc, b, run_mission(sc, MissionOptions(nstep=args.nstep, b=b,
                                                                   seed=args.seed))))
+                bar.update(1)
         return out_
 
     jobs = max(1, args.jobs)
-    with ThreadPoolExecutor(max(jobs, 1) + 1) as ex:
-        w_tracks = ex.submit(warm_tracks)
-        w_solver = {k: ex.submit(warm_solver, v[0]) for k, v in groups.items()}
-        if jobs >= 2:
-            flights = {k: ex.submit(fly, v, [w_tracks, w_solver[k]]) for k, v in groups.items()}
-        else:
-            flights = {}
-            for k, v in groups.items():
-                flights[k] = ex.submit(fly, v, [w_tracks, *w_solver.values()])
-        rows, results = [], {}
-        gif_result = None
-        for key in sorted(flights, key=lambda k: not k):  # Hall (horizontal) first
-            for sc, b, res in flights[key].result():
-                rows.append(_row(res, b))
-                results.setdefault(sc.name, []).append(res)
-                with open(out / "reports" / f"{sc.name}_b{b:g}.json", "w") as f:
-                    json.dump(res.report(), f, indent=1, allow_nan=False)
-                if sc.name == args.gif_case and b == 0.0:
-                    gif_result = res
-            for sc in groups[key]:
-                plot.scenario_figure(results[sc.name], out / f"{sc.name}.png")
-        if gif_result is not None and not args.no_gif:
-            plot.animate(gif_result, out / f"{args.gif_case}_b0.gif")
+    with ThreadPoolExecutor(jobs + 1) as ex:
+        with compiling():
+            waits = [ex.submit(warm_tracks)] + [ex.submit(warm_solver, v[0])
+                                                for v in groups.values()]
+            for w in waits:
+                w.result()
+        from tqdm.auto import tqdm
+
+        with tqdm(total=len(scenarios) * len(B_VALUES), desc="flying missions",
+                  unit="mission", leave=False) as bar:
+            if jobs >= 2:
+                flights = {k: ex.submit(fly, v, bar) for k, v in groups.items()}
+                flown = {k: f.result() for k, f in flights.items()}
+            else:
+                flown = {k: fly(v, bar) for k, v in groups.items()}
+    rows, results = [], {}
+    for key in sorted(flown, key=lambda k: not k):  # Hall (horizontal) first
+        for sc, b, res in flown[key]:
+            rows.append(_row(res, b))
+            results.setdefault(sc.name, []).append(res)
     order = {sc.name: i for i, sc in enumerate(scenarios)}
     rows.sort(key=lambda r: (order[r["case"]], r["b"]))
+    gif_result = next((r for r in results.get(args.gif_case, []) if r.options.b == 0.0), None)
+
+    def write(directory):
+        return write_outputs(directory, scenarios, results, rows, gif_result, args, t_warm,
+                             time.perf_counter() - t_start)
+
+    with Spinner("writing figures and reports"):
+        _, code = write_or_fallback("demo", out, write)
     wall = time.perf_counter() - t_start
     print(table(rows))
     solve_times = [s["wall_time_s"] for rs in results.values() for r in rs for s in r.solves]
@@ -151,7 +155,29 @@ def main(args) -> int:
           f"compile/warm-up: {warm}")
     ok = all(r["safe"] for r in rows) and all(r["status"] == "completed" for r in rows)
     print(f"all completed and safe: {ok}; figures in {out}; demo wall time {wall:.1f} s")
-    with open(out / "summary.json", "w") as f:
+    return code or (0 if ok else 1)
+
+
+def write_outputs(out, scenarios, results, rows, gif_result, args, t_warm, wall) -> dict:
+    """Figures, GIF, per-run reports and ``summary.json`` in ``out``; returns ``{name: path}``."""
+    from ..mission import runner as mission
+    from ..output import plot
+    from ..output.files import atomic_open
+
+    out = Path(out)
+    (out / "reports").mkdir(parents=True, exist_ok=True)
+    files = {}
+    for sc in scenarios:
+        for res in results[sc.name]:
+            name = f"{sc.name}_b{res.options.b:g}"
+            files[name] = out / "reports" / f"{name}.json"
+            with atomic_open(files[name], "w") as f:
+                json.dump(res.report(), f, indent=1, allow_nan=False)
+        files[sc.name] = plot.scenario_figure(results[sc.name], out / f"{sc.name}.png")
+    if gif_result is not None and not args.no_gif:
+        files["gif"] = plot.animate(gif_result, out / f"{args.gif_case}_b0.gif")
+    files["summary"] = out / "summary.json"
+    with atomic_open(files["summary"], "w") as f:
         json.dump(mission._clean({"rows": rows, "wall_time_s": wall, "warmup_s": t_warm,
                                   "nstep": args.nstep}), f, indent=1, allow_nan=False)
-    return 0 if ok else 1
+    return files

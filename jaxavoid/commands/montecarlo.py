@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .sweep import add_batch_options, policy_from, setup_jax
+from .common import BatchProgress, add_batch_options, policy_from, setup_jax, write_or_fallback
 
 
 def register(subparsers) -> None:
@@ -37,22 +37,35 @@ def run(args: argparse.Namespace) -> int:
 
     from ..batch.monte_carlo import collision_curve, save_montecarlo
     from ..batch.weight_sweep import parse_values
+    from ..output.files import check_dir
     from ..world.scenario import load_scenario
 
+    sigma, inflation = parse_values(args.sigma), parse_values(args.inflation)
+    out = check_dir(args.out, "--out")  # before the work
     setup_jax(args)
     scenario = load_scenario(args.scenario)
-    result = collision_curve(
-        scenario, parse_values(args.sigma), parse_values(args.inflation), args.draws,
-        seed=args.seed, nstep=args.nstep, size_sd=args.size_sd, speed_sd=args.speed_sd,
-        delay_sd=args.delay_sd, safety=args.safety, ci=args.ci, policy=policy_from(args),
-        devices=args.devices, progress=not args.no_progress, dtype=args.dtype,
-    )
-    paths = save_montecarlo(result, args.out)
-    if not args.no_figures:
-        from ..batch.plots import collision_plot
+    bar = BatchProgress(args.draws * len(sigma) * len(inflation), "montecarlo",
+                        enabled=not args.no_progress)
+    try:
+        result = collision_curve(
+            scenario, sigma, inflation, args.draws, seed=args.seed, nstep=args.nstep,
+            size_sd=args.size_sd, speed_sd=args.speed_sd, delay_sd=args.delay_sd,
+            safety=args.safety, ci=args.ci, policy=policy_from(args), devices=args.devices,
+            progress=bar, dtype=args.dtype,
+        )
+    finally:
+        bar.close()
 
-        paths["figure"] = Path(args.out) / "collision_probability.png"
-        collision_plot(result.summary, paths["figure"])
+    def write(directory):
+        paths = save_montecarlo(result, directory)
+        if not args.no_figures:
+            from ..batch.plots import collision_plot
+
+            paths["figure"] = Path(directory) / "collision_probability.png"
+            collision_plot(result.summary, paths["figure"])
+        return paths
+
+    paths, code = write_or_fallback("montecarlo", out, write)
     s = result.summary
     st = result.stats
     print(f"{scenario.name}: {len(result.draws['draw'])} solves in {st.wall_s:.1f} s "
@@ -66,4 +79,4 @@ def run(args: argparse.Namespace) -> int:
               f" {v[0]:.4f} [{v[1]:.4f}, {v[2]:.4f}]   {c[0]:.4f} [{c[1]:.4f}, {c[2]:.4f}]")
     for kind, path in paths.items():
         print(f"  {kind}: {path}")
-    return 0
+    return code

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from .common import Spinner, write_or_fallback
+
 
 def _point(text: str) -> tuple:
     try:
@@ -30,11 +32,17 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..output.files import check_file, write_text
     from ..world.route import plan_route
     from ..world.scenario import load_room
 
+    if args.out:
+        check_file(args.out, "--out")  # before the work
     room = load_room(args.room)
-    route = plan_route(room, args.start, args.goal, voxel=args.voxel, speed=args.speed)
+    with Spinner("planning the route (voxel A*)"):
+        route = plan_route(room, args.start, args.goal, voxel=args.voxel, speed=args.speed)
     print(f"{len(route.waypoints)} waypoints, {route.length:.2f} m, {route.total_time:.2f} s at "
           f"{route.speed:g} m/s (lattice path {route.grid_length:.2f} m)")
     t = 0.0
@@ -43,8 +51,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {i:3d}  ({w[0]:8.3f}, {w[1]:8.3f}, {w[2]:6.3f})  t = {t:7.2f} s{leg}")
         if i < len(route.leg_times):
             t += route.leg_times[i]
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(route.to_toml(f"Planned by `jaxavoid route` in {args.room}."))
-        print(f"wrote {args.out}")
-    return 0
+    if not args.out:
+        return 0
+    text = route.to_toml(f"Planned by `jaxavoid route` in {args.room}.")
+
+    def write(directory):
+        path = Path(args.out) if directory is None else Path(directory) / Path(args.out).name
+        return {"route": write_text(path, text)}
+
+    paths, code = write_or_fallback("route", None, write)
+    print(f"wrote {paths['route']}")
+    return code

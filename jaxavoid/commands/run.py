@@ -14,50 +14,13 @@ The flight plan and the trajectory CSV are written only for a mission that compl
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
+from .common import Spinner, add_mission_options, compiling, setup_jax, write_or_fallback
+
 DEFAULT_HOME = "42.1699,-8.6874"  # University of Vigo (the paper's site)
-
-
-def setup_jax(cache_dir=None, use_cache=True):
-    """Enables float64 and (unless disabled) JAX's persistent compilation cache.
-
-    The cache directory is ``cache_dir``, else ``$JAXAVOID_CACHE_DIR``, else
-    ``~/.cache/jaxavoid/jax``: a second run of the same shapes then skips XLA compilation.
-    """
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-    if use_cache:
-        d = cache_dir or os.environ.get("JAXAVOID_CACHE_DIR") or os.path.join(
-            os.path.expanduser("~"), ".cache", "jaxavoid", "jax")
-        try:
-            os.makedirs(d, exist_ok=True)
-            jax.config.update("jax_compilation_cache_dir", d)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-        except OSError as e:  # read-only home: run without the cache
-            print(f"warning: compilation cache disabled ({e})", file=sys.stderr)
-    return jax
-
-
-def add_common(p):
-    p.add_argument("--nstep", type=int, default=40, help="collocation points (default 40)")
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
-    p.add_argument("--cache-dir", default=None, help="persistent XLA compilation cache")
-    p.add_argument("--no-cache", action="store_true", help="do not use the compilation cache")
-
-
-def parse_home(text):
-    from ..errors import JaxavoidError
-
-    try:
-        lat, lon = (float(v) for v in text.split(","))
-    except ValueError:
-        raise JaxavoidError(f"--home = {text!r}: expected LAT,LON in degrees") from None
-    return lat, lon
 
 
 def register(subparsers):
@@ -70,7 +33,7 @@ def register(subparsers):
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--b", type=float, default=None, help="deviation weight b (default: file's)")
     p.add_argument("--a", type=float, default=None, help="time weight a (default: file's)")
-    add_common(p)
+    add_mission_options(p)
     p.add_argument("--occlusion", action="store_true", help="prisms block the sensors")
     p.add_argument("--home", default=DEFAULT_HOME, help="home LAT,LON of the .plan (degrees)")
     p.add_argument("--heading", type=float, default=0.0,
@@ -127,12 +90,13 @@ def write_outputs(result, out, *, home=(42.1699, -8.6874), heading=0.0, firmware
     """Writes the report, figure (and GIF) and, for a completed safe mission or with ``force``,
     the trajectory CSV and the ``.plan``; returns ``{kind: path}``."""
     from ..output import export, plot
+    from ..output.files import atomic_open
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = {}
     files["report"] = out / f"{stem}report.json"
-    with open(files["report"], "w") as f:
+    with atomic_open(files["report"], "w") as f:
         json.dump(result.report(), f, indent=1, allow_nan=False)
     if force or (result.completed and result.safe):
         files["csv"] = out / f"{stem}trajectory.csv"
@@ -153,9 +117,15 @@ def _b(result):
 
 
 def main(args) -> int:
+    from ..output.export import parse_home
+    from ..output.files import check_dir
+
     t0 = time.perf_counter()
-    setup_jax(args.cache_dir, not args.no_cache)
-    from ..mission.runner import MissionOptions, run_mission
+    home = parse_home(args.home)  # every output is checked before the work
+    out = check_dir(args.out, "--out")
+    setup_jax(args)
+    from ..mission.runner import MissionOptions, run_mission, warmup
+    from ..world.preflight import preflight
     from ..world.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -164,9 +134,15 @@ def main(args) -> int:
     options = MissionOptions(nstep=args.nstep, a=args.a, b=args.b, seed=args.seed,
                              occlusion=args.occlusion,
                              preflight="plan" if args.plan_around else "refuse")
-    result = run_mission(scenario, options)
-    files = write_outputs(result, args.out, home=parse_home(args.home), heading=args.heading,
-                          firmware=args.firmware, gif=args.gif, force=args.force)
+    preflight(scenario, mode=options.preflight)  # before compiling; run_mission checks again
+    if scenario.obstacles:
+        with compiling():
+            warmup(scenario, options)
+    with Spinner("flying the mission in closed loop"):
+        result = run_mission(scenario, options)
+    files, code = write_or_fallback("run", out, lambda d: write_outputs(
+        result, d, home=home, heading=args.heading, firmware=args.firmware, gif=args.gif,
+        force=args.force))
     print("\n".join(summary_lines(result)))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     if not (result.completed and result.safe):
@@ -178,4 +154,4 @@ def main(args) -> int:
             print("not written: trajectory.csv, mission.plan (the mission is not completed and "
                   "safe; --force writes them with a warning)", file=sys.stderr)
     print(f"done in {time.perf_counter() - t0:.1f} s")
-    return 0 if (result.completed and result.safe) else 1
+    return code or (0 if (result.completed and result.safe) else 1)

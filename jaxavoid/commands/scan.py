@@ -6,6 +6,8 @@ import argparse
 
 import numpy as np
 
+from .common import Spinner, write_or_fallback
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -29,9 +31,15 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..output.files import check_file
     from ..scan import ScanParams, is_organized, scan_to_room
     from ..world.scenario import save_room
 
+    for option, value in (("--out", args.out), ("--figure", args.figure)):  # before the work
+        if value:
+            check_file(value, option)
     camera = args.sensor == "camera" or (args.sensor == "auto" and is_organized(args.cloud))
     params = ScanParams.depth_camera() if camera else ScanParams()
     given = (("up", args.up), ("h_max", args.h_max), ("clearance", args.clearance),
@@ -39,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in given if v is not None}
     if args.walls_only:
         overrides["objects"] = False
-    result = scan_to_room(args.cloud, params, **overrides)
+    with Spinner(f"fitting a room to {args.cloud}"):
+        result = scan_to_room(args.cloud, params, **overrides)
     room = result.room
     n_obj = len(room.prisms) - result.n_walls
     ceiling = "none seen" if result.ceiling is None else f"{result.ceiling:.3f} m"
@@ -51,15 +60,27 @@ def run(args: argparse.Namespace) -> int:
         size = ", ".join(f"{2 * h:.2f}" for h in prism.half)
         centre = ", ".join(f"{c:.2f}" for c in prism.center)
         print(f"  {prism.name:16s} centre ({centre})  size ({size})")
-    if args.out:
-        rows = "\n".join("  " + " ".join(f"{v: .6f}" for v in row) for row in result.transform)
-        header = (f"Fitted by `jaxavoid scan` from {args.cloud}.\n"
-                  f"Room frame -> scan frame (4x4, p_scan = T @ p_room):\n{rows}")
-        save_room(room, args.out, header=header)
-        print(f"wrote {args.out}")
-    if args.figure:
-        from ..scan.figure import plot_scan
+    rows = "\n".join("  " + " ".join(f"{v: .6f}" for v in row) for row in result.transform)
+    header = (f"Fitted by `jaxavoid scan` from {args.cloud}.\n"
+              f"Room frame -> scan frame (4x4, p_scan = T @ p_room):\n{rows}")
+    code = 0
+    for option, value in (("--out", args.out), ("--figure", args.figure)):
+        if not value:
+            continue
+        target = Path(value)
 
-        plot_scan(result, args.figure)
-        print(f"wrote {args.figure}")
-    return 0
+        def write(directory, target=target, option=option):
+            path = Path(directory) / target.name if directory is not None else target
+            if option == "--out":
+                save_room(room, path, header=header)
+            else:
+                from ..scan.figure import plot_scan
+
+                plot_scan(result, path)
+            return {option: path}
+
+        # the fall-back keeps the file name, in a fresh temporary directory
+        paths, c = write_or_fallback("scan", None, write)
+        code = code or c
+        print(f"wrote {paths[option]}")
+    return code

@@ -4,36 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from .common import BatchProgress, add_batch_options, policy_from, setup_jax, write_or_fallback
 
-def add_batch_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by the batch commands (lanes, slices, devices, progress)."""
-    p.add_argument("--nstep", type=int, default=50, help="collocation points (50)")
-    p.add_argument("--chunk", type=int, default=64,
-                   help="lanes solved side by side; bounds the memory of one call (64)")
-    p.add_argument("--slice", type=int, default=25, dest="slice_iters",
-                   help="iterations per call before finished lanes are refilled (25)")
-    p.add_argument("--max-iter", type=int, default=None,
-                   help="total iteration budget per member (the solver's max_iter)")
-    p.add_argument("--devices", type=int, default=None,
-                   help="local devices to shard over (default: all)")
-    p.add_argument("--dtype", choices=("float64", "float32"), default="float64",
-                   help="floating dtype of the solve (float64)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def setup_jax(args) -> None:
-    """Enables 64-bit JAX for float64 solves (before any array is created)."""
-    import jax
-
-    if args.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
-
-
-def policy_from(args):
-    from ..batch.lanes import IterationPolicy
-
-    return IterationPolicy(chunk_size=args.chunk, slice_iters=args.slice_iters,
-                           max_iter=args.max_iter)
+FAILED_SHOWN = 20  # failed cells listed by name in the summary
 
 
 def register(subparsers) -> None:
@@ -56,20 +29,31 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..batch.weight_sweep import parse_values, save_sweep, sweep
+    from ..batch.weight_sweep import failed_cells, parse_values, save_sweep, sweep
+    from ..output.files import check_dir
     from ..world.scenario import load_scenario
 
+    a, b = parse_values(args.a), parse_values(args.b)
+    out = check_dir(args.out, "--out")  # before the work
     setup_jax(args)
     scenario = load_scenario(args.scenario)
-    a, b = parse_values(args.a), parse_values(args.b)
-    result = sweep(scenario, a, b, grid=not args.pairs, nstep=args.nstep, dtype=args.dtype,
-                   policy=policy_from(args), devices=args.devices,
-                   progress=not args.no_progress)
-    paths = save_sweep(result, args.out)
-    if not args.no_figures and not args.pairs:
-        from ..batch.plots import save_sweep_figures
+    n = len(a) * len(b) if not args.pairs else max(len(a), len(b))
+    bar = BatchProgress(n, "sweep", enabled=not args.no_progress)
+    try:
+        result = sweep(scenario, a, b, grid=not args.pairs, nstep=args.nstep, dtype=args.dtype,
+                       policy=policy_from(args), devices=args.devices, progress=bar)
+    finally:
+        bar.close()
 
-        paths.update(save_sweep_figures(result, args.out))
+    def write(directory):
+        paths = save_sweep(result, directory)
+        if not args.no_figures and not args.pairs:
+            from ..batch.plots import save_sweep_figures
+
+            paths.update(save_sweep_figures(result, directory))
+        return paths
+
+    paths, code = write_or_fallback("sweep", out, write)
     t = result.table
     ok = t["converged"]
     st = result.batch.stats
@@ -79,6 +63,13 @@ def run(args: argparse.Namespace) -> int:
         dev = t["max_lateral_deviation"]
         print(f"  tf {np.nanmin(t['tf']):.3f}..{np.nanmax(t['tf']):.3f} s, max lateral deviation "
               f"{np.nanmin(dev):.3f}..{np.nanmax(dev):.3f} m")
+    failed = failed_cells(result)
+    if failed:
+        shown = ", ".join(f"(a={c['a']:g}, b={c['b']:g}) {c['status']}"
+                          for c in failed[:FAILED_SHOWN])
+        more = f", and {len(failed) - FAILED_SHOWN} more (see sweep.csv)" \
+            if len(failed) > FAILED_SHOWN else ""
+        print(f"  not converged: {shown}{more}")
     for kind, path in paths.items():
         print(f"  {kind}: {path}")
-    return 0 if ok.all() else 1
+    return code or (0 if ok.all() else 1)

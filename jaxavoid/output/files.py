@@ -136,3 +136,10 @@ def fallback_dir(command: str) -> Path:
     written where asked."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return Path(tempfile.mkdtemp(prefix=f"jaxavoid-{command}-{stamp}-"))
+
+
+def save_figure(fig, path, **kw) -> Path:
+    """``fig.savefig`` to ``path`` atomically (the format follows the suffix); returns the path."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **kw)
+    return Path(path)

@@ -13,12 +13,12 @@ No pyplot state is used, so figures can be drawn from any thread.
 
 from __future__ import annotations
 
-from pathlib import Path as FsPath
-
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
+
+from .files import atomic_path, save_figure
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 OBSTACLE_COLORS = ("#555555", "#e377c2", "#17becf", "#bcbd22")
@@ -288,8 +288,7 @@ def scenario_figure(results, path, labels=None):
         fig.subplots_adjust(left=0.06, right=0.98, bottom=0.12, top=0.92, wspace=0.25,
                             hspace=0.45)
     fig.suptitle(sc.description, fontsize=8)
-    FsPath(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    save_figure(fig, path)
     return path
 
 
@@ -337,6 +336,6 @@ def animate(result, path, *, fps=8, step=0.25, width=5.0, height=3.0, dpi=80):
         return [trail, uav, text, *obs_pts, *rings]
 
     anim = FuncAnimation(fig, update, frames=times, blit=False)
-    FsPath(path).parent.mkdir(parents=True, exist_ok=True)
-    anim.save(str(path), writer=PillowWriter(fps=fps))
+    with atomic_path(path) as tmp:
+        anim.save(str(tmp), writer=PillowWriter(fps=fps))
     return path

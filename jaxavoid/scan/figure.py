@@ -6,6 +6,8 @@ import itertools
 
 import numpy as np
 
+from ..output.files import save_figure
+
 _EDGES = [(a, b) for a, b in itertools.combinations(range(8), 2)
           if bin(a ^ b).count("1") == 1]
 
@@ -55,5 +57,5 @@ def plot_scan(result, path, *, max_points: int = 40000, title: str = "", seed: i
     fig.suptitle(title or f"{result.n_walls} walls, {n_obj} objects, h_max = "
                  f"{result.room.h_max:.2f} m")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)

@@ -302,8 +302,10 @@ def _toml_string(s: str) -> str:
 
 
 def save_room(room: RoomSpec, path, header: str = "") -> None:
-    """Writes a room file."""
-    Path(path).write_text(room_to_toml(room, header))
+    """Writes a room file (atomically: a temporary file renamed over ``path``)."""
+    from ..output.files import write_text
+
+    write_text(path, room_to_toml(room, header))
 
 
 def _obstacle(path, i, data) -> ObstacleSpec:
