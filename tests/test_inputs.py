@@ -139,3 +139,42 @@ def test_vertical_leg_has_finite_cost_and_gradient():
     value, grad = jax.value_and_grad(nlp.objective)(x, p, c)
     assert np.isfinite(float(value)) and np.all(np.isfinite(np.asarray(grad)))
     assert float(value) > 0
+
+
+_SCENARIO = ('room = "room.toml"\n[leg]\nstart = [0, 0, 1]\nend = [1, 0, 1]\ntf_sched = 2\n'
+             "[limits]\nv_max = 2\na_max = 1\n")
+
+
+@pytest.mark.parametrize("text, field, hint", [
+    (_SCENARIO.replace("v_max", "vmax"), "limits.vmax", "did you mean 'v_max'?"),
+    ("bogus_key = 3\n" + _SCENARIO, "bogus_key", "known keys here"),
+    (_SCENARIO + "bogus_key = 3\n", "limits.bogus_key", "known keys here: v_max, a_max"),
+    (_SCENARIO.replace("tf_sched = 2", "tf_sched = 2\nv_strat = [0, 0, 0]"), "leg.v_strat",
+     "did you mean 'v_start'?"),
+    (_SCENARIO + '[[obstacle]]\nname = "p"\nposition = [5, 0, 1]\nradious = 0.3\n',
+     "obstacle[0].radious", "did you mean 'radius'?"),
+    (_SCENARIO + "[wieghts]\na = 1\n", "wieghts", "did you mean 'weights'?"),
+])
+def test_unknown_scenario_key_gets_a_did_you_mean_error(tmp_path, text, field, hint):
+    (tmp_path / "room.toml").write_text("h_max = 3.0\n")
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioFileError) as err:
+        load_scenario(path)
+    assert err.value.field == field
+    assert hint in str(err.value) and "[extra]" in str(err.value)
+
+
+def test_unknown_room_key_and_the_extra_table(tmp_path):
+    room = tmp_path / "room.toml"
+    room.write_text('h_max = 3.0\nclearence = 0.3\n')
+    with pytest.raises(ScenarioFileError, match="did you mean 'clearance'"):
+        load_room(room)
+    room.write_text('h_max = 3.0\n[[prism]]\ncentre = [0, 0, 1]\nhalf = [1, 1, 1]\n')
+    with pytest.raises(ScenarioFileError, match=r"prism\[0\].centre.*did you mean 'center'"):
+        load_room(room)
+    room.write_text('h_max = 3.0\n[extra]\nsurveyed_by = "me"\n')
+    assert load_room(room).h_max == 3.0
+    path = tmp_path / "s.toml"
+    path.write_text(_SCENARIO + '[extra]\noperator = "me"\nflights = [1, 2]\n')
+    assert load_scenario(path).v_max == 2.0

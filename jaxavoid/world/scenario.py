@@ -13,12 +13,18 @@ A scenario file names its room file (relative to itself) and gives the avoidance
 weights, obstacle motions in maneuver time (t = 0 when the maneuver starts; the sensing window
 lies before it), sensing settings and, for the mission runner, the route. See ``scenarios/``.
 
+Keys are strict: a key that no table knows (``vmax`` for ``v_max``, a typo, ``bogus_key``) is
+an error with a did-you-mean suggestion, so a misspelt limit never silently falls back to a
+default. Your own metadata goes in an ``[extra]`` table (at the top level, or an ``extra`` key
+in any table), which is read and ignored.
+
 Every error is a :class:`ScenarioFileError` naming the file, the field and the value.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from pathlib import Path
 
@@ -29,6 +35,43 @@ from ..errors import ScenarioFileError
 from ..problem import Config, make_leg, make_obstacles, make_problem, make_room
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+
+EXTRA = "extra"  # the key of user metadata, allowed in every table and ignored
+ROOM_KEYS = ("h_max", "clearance", "prism")
+PRISM_KEYS = ("name", "center", "half")
+SCENARIO_KEYS = ("name", "description", "room", "horizontal_only", "avoid_leg", "route", "leg",
+                 "limits", "weights", "sensing", "obstacle")
+TABLE_KEYS = {
+    "route": ("waypoints", "tf_sched", "hover_at"),
+    "leg": ("start", "end", "tf_sched", "v_start", "v_end"),
+    "limits": ("v_max", "a_max"),
+    "weights": ("a", "b"),
+    "sensing": ("rate_hz", "window_s", "sigma", "range_m", "detect_time"),
+}
+OBSTACLE_KEYS = ("name", "coeffs", "position", "velocity", "acceleration", "change", "radius",
+                 "d_safety")
+CHANGE_KEYS = ("time", "velocity", "acceleration")
+
+
+def check_keys(path, table: dict, allowed, where: str = "") -> None:
+    """Raises :class:`ScenarioFileError` for the first key of ``table`` not in ``allowed``.
+
+    The message suggests the closest allowed key (``vmax`` -> ``v_max``); ``extra`` is always
+    allowed. ``where`` is the table's dotted name (``""`` at the top level).
+    """
+    known = tuple(allowed) + (EXTRA,)
+    for key in table:
+        if key in known:
+            continue
+        field = f"{where}.{key}" if where else key
+        close = difflib.get_close_matches(key, known[:-1], n=1, cutoff=0.6)
+        if not close:  # e.g. "vmax" against "v_max": compare without underscores too
+            bare = {k.replace("_", ""): k for k in known[:-1]}
+            close = [bare[m] for m in difflib.get_close_matches(key.replace("_", ""), bare, n=1)]
+        hint = f"did you mean {close[0]!r}?" if close else (
+            f"known keys here: {', '.join(known[:-1])}")
+        raise ScenarioFileError(path, field, table[key],
+                                f"unknown key ({hint} Put your own data in an [{EXTRA}] table)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,7 +303,8 @@ def _table(path, data, key, field, required=True):
 
 
 def parse_room(data: dict, path="<room>") -> RoomSpec:
-    """Validates a parsed room document."""
+    """Validates a parsed room document (unknown keys are errors, see :func:`check_keys`)."""
+    check_keys(path, data, ROOM_KEYS)
     h_max = _number(path, data, "h_max", "h_max", positive=True)
     clearance = _number(path, data, "clearance", "clearance", default=0.0, nonneg=True)
     prisms = data.get("prism", [])
@@ -270,6 +314,7 @@ def parse_room(data: dict, path="<room>") -> RoomSpec:
     for i, p in enumerate(prisms):
         if not isinstance(p, dict):
             raise ScenarioFileError(path, f"prism[{i}]", p, "must be a table")
+        check_keys(path, p, PRISM_KEYS, f"prism[{i}]")
         name = str(p.get("name", f"prism {i}"))
         center = _vector(path, p, "center", f"prism[{i}].center")
         half = _vector(path, p, "half", f"prism[{i}].half", nonneg=True)
@@ -312,6 +357,7 @@ def _obstacle(path, i, data) -> ObstacleSpec:
     field = f"obstacle[{i}]"
     if not isinstance(data, dict):
         raise ScenarioFileError(path, field, data, "must be a table")
+    check_keys(path, data, OBSTACLE_KEYS, field)
     name = str(data.get("name", f"obstacle {i}"))
     if "coeffs" in data:
         coeffs = data["coeffs"]
@@ -334,6 +380,7 @@ def _obstacle(path, i, data) -> ObstacleSpec:
         cf = f"{field}.change[{j}]"
         if not isinstance(c, dict):
             raise ScenarioFileError(path, cf, c, "must be a table")
+        check_keys(path, c, CHANGE_KEYS, cf)
         changes.append(
             MotionChange(
                 time=_number(path, c, "time", f"{cf}.time"),
@@ -356,8 +403,12 @@ def _obstacle(path, i, data) -> ObstacleSpec:
 
 
 def parse_scenario(data: dict, path="<scenario>", room: RoomSpec | None = None) -> Scenario:
-    """Validates a parsed scenario document; ``room`` overrides its ``room`` file."""
+    """Validates a parsed scenario document; ``room`` overrides its ``room`` file.
+
+    Unknown keys are errors (see :func:`check_keys`); ``[extra]`` holds user metadata.
+    """
     path = Path(path) if not isinstance(path, Path) else path
+    check_keys(path, data, SCENARIO_KEYS)
     if room is None:
         room_name = data.get("room")
         if not isinstance(room_name, str):
@@ -368,6 +419,9 @@ def parse_scenario(data: dict, path="<scenario>", room: RoomSpec | None = None) 
     weights = _table(path, data, "weights", "weights", required=False)
     sensing = _table(path, data, "sensing", "sensing", required=False)
     route = _table(path, data, "route", "route", required=False)
+    for name, table in (("leg", leg), ("limits", limits), ("weights", weights),
+                        ("sensing", sensing), ("route", route)):
+        check_keys(path, table, TABLE_KEYS[name], name)
     obstacles = data.get("obstacle", [])
     if not isinstance(obstacles, list):
         raise ScenarioFileError(path, "obstacle", obstacles, "must be an array of tables")
