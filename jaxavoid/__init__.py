@@ -8,10 +8,13 @@ from .errors import (
     InvalidProblemError as InvalidProblemError,
     JaxavoidError as JaxavoidError,
     PerceptionError as PerceptionError,
+    PrecisionError as PrecisionError,
+    PreflightError as PreflightError,
     RouteError as RouteError,
     ScanError as ScanError,
     ScenarioFileError as ScenarioFileError,
     SolveError as SolveError,
+    UnsafeExportError as UnsafeExportError,
 )
 from .nlp import VerifyReport as VerifyReport, verify as verify
 from .problem import (

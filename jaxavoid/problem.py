@@ -17,10 +17,11 @@ from __future__ import annotations
 import dataclasses
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import InvalidProblemError
+from .errors import InvalidProblemError, PrecisionError
 
 PRISM_FORMS = ("all", "closest")
 
@@ -149,6 +150,10 @@ class Problem(NamedTuple):
 
 
 def _arr(value, dtype, shape=None):
+    if np.dtype(dtype) == np.float64 and not jax.config.jax_enable_x64:
+        raise PrecisionError("dtype", "float64", "JAX's 64-bit mode is off, so these arrays "
+                             "would silently be float32: call jax.config.update("
+                             "'jax_enable_x64', True) first, or build with dtype='float32'")
     out = jnp.asarray(np.asarray(value, dtype=dtype))
     if shape is not None:
         out = out.reshape(shape)
