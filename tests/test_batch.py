@@ -335,3 +335,40 @@ def test_solve_batch_checks_problems(hall):
     with pytest.raises(InvalidProblemError, match="acceptable_iter"):
         batch.solve_batch(batch.take(problems, [0]), hall.config(NSTEP),
                           policy=IterationPolicy(chunk_size=4, slice_iters=5))
+
+
+# ----------------------------------------------------------------------------- a = 0, summaries
+
+
+@pytest.mark.xfail(strict=True, reason="solver: a = 0 (lead)")
+def test_a_zero_sweeps_converge(hall):
+    """a = 0 is a legal weight (tf is free within its bounds): every cell must converge."""
+    res = batch.sweep(hall, (0.0,), (0.0, 1.0, 3.0, 10.0), nstep=NSTEP, policy=POLICY)
+    assert res.table["converged"].all(), batch_sweep.failed_cells(res)
+
+
+def test_failed_cells_name_their_weights_and_statuses():
+    status = np.array([Status.CONVERGED, Status.INFEASIBLE, Status.CONVERGED,
+                       Status.ITERATION_LIMIT])
+    table = {"a": np.array([0.0, 0.0, 1.0, 1.0]), "b": np.array([0.0, 1.0, 0.0, 1.0]),
+             "status": status, "status_name": np.array([Status(int(s)).name for s in status]),
+             "converged": status == Status.CONVERGED}
+    res = batch_sweep.SweepResult(table, None, np.array([0.0, 1.0]), np.array([0.0, 1.0]), True,
+                                  None, None)
+    assert batch_sweep.failed_cells(res) == [
+        {"index": 1, "a": 0.0, "b": 1.0, "status": "INFEASIBLE"},
+        {"index": 3, "a": 1.0, "b": 1.0, "status": "ITERATION_LIMIT"}]
+
+
+def test_cli_sweep_names_the_failed_cells(tmp_path, capsys):
+    from jaxavoid.cli import main
+
+    rc = main(["sweep", "hall_perpendicular", "--a", "1:2:2", "--b", "0,3,10", "--nstep",
+               str(NSTEP), "--chunk", "4", "--slice", str(SLICE), "--max-iter", str(SLICE),
+               "--out", str(tmp_path), "--no-progress"])
+    out = capsys.readouterr().out
+    table = batch_sweep.read_csv(tmp_path / "sweep.csv")
+    bad = np.flatnonzero(~table["converged"])
+    assert rc == (1 if bad.size else 0) and bad.size, out
+    for i in bad:
+        assert f"(a={table['a'][i]:g}, b={table['b'][i]:g}) {table['status_name'][i]}" in out

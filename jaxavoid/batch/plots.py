@@ -18,29 +18,64 @@ def _pyplot():
     return plt
 
 
-def sweep_heatmap(result, column: str, path=None, *, title=None, label=None, ax=None):
-    """Heat map of a sweep table column over the ``(a, b)`` grid; NaN (no plan) cells blank.
+def robust_limits(values, low: float = 2.0, high: float = 98.0):
+    """Colour limits ``(vmin, vmax)`` from the ``low``/``high`` percentiles of the finite values.
 
-    Returns the figure; saves it to ``path`` when given.
+    One outlier then no longer flattens the scale; the colour bar's arrows show clipped cells.
+    Returns ``(None, None)`` without finite values.
+    """
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None, None
+    lo, hi = np.percentile(v, [low, high])
+    if hi <= lo:  # (nearly) all equal: the full range, never an empty one
+        lo, hi = v.min(), max(v.max(), v.min() + 1e-9)
+    return float(lo), float(hi)
+
+
+def sweep_heatmap(result, column: str, path=None, *, title=None, label=None, ax=None):
+    """Heat map of a sweep table column over the ``(a, b)`` grid.
+
+    Cells whose solve did not converge have no plan: they are left blank and marked with a red
+    cross, and the legend below the axes counts them by status. The colour scale spans the 2nd
+    to 98th percentile of the values (:func:`robust_limits`); cells beyond it take the end
+    colours and the colour bar gets arrows. Returns the figure; saves it to ``path`` when given.
     """
     plt = _pyplot()
     values = result.grid_of(column).astype(float)
     own = ax is None
     if own:
-        fig, ax = plt.subplots(figsize=(5.5, 4.2))
+        fig, ax = plt.subplots(figsize=(6.0, 5.0))
     else:
         fig = ax.figure
     # One cell per grid value (the grids are often logarithmic), labelled with the values.
     na, nb = len(result.a_values), len(result.b_values)
+    vmin, vmax = robust_limits(values)
+    finite = values[np.isfinite(values)]
+    extend = "neither"
+    if finite.size:
+        below, above = bool(finite.min() < vmin), bool(finite.max() > vmax)
+        extend = {(True, True): "both", (True, False): "min", (False, True): "max"}.get(
+            (below, above), "neither")
     mesh = ax.pcolormesh(np.arange(nb + 1) - 0.5, np.arange(na + 1) - 0.5,
-                         np.ma.masked_invalid(values), shading="flat", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=label or column)
+                         np.ma.masked_invalid(values), shading="flat", cmap="viridis",
+                         vmin=vmin, vmax=vmax)
+    fig.colorbar(mesh, ax=ax, label=label or column, extend=extend)
     step_b, step_a = max(1, nb // 12), max(1, na // 12)
     ax.set_xticks(np.arange(0, nb, step_b), [f"{v:g}" for v in result.b_values[::step_b]])
     ax.set_yticks(np.arange(0, na, step_a), [f"{v:g}" for v in result.a_values[::step_a]])
     failed = ~np.asarray(result.grid_of("converged"), bool)
-    for i, j in zip(*np.nonzero(failed), strict=True):
-        ax.text(j, i, "x", ha="center", va="center", color="red", fontsize=9)
+    if failed.any():
+        names = result.grid_of("status_name")[failed]
+        kinds, counts = np.unique(names, return_counts=True)
+        why = ", ".join(f"{k} {c}" for k, c in zip(kinds, counts, strict=True))
+        i, j = np.nonzero(failed)
+        ax.scatter(j, i, marker="x", color="red", s=40, linewidths=1.5,
+                   label=f"not converged, no plan ({why})")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=8, frameon=False)
+    ax.set_xlim(-0.5, nb - 0.5)
+    ax.set_ylim(-0.5, na - 0.5)
     ax.set_xlabel("b (deviation weight, 1/m$^2$)")
     ax.set_ylabel("a (time weight, 1/s$^2$)")
     ax.set_title(title or column)
