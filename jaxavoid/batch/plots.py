@@ -18,35 +18,38 @@ def _pyplot():
     return plt
 
 
-def robust_limits(values, low: float = 2.0, high: float = 98.0):
-    """Colour limits ``(vmin, vmax)`` from the ``low``/``high`` percentiles of the finite values.
+def robust_limits(values, fence: float = 3.0):
+    """Colour limits ``(vmin, vmax)`` that leave far outliers out (Tukey's outer fences).
 
-    One outlier then no longer flattens the scale; the colour bar's arrows show clipped cells.
-    Returns ``(None, None)`` without finite values.
+    The limits are the smallest and largest finite values within ``fence`` interquartile
+    ranges of the quartiles, so one outlier no longer flattens the scale (its cell takes the end
+    colour and the colour bar gets an arrow). Returns ``(None, None)`` without finite values.
     """
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return None, None
-    lo, hi = np.percentile(v, [low, high])
+    q1, q3 = np.percentile(v, [25.0, 75.0])
+    inner = v[(v >= q1 - fence * (q3 - q1)) & (v <= q3 + fence * (q3 - q1))]
+    lo, hi = float(inner.min()), float(inner.max())
     if hi <= lo:  # (nearly) all equal: the full range, never an empty one
-        lo, hi = v.min(), max(v.max(), v.min() + 1e-9)
-    return float(lo), float(hi)
+        lo, hi = float(v.min()), float(max(v.max(), v.min() + 1e-9))
+    return lo, hi
 
 
 def sweep_heatmap(result, column: str, path=None, *, title=None, label=None, ax=None):
     """Heat map of a sweep table column over the ``(a, b)`` grid.
 
     Cells whose solve did not converge have no plan: they are left blank and marked with a red
-    cross, and the legend below the axes counts them by status. The colour scale spans the 2nd
-    to 98th percentile of the values (:func:`robust_limits`); cells beyond it take the end
-    colours and the colour bar gets arrows. Returns the figure; saves it to ``path`` when given.
+    cross, and the legend below the axes counts them by status. The colour scale leaves far
+    outliers out (:func:`robust_limits`); cells beyond it take the end colours and the colour
+    bar gets arrows. Returns the figure; saves it to ``path`` when given.
     """
     plt = _pyplot()
     values = result.grid_of(column).astype(float)
     own = ax is None
     if own:
-        fig, ax = plt.subplots(figsize=(6.0, 5.0))
+        fig, ax = plt.subplots(figsize=(6.0, 5.0), layout="constrained")
     else:
         fig = ax.figure
     # One cell per grid value (the grids are often logarithmic), labelled with the values.
@@ -80,7 +83,6 @@ def sweep_heatmap(result, column: str, path=None, *, title=None, label=None, ax=
     ax.set_ylabel("a (time weight, 1/s$^2$)")
     ax.set_title(title or column)
     if own:
-        fig.tight_layout()
         if path is not None:
             save_figure(fig, path, dpi=120)
             plt.close(fig)
@@ -107,7 +109,8 @@ def collision_plot(summary: dict, path=None, *, which=("violation", "collision")
     ``summary`` is :attr:`MonteCarloResult.summary`. Returns the figure; saves it to ``path``.
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(which), figsize=(5.2 * len(which), 4.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(which), figsize=(5.2 * len(which) + 1.0, 4.0), squeeze=False,
+                             layout="constrained")
     sig = np.asarray(summary["sigma"], float)
     ks = np.asarray(summary["inflation"], float)
     titles = {
@@ -129,8 +132,9 @@ def collision_plot(summary: dict, path=None, *, which=("violation", "collision")
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(titles.get(kind, kind))
         ax.grid(alpha=0.3)
-        ax.legend(title="inflation")
-    fig.tight_layout()
+    # one legend for all panels, outside the axes, so it never covers a data point
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, title="inflation", loc="outside right upper")
     if path is not None:
         save_figure(fig, path, dpi=120)
         plt.close(fig)

@@ -6,12 +6,20 @@
 * :func:`plot_side_view` / :func:`plot_3d`: the same for vertical maneuvers;
 * :func:`plot_speed`: speed profiles;
 * :func:`scenario_figure`: one PNG per scenario combining them;
-* :func:`animate`: a small GIF of one maneuver (``matplotlib.animation`` + ``PillowWriter``).
+* :func:`animate`: a GIF of one maneuver (``matplotlib.animation`` + ``PillowWriter``), 840 px
+  wide with axes in metres; :func:`animation_figure` builds its figure and frame function.
 
-No pyplot state is used, so figures can be drawn from any thread.
+Runs of several weights share a colour each and also a line style and width (solid and thick
+first, then dashed, then dotted and thin, drawn in that order), so paths that coincide stay
+visible. A static obstacle is drawn as a point (its legend says "static"), a moving one with
+its true path. Figures use matplotlib's constrained layout and are saved with a tight bounding
+box, so long titles are wrapped and nothing is cut. No pyplot state is used, so figures can be
+drawn from any thread.
 """
 
 from __future__ import annotations
+
+import textwrap
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -21,18 +29,35 @@ from matplotlib.patches import Circle, Rectangle
 from .files import atomic_path, save_figure
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
+LINES = (("-", 3.0), ("--", 2.0), (":", 1.6), ("-.", 1.2))  # (style, width) per run
 OBSTACLE_COLORS = ("#555555", "#e377c2", "#17becf", "#bcbd22")
+STATIC_M = 0.05  # an obstacle that moves less than this over the maneuver is drawn as a point
 
 
-def _legend_below(ax):
-    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.36), ncol=3,
-              frameon=False)
+def _run_style(i):
+    """Colour, line style, width and z-order of run ``i``: later runs thinner and on top."""
+    style, width = LINES[i % len(LINES)]
+    return dict(color=COLORS[i % len(COLORS)], ls=style, lw=width, zorder=4 + 0.1 * i)
+
+
+def _legend_below(ax, ncol=2, gap=0.45):
+    """The axes' legend below its x label: its top ``gap`` inches under the axes (whatever the
+    axes' height), so it never covers the data, the tick labels or the label."""
+    from matplotlib.transforms import ScaledTranslation
+
+    below = ax.transAxes + ScaledTranslation(0.0, -gap, ax.figure.dpi_scale_trans)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, 0.0), bbox_transform=below,
+              ncol=ncol, frameon=False)
 
 
 def _figure(width, height):
-    fig = Figure(figsize=(width, height), dpi=110)
+    fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
+
+
+def _is_static(positions):
+    return float(np.max(np.ptp(positions, axis=0))) < STATIC_M
 
 
 def _label(result, label=None):
@@ -65,6 +90,12 @@ def _window(results, pad=1.5, min_aspect=0.0):
     pts = [wp[i : i + 2]]
     for r in results:
         pts.append(r.path.slice(r.t_origin - 0.5, r.path.end).positions)
+    t_c, _ = _collision_time(results[0])
+    if t_c is not None:  # the obstacles and their safety circles at that moment, whole
+        for k, spec in enumerate(sc.obstacles):
+            oc = results[0].obstacle_position(k, t_c)[0]
+            ring = spec.d_safety
+            pts.append(oc[None] + np.array([[-ring, -ring, 0.0], [ring, ring, 0.0]]))
     pts = np.concatenate(pts)
     lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
     need = min_aspect * (hi[0] - lo[0]) - (hi[1] - lo[1])
@@ -105,46 +136,63 @@ def _obstacle_span(result):
     return np.linspace(t0, result.path.end, 200)
 
 
+def _obstacles(ax, ref, sc, T, t_c, proj, circles=True):
+    """Draws each obstacle's true path (a point when static) and, at ``t_c``, its position and
+    safety circle; ``proj`` picks the plotted axes, e.g. ``(0, 1)``."""
+    a, b = proj
+    for k, spec in enumerate(sc.obstacles):
+        o = ref.obstacle_position(k, T)
+        col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
+        if _is_static(o):
+            ax.scatter(o[0, a], o[0, b], color=col, s=30, marker="o", zorder=6,
+                       label=f"{spec.name} (static)")
+        else:
+            ax.plot(o[:, a], o[:, b], color=col, lw=1.2, ls=(0, (5, 2)), zorder=3,
+                    label=f"{spec.name} (true path)")
+            if np.linalg.norm(o[-1, [a, b]] - o[0, [a, b]]) > 0.2:
+                ax.annotate("", xy=o[-1, [a, b]], xytext=o[-8, [a, b]],
+                            arrowprops=dict(arrowstyle="->", color=col, lw=1.0))
+            if t_c is not None:
+                oc = ref.obstacle_position(k, t_c)[0]
+                ax.scatter(oc[a], oc[b], color=col, s=30, marker="o", zorder=6)
+        if circles and t_c is not None:
+            oc = ref.obstacle_position(k, t_c)[0]
+            ax.add_patch(Circle((oc[a], oc[b]), spec.d_safety, fill=False, ls="--", lw=0.8,
+                                edgecolor=col, zorder=3,
+                                label="safety distance at that time" if k == 0 else None))
+
+
+def _runs(ax, results, labels, t_c, proj):
+    """The flown paths, and each UAV's position at ``t_c`` (a triangle)."""
+    a, b = proj
+    for i, r in enumerate(results):
+        st = _run_style(i)
+        p = r.path.positions
+        ax.plot(p[:, a], p[:, b], **st, label=_label(r, None if labels is None else labels[i]))
+        if t_c is not None:
+            u = r.path.at(t_c)[0]
+            when = t_c - results[0].t_origin
+            ax.scatter(u[a], u[b], color=st["color"], s=40, marker="^", edgecolor="k", lw=0.5,
+                       zorder=7, label=(f"UAV when the obstacle reaches the predicted\n"
+                                        f"collision point (t = {when:.1f} s)") if i == 0 else None)
+
+
 def plot_top_view(ax, results, labels=None, title=None):
     """Top view (x-y) of the flown paths of ``results`` (same scenario)."""
     sc = results[0].scenario
     lo, hi = _window(results, min_aspect=0.3)
     _draw_prisms_xy(ax, sc, lo, hi)
-    wp = np.asarray(sc.route.waypoints, float)
-    ax.plot(wp[:, 0], wp[:, 1], ls=":", color="k", lw=0.8, zorder=2, label="scheduled route")
-    ax.scatter(wp[:, 0], wp[:, 1], marker="s", color="k", s=18, zorder=5)
+    wp = np.asarray(sc.route.waypoints if sc.route else (sc.start, sc.end), float)
+    ax.plot(wp[:, 0], wp[:, 1], ls=":", color="k", lw=0.8, zorder=2, marker="s", ms=4,
+            label="scheduled route (waypoints)")
     for i, w in enumerate(wp):
         if lo[0] <= w[0] <= hi[0] and lo[1] <= w[1] <= hi[1]:
             ax.annotate(f"WP{i + 1}", w[:2], xytext=(3, 4), textcoords="offset points",
                         fontsize=7)
     ref = results[0]
-    t_c, k_c = _collision_time(ref)
-    T = _obstacle_span(ref)
-    for k, spec in enumerate(sc.obstacles):
-        o = ref.obstacle_position(k, T)
-        col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
-        ax.plot(o[:, 0], o[:, 1], color=col, lw=1.2, ls="--", zorder=3,
-                label=f"{spec.name} (true path)")
-        if np.linalg.norm(o[-1] - o[0]) > 0.2:
-            ax.annotate("", xy=o[-1, :2], xytext=o[-8, :2],
-                        arrowprops=dict(arrowstyle="->", color=col, lw=1.0))
-        if t_c is not None:
-            oc = ref.obstacle_position(k, t_c)[0]
-            ax.add_patch(Circle(oc[:2], spec.d_safety, fill=False, ls="--", lw=0.8,
-                                edgecolor=col, zorder=3))
-            ax.scatter(*oc[:2], color=col, s=30, marker="o", zorder=6)
-    for i, r in enumerate(results):
-        col = COLORS[i % len(COLORS)]
-        p = r.path.positions
-        ax.plot(p[:, 0], p[:, 1], color=col, lw=1.6, zorder=4,
-                label=_label(r, None if labels is None else labels[i]))
-        if t_c is not None:
-            u = r.path.at(t_c)[0]
-            ax.scatter(*u[:2], color=col, s=40, marker="^", edgecolor="k", lw=0.5, zorder=7)
-    if t_c is not None:
-        when = t_c - ref.t_origin
-        ax.scatter([], [], marker="^", color="w", edgecolor="k", label=(
-            f"UAV when obstacle reaches the\npredicted collision point (t = {when:.1f} s)"))
+    t_c, _ = _collision_time(ref)
+    _obstacles(ax, ref, sc, _obstacle_span(ref), t_c, (0, 1))
+    _runs(ax, results, labels, t_c, (0, 1))
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
@@ -152,7 +200,7 @@ def plot_top_view(ax, results, labels=None, title=None):
     ax.set_ylabel("y (m)")
     ax.grid(alpha=0.3, lw=0.5)
     ax.set_title(title or f"{sc.name}: top view", fontsize=9)
-    _legend_below(ax)
+    _legend_below(ax, ncol=3)
 
 
 def plot_side_view(ax, results, labels=None, title=None):
@@ -163,26 +211,9 @@ def plot_side_view(ax, results, labels=None, title=None):
     _draw_prisms_xz(ax, sc, lo, hi, y)
     ref = results[0]
     t_c, _ = _collision_time(ref)
-    T = _obstacle_span(ref)
-    for k, spec in enumerate(sc.obstacles):
-        o = ref.obstacle_position(k, T)
-        col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
-        ax.plot(o[:, 0], o[:, 2], color=col, lw=1.2, ls="--", label=f"{spec.name} (true path)")
-        if t_c is not None:
-            oc = ref.obstacle_position(k, t_c)[0]
-            ax.add_patch(Circle((oc[0], oc[2]), spec.d_safety, fill=False, ls="--", lw=0.8,
-                                edgecolor=col))
-            ax.scatter(oc[0], oc[2], color=col, s=30)
-    for i, r in enumerate(results):
-        col = COLORS[i % len(COLORS)]
-        p = r.path.positions
-        ax.plot(p[:, 0], p[:, 2], color=col, lw=1.6,
-                label=_label(r, None if labels is None else labels[i]))
-        if t_c is not None:
-            u = r.path.at(t_c)[0]
-            ax.scatter(u[0], u[2], color=col, s=40, marker="^", edgecolor="k", lw=0.5, zorder=7)
-    ax.axhline(sc.room.h_max, color="k", lw=0.6, ls="-.")
-    ax.text(lo[0] + 0.2, sc.room.h_max - 0.25, "h_max", fontsize=6)
+    _obstacles(ax, ref, sc, _obstacle_span(ref), t_c, (0, 2))
+    _runs(ax, results, labels, t_c, (0, 2))
+    ax.axhline(sc.room.h_max, color="k", lw=0.6, ls="-.", label=f"h_max = {sc.room.h_max:g} m")
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(0.0, sc.room.h_max + 0.3)
     ax.set_aspect("equal")
@@ -190,7 +221,7 @@ def plot_side_view(ax, results, labels=None, title=None):
     ax.set_ylabel("z (m)")
     ax.grid(alpha=0.3, lw=0.5)
     ax.set_title(title or f"{sc.name}: side view", fontsize=9)
-    _legend_below(ax)
+    _legend_below(ax, ncol=3)
 
 
 def _box_faces(c, h):
@@ -224,19 +255,20 @@ def plot_3d(ax, results, labels=None, title=None):
     for k, spec in enumerate(sc.obstacles):
         o = ref.obstacle_position(k, T)
         col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
-        ax.plot(o[:, 0], o[:, 1], o[:, 2], color=col, ls="--", lw=1.2,
+        if _is_static(o):
+            ax.scatter(*o[0], color=col, s=30, label=f"{spec.name} (static)")
+            continue
+        ax.plot(o[:, 0], o[:, 1], o[:, 2], color=col, ls=(0, (5, 2)), lw=1.2,
                 label=f"{spec.name} (true path)")
         if t_c is not None:
-            oc = ref.obstacle_position(k, t_c)[0]
-            ax.scatter(*oc, color=col, s=30)
+            ax.scatter(*ref.obstacle_position(k, t_c)[0], color=col, s=30)
     for i, r in enumerate(results):
-        col = COLORS[i % len(COLORS)]
+        st = _run_style(i)
         p = r.path.positions
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=col, lw=1.6,
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=st["color"], ls=st["ls"], lw=st["lw"],
                 label=_label(r, None if labels is None else labels[i]))
         if t_c is not None:
-            u = r.path.at(t_c)[0]
-            ax.scatter(*u, color=col, s=30, marker="^")
+            ax.scatter(*r.path.at(t_c)[0], color=st["color"], s=30, marker="^")
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(0.0, sc.room.h_max)
@@ -246,7 +278,7 @@ def plot_3d(ax, results, labels=None, title=None):
     ax.tick_params(labelsize=6)
     ax.view_init(elev=22, azim=-60)
     ax.set_title(title or f"{sc.name}: 3D view", fontsize=9)
-    ax.legend(fontsize=6, loc="upper left")
+    _legend_below(ax, gap=0.05)
 
 
 def plot_speed(ax, results, labels=None, title=None):
@@ -256,70 +288,73 @@ def plot_speed(ax, results, labels=None, title=None):
         t, v = r.path.speed_profile()
         t = t - r.t_origin
         ax.step(np.concatenate([[t[0]], t]), np.concatenate([[v[0]], v]), where="mid",
-                color=COLORS[i % len(COLORS)], lw=1.3,
-                label=_label(r, None if labels is None else labels[i]))
-    ax.axhline(sc.v_max, color="k", lw=0.6, ls="-.")
-    ax.axvline(0.0, color="k", lw=0.6, ls=":")
+                **_run_style(i), label=_label(r, None if labels is None else labels[i]))
+    ax.axhline(sc.v_max, color="k", lw=0.6, ls="-.", label=f"v_max = {sc.v_max:g} m/s")
+    ax.axvline(0.0, color="k", lw=0.6, ls=":", label="maneuver start")
     ax.set_xlabel("maneuver time t (s)")
     ax.set_ylabel("speed (m/s)")
     ax.set_ylim(0.0, sc.v_max * 1.15)
     ax.grid(alpha=0.3, lw=0.5)
     ax.set_xlim(left=-1.0)
     ax.set_title(title or "speed profiles", fontsize=9)
-    ax.legend(fontsize=6, loc="lower right")
+    _legend_below(ax, ncol=2)
 
 
 def scenario_figure(results, path, labels=None):
     """Writes one PNG for a scenario: top view (or 3D + side view) and speed profiles."""
-    sc = results[0].scenario
-    if sc.horizontal_only:
-        fig = _figure(10.0, 4.6)
-        gs = fig.add_gridspec(1, 5)
-        plot_top_view(fig.add_subplot(gs[0, :3]), results, labels)
-        plot_speed(fig.add_subplot(gs[0, 3:]), results, labels)
-        fig.subplots_adjust(left=0.06, right=0.98, bottom=0.28, top=0.88, wspace=0.6)
-    else:
-        fig = _figure(11.0, 8.4)
-        gs = fig.add_gridspec(2, 2)
-        plot_3d(fig.add_subplot(gs[0, 0], projection="3d"), results, labels)
-        plot_side_view(fig.add_subplot(gs[0, 1]), results, labels)
-        plot_top_view(fig.add_subplot(gs[1, 0]), results, labels)
-        plot_speed(fig.add_subplot(gs[1, 1]), results, labels)
-        fig.subplots_adjust(left=0.06, right=0.98, bottom=0.12, top=0.92, wspace=0.25,
-                            hspace=0.45)
-    fig.suptitle(sc.description, fontsize=8)
-    save_figure(fig, path)
+    fig = scenario_figure_object(results, labels)
+    save_figure(fig, path, bbox_inches="tight", pad_inches=0.1)
     return path
 
 
-def animate(result, path, *, fps=8, step=0.25, width=5.0, height=3.0, dpi=80):
-    """Writes an animated GIF of the maneuver: UAV and obstacles from above, with the safety
-    circles and the path flown so far. Kept small (few frames, low resolution)."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+def scenario_figure_object(results, labels=None) -> Figure:
+    """The :class:`~matplotlib.figure.Figure` that :func:`scenario_figure` saves."""
+    sc = results[0].scenario
+    if sc.horizontal_only:
+        fig = _figure(11.0, 4.2)
+        gs = fig.add_gridspec(1, 2, width_ratios=(3, 2))
+        plot_top_view(fig.add_subplot(gs[0, 0]), results, labels)
+        plot_speed(fig.add_subplot(gs[0, 1]), results, labels)
+    else:
+        fig = _figure(11.0, 10.5)
+        gs = fig.add_gridspec(3, 2, height_ratios=(2.2, 1.0, 1.3))
+        plot_3d(fig.add_subplot(gs[0, 0], projection="3d"), results, labels)
+        plot_speed(fig.add_subplot(gs[0, 1]), results, labels)
+        plot_side_view(fig.add_subplot(gs[1, :]), results, labels)
+        plot_top_view(fig.add_subplot(gs[2, :]), results, labels)
+    fig.suptitle(textwrap.fill(sc.description, 120), fontsize=8)
+    return fig
 
+
+def animation_figure(result, *, step=0.25, width=10.5, height=5.0, dpi=80):
+    """The GIF's figure, its frame function ``update(T)`` and the frame times (mission s)."""
     sc = result.scenario
-    fig = Figure(figsize=(width, height), dpi=dpi)
+    fig = Figure(figsize=(width, height), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    lo, hi = _window([result], pad=1.2, min_aspect=0.45)
+    lo, hi = _window([result], pad=1.2, min_aspect=0.35)
     _draw_prisms_xy(ax, sc, lo, hi)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
-    ax.tick_params(labelsize=6)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3, lw=0.5)
     p_all = result.path.positions
-    ax.plot(p_all[:, 0], p_all[:, 1], color="#cccccc", lw=0.8)
-    trail, = ax.plot([], [], color=COLORS[0], lw=1.6)
-    uav = ax.scatter([0], [0], color=COLORS[0], s=30, marker="^", zorder=5)
+    ax.plot(p_all[:, 0], p_all[:, 1], color="#bbbbbb", lw=1.0, label="whole flown path")
+    trail, = ax.plot([], [], color=COLORS[0], lw=2.0, label="flown so far")
+    uav = ax.scatter([0], [0], color=COLORS[0], s=50, marker="^", zorder=5, label="UAV")
     obs_pts, rings = [], []
     for k, spec in enumerate(sc.obstacles):
         col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
-        obs_pts.append(ax.scatter([0], [0], color=col, s=25, zorder=5))
-        ring = Circle((0, 0), spec.d_safety, fill=False, ls="--", lw=0.8, edgecolor=col)
+        obs_pts.append(ax.scatter([0], [0], color=col, s=40, zorder=5,
+                                  label=f"{spec.name} (safety distance {spec.d_safety:g} m)"))
+        ring = Circle((0, 0), spec.d_safety, fill=False, ls="--", lw=1.0, edgecolor=col)
         ax.add_patch(ring)
         rings.append(ring)
-    text = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=7, va="top")
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.97)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=4,
+              frameon=False)
+    title = ax.set_title("", fontsize=10)
     t0 = result.t_origin - 0.5
     times = np.arange(t0, result.path.end + 1e-9, step)
 
@@ -332,9 +367,20 @@ def animate(result, path, *, fps=8, step=0.25, width=5.0, height=3.0, dpi=80):
             o = result.obstacle_position(k, T)[0]
             obs_pts[k].set_offsets([o[:2]])
             rings[k].center = (o[0], o[1])
-        text.set_text(f"{sc.name}  t = {T - result.t_origin:4.1f} s")
-        return [trail, uav, text, *obs_pts, *rings]
+        title.set_text(f"{sc.name}: top view, maneuver time t = {T - result.t_origin:4.1f} s")
+        return [trail, uav, title, *obs_pts, *rings]
 
+    update(times[0])
+    return fig, update, times
+
+
+def animate(result, path, *, fps=8, step=0.25, width=10.5, height=5.0, dpi=80):
+    """Writes an animated GIF of the maneuver seen from above (840 px wide by default): the UAV
+    and the obstacles with their safety circles, the path flown so far, axes in metres and the
+    maneuver time in the title."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig, update, times = animation_figure(result, step=step, width=width, height=height, dpi=dpi)
     anim = FuncAnimation(fig, update, frames=times, blit=False)
     with atomic_path(path) as tmp:
         anim.save(str(tmp), writer=PillowWriter(fps=fps))

@@ -23,6 +23,7 @@ def plot_scan(result, path, *, max_points: int = 40000, title: str = "", seed: i
     """Writes a PNG of ``result`` (a ScanResult): points coloured by label, prisms as boxes.
 
     One 3D panel per ``(elevation, azimuth)`` in ``views``; walls are grey, objects coloured.
+    A view from (nearly) straight above has no z ticks.
     """
     import matplotlib
 
@@ -51,8 +52,12 @@ def plot_scan(result, path, *, max_points: int = 40000, title: str = "", seed: i
         ax.set_box_aspect(np.maximum(hi - lo, 1e-3))
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
         ax.view_init(elev=elev, azim=azim)
+        if abs(elev) >= 75:  # seen from above, the z axis points at the reader: its tick
+            ax.set_zticks([])  # labels would stack on one spot
+            ax.set_title("top view", fontsize=9)
+        else:
+            ax.set_zlabel("z (m)")
     n_obj = len(result.room.prisms) - result.n_walls
     fig.suptitle(title or f"{result.n_walls} walls, {n_obj} objects, h_max = "
                  f"{result.room.h_max:.2f} m")
