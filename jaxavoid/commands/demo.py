@@ -30,6 +30,9 @@ def register(subparsers):
     p.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     p.add_argument("--gif-case", default="hall_perpendicular",
                    help="case animated in the GIF (b = 0)")
+    p.add_argument("--html", metavar="FILE.html",
+                   help="also write an interactive 3D view of the b = 0 run of every case (one "
+                        "self-contained HTML file)")
     p.add_argument("--jobs", type=int, default=2, help="threads (default 2: one per room type)")
     p.set_defaults(func=main)
 
@@ -79,10 +82,12 @@ def _n(v, fmt="{:.3f}"):
 
 
 def main(args) -> int:
-    from ..output.files import check_dir
+    from ..output.files import check_dir, check_file
 
     t_start = time.perf_counter()
     out = check_dir(args.out, "--out")  # before the work
+    if args.html:
+        check_file(args.html, "--html", (".html", ".htm"))
     setup_jax(args)
     from ..mission import runner as mission, tracks as mission_track
     from ..mission.runner import MissionOptions, run_mission
@@ -176,6 +181,11 @@ def write_outputs(out, scenarios, results, rows, gif_result, args, t_warm, wall)
         files[sc.name] = plot.scenario_figure(results[sc.name], out / f"{sc.name}.png")
     if gif_result is not None and not args.no_gif:
         files["gif"] = plot.animate(gif_result, out / f"{args.gif_case}_b0.gif")
+    if args.html:
+        from ..output.html import write_html
+
+        html = Path(args.html) if out == Path(args.out) else out / Path(args.html).name
+        files["html"] = write_html([results[sc.name][0] for sc in scenarios], html)
     files["summary"] = out / "summary.json"
     with atomic_open(files["summary"], "w") as f:
         json.dump(mission._clean({"rows": rows, "wall_time_s": wall, "warmup_s": t_warm,

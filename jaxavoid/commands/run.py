@@ -40,6 +40,10 @@ def register(subparsers):
                    help="room x axis, degrees counter-clockwise from east (.plan)")
     p.add_argument("--firmware", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--gif", action="store_true", help="also write an animated GIF")
+    p.add_argument("--html", metavar="FILE.html",
+                   help="also write an interactive 3D view (one self-contained HTML file: "
+                        "prisms, planned and flown paths, obstacles' true and predicted motion "
+                        "with a time slider, replans)")
     p.add_argument("--force", action="store_true",
                    help="write the .plan and CSV even for a mission that is not completed and "
                         "safe (they then carry a warning; the exit code stays 1)")
@@ -86,9 +90,10 @@ def _fmt(v):
 
 
 def write_outputs(result, out, *, home=(42.1699, -8.6874), heading=0.0, firmware="px4",
-                  gif=False, stem="", force=False):
-    """Writes the report, figure (and GIF) and, for a completed safe mission or with ``force``,
-    the trajectory CSV and the ``.plan``; returns ``{kind: path}``."""
+                  gif=False, stem="", force=False, html=None):
+    """Writes the report, figure (and GIF, and the HTML view to the file ``html``) and, for a
+    completed safe mission or with ``force``, the trajectory CSV and the ``.plan``; returns
+    ``{kind: path}``."""
     from ..output import export, plot
     from ..output.files import atomic_open
 
@@ -109,6 +114,10 @@ def write_outputs(result, out, *, home=(42.1699, -8.6874), heading=0.0, firmware
                                            labels=[f"b = {_b(result):g}"])
     if gif:
         files["gif"] = plot.animate(result, out / f"{stem}maneuver.gif")
+    if html:
+        from ..output.html import write_html
+
+        files["html"] = write_html(result, html)
     return files
 
 
@@ -116,13 +125,22 @@ def _b(result):
     return result.scenario.b if result.options.b is None else result.options.b
 
 
+def _beside(file, directory, out):
+    """``file`` itself when writing to ``out``, else its name inside the fall-back directory."""
+    if not file or Path(directory) == Path(out):
+        return file
+    return Path(directory) / Path(file).name
+
+
 def main(args) -> int:
     from ..output.export import parse_home
-    from ..output.files import check_dir
+    from ..output.files import check_dir, check_file
 
     t0 = time.perf_counter()
     home = parse_home(args.home)  # every output is checked before the work
     out = check_dir(args.out, "--out")
+    if args.html:
+        check_file(args.html, "--html", (".html", ".htm"))
     setup_jax(args)
     from ..mission.runner import MissionOptions, run_mission, warmup
     from ..world.preflight import preflight
@@ -142,7 +160,7 @@ def main(args) -> int:
         result = run_mission(scenario, options)
     files, code = write_or_fallback("run", out, lambda d: write_outputs(
         result, d, home=home, heading=args.heading, firmware=args.firmware, gif=args.gif,
-        force=args.force))
+        force=args.force, html=_beside(args.html, d, out)))
     print("\n".join(summary_lines(result)))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     if not (result.completed and result.safe):
