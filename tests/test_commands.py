@@ -114,10 +114,11 @@ def test_check_dir_and_check_file(tmp_path):
         files.check_file(tmp_path / "x.jpg", "--figure", suffixes=(".png",))
 
 
-def test_every_jax_command_has_the_cache_flags():
+def test_every_command_has_the_cache_flags():
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    for name in ("run", "demo", "sweep", "montecarlo"):
+    assert set(sub.choices) == {"run", "demo", "sweep", "montecarlo", "scan", "route"}
+    for name in sub.choices:
         flags = {s for a in sub.choices[name]._actions for s in a.option_strings}
         assert {"--cache-dir", "--no-cache"} <= flags, name
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import Spinner, write_or_fallback
+from .common import Spinner, add_cache_options, setup_jax, write_or_fallback
 
 
 def _point(text: str) -> tuple:
@@ -28,6 +28,7 @@ def register(subparsers) -> None:
     p.add_argument("--voxel", type=float, default=0.15, help="lattice spacing, m (0.15)")
     p.add_argument("--speed", type=float, default=1.0, help="cruise speed, m/s (1.0)")
     p.add_argument("--out", help="write the route as a TOML [route] table")
+    add_cache_options(p)
     p.set_defaults(func=run)
 
 
@@ -40,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out:
         check_file(args.out, "--out")  # before the work
+    setup_jax(args)
     room = load_room(args.room)
     with Spinner("planning the route (voxel A*)"):
         route = plan_route(room, args.start, args.goal, voxel=args.voxel, speed=args.speed)

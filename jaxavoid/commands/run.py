@@ -158,9 +158,10 @@ def main(args) -> int:
             warmup(scenario, options)
     with Spinner("flying the mission in closed loop"):
         result = run_mission(scenario, options)
-    files, code = write_or_fallback("run", out, lambda d: write_outputs(
-        result, d, home=home, heading=args.heading, firmware=args.firmware, gif=args.gif,
-        force=args.force, html=_beside(args.html, d, out)))
+    with Spinner("writing the report, figures and exports"):
+        files, code = write_or_fallback("run", out, lambda d: write_outputs(
+            result, d, home=home, heading=args.heading, firmware=args.firmware, gif=args.gif,
+            force=args.force, html=_beside(args.html, d, out)))
     print("\n".join(summary_lines(result)))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     if not (result.completed and result.safe):

@@ -6,7 +6,7 @@ import argparse
 
 import numpy as np
 
-from .common import Spinner, write_or_fallback
+from .common import Spinner, add_cache_options, setup_jax, write_or_fallback
 
 
 def register(subparsers) -> None:
@@ -27,6 +27,7 @@ def register(subparsers) -> None:
     p.add_argument("--voxel", type=float, help="downsampling voxel, m")
     p.add_argument("--walls-only", action="store_true",
                    help="room model of floor, ceiling and walls only (no object prisms)")
+    add_cache_options(p)
     p.set_defaults(func=run)
 
 
@@ -40,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     for option, value in (("--out", args.out), ("--figure", args.figure)):  # before the work
         if value:
             check_file(value, option)
+    setup_jax(args)
     camera = args.sensor == "camera" or (args.sensor == "auto" and is_organized(args.cloud))
     params = ScanParams.depth_camera() if camera else ScanParams()
     given = (("up", args.up), ("h_max", args.h_max), ("clearance", args.clearance),
