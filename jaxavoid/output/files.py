@@ -31,6 +31,18 @@ class OutputError(JaxavoidError, OSError):
         super().__init__(f"{option} = {self.path!r}: {reason}")
 
 
+def _writable_dir(directory: Path, option: str, path) -> None:
+    """Creates ``directory`` if needed and writes (and removes) a probe file in it."""
+    if directory.exists() and not directory.is_dir():
+        raise OutputError(option, path, f"{str(directory)!r} exists and is not a directory")
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(option, path, f"cannot create the directory {str(directory)!r} "
+                                        f"({e.strerror or e})") from None
+    _probe(directory, option, path)
+
+
 def _probe(directory: Path, option: str, path) -> None:
     try:
         fd, name = tempfile.mkstemp(prefix=".jaxavoid-probe-", dir=directory)
@@ -51,12 +63,7 @@ def check_dir(path, option: str = "--out") -> Path:
     if path.exists() and not path.is_dir():
         raise OutputError(option, path, "exists and is not a directory (an output directory is "
                                         "expected)")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(option, path, f"cannot create the directory ({e.strerror or e})"
-                          ) from None
-    _probe(path, option, path)
+    _writable_dir(path, option, path)
     return path
 
 
@@ -75,15 +82,7 @@ def check_file(path, option: str, suffixes=None) -> Path:
         raise OutputError(option, path, "is a directory (a file name is expected)")
     if suffixes is not None and path.suffix.lower() not in suffixes:
         raise OutputError(option, path, f"must end with {' or '.join(suffixes)}")
-    parent = path.parent
-    if parent.exists() and not parent.is_dir():
-        raise OutputError(option, path, f"{str(parent)!r} is not a directory")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(option, path, f"cannot create {str(parent)!r} ({e.strerror or e})"
-                          ) from None
-    _probe(parent, option, path)
+    _writable_dir(path.parent, option, path)
     return path
 
 
