@@ -40,3 +40,20 @@ def test_float64_problem_without_x64_is_a_precision_error():
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.startswith("raised dtype") and "jax_enable_x64" in out.stdout
     assert out.stdout.split()[-1] == "float32"
+
+
+def test_readme_documents_statuses_columns_and_units():
+    from jaxavoid import Status
+    from jaxavoid.commands.demo import table
+    from jaxavoid.output.export import CSV_HEADER, DEFAULT_HOME
+
+    text = (ROOT / "README.md").read_text()
+    for name in [s.name for s in Status] + ["INVALID", "completed", "aborted", "timeout"]:
+        assert f"`{name}`" in text, name
+    head = table([]).splitlines()[0]
+    for column in ("lat m", "rise m", "d_min m", "prism m", "solve s", "tf s", "replan"):
+        assert column in head and f"`{column}`" in text, column
+    for column in CSV_HEADER:
+        assert column in text, column
+    assert f"{DEFAULT_HOME[0]},{DEFAULT_HOME[1]}" in text and "--heading" in text
+    assert "expected failures" in text and "x64" in text
