@@ -65,6 +65,7 @@ from ..solver.interior import solve
 from ..solver.solution import SolverOptions
 from ..world.path import Path, hover, straight
 from ..world.route import path_length
+from ..world.preflight import preflight
 from ..world.scenario import Scenario
 from . import tracks as mt
 from .geometry import brake_along, brake_straight, max_acceleration, prism_distances
@@ -114,6 +115,8 @@ class MissionOptions:
         ``"single"``: the scheduled line only (solver's own perturbation).
       max_time: mission time limit, s.
       solver: solver options (None: defaults).
+      preflight: ``"refuse"`` raises :class:`~jaxavoid.errors.PreflightError` for a route that
+        fails :func:`jaxavoid.world.preflight.preflight`; ``"plan"`` detours legs through prisms.
     """
 
     nstep: int = 40
@@ -144,6 +147,7 @@ class MissionOptions:
     starts: str = "auto"
     max_time: float = 120.0
     solver: SolverOptions | None = None
+    preflight: str = "refuse"
 
 
 class MissionStatus(enum.Enum):
@@ -154,7 +158,8 @@ class MissionStatus(enum.Enum):
     TIMEOUT = "timeout"
 
 
-_CHOICES = {"replan_policy": ("conflict", "always"), "starts": ("auto", "single")}
+_CHOICES = {"replan_policy": ("conflict", "always"), "starts": ("auto", "single"),
+            "preflight": ("refuse", "plan")}
 _POSITIVE = ("nstep", "sense_period", "history_s", "corridor_hits", "max_time", "brake_decel")
 _NON_NEGATIVE = ("inflation", "recheck_tolerance", "safety_buffer", "corridor_sigmas",
                  "corridor_margin", "dropout_prob", "hold_s", "max_retries")
@@ -496,12 +501,15 @@ def run_mission(scenario: Scenario, options: MissionOptions | None = None) -> Mi
     Raises:
       JaxavoidError: invalid scenario data (e.g. a route whose legs cannot be built).
       MissionOptionsError: an option the runner cannot use (:func:`check_options`).
+      PreflightError: a route leg that fails :func:`jaxavoid.world.preflight.preflight` (with
+        ``options.preflight="refuse"``).
     """
     options = options or MissionOptions()
     if not jax.config.jax_enable_x64:
         raise InvalidProblemError("jax_enable_x64", False, "run_mission needs float64: call "
                                   "jax.config.update('jax_enable_x64', True) first")
     check_options(options)
+    scenario = preflight(scenario, mode=options.preflight)
     return ClosedLoop(MissionSetup.build(scenario, options)).run()
 
 

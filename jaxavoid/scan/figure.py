@@ -10,6 +10,8 @@ from numpy.typing import ArrayLike
 
 from .pipeline import ScanResult
 
+from ..output.files import save_figure
+
 _EDGES = [(a, b) for a, b in itertools.combinations(range(8), 2)
           if bin(a ^ b).count("1") == 1]
 
@@ -26,6 +28,7 @@ def plot_scan(result: ScanResult, path: str | os.PathLike, *, max_points: int = 
     """Writes a PNG of ``result`` (a ScanResult): points coloured by label, prisms as boxes.
 
     One 3D panel per ``(elevation, azimuth)`` in ``views``; walls are grey, objects coloured.
+    A view from (nearly) straight above has no z ticks.
     """
     import matplotlib
 
@@ -54,11 +57,15 @@ def plot_scan(result: ScanResult, path: str | os.PathLike, *, max_points: int = 
         ax.set_box_aspect(np.maximum(hi - lo, 1e-3))
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
         ax.view_init(elev=elev, azim=azim)
+        if abs(elev) >= 75:  # seen from above, the z axis points at the reader: its tick
+            ax.set_zticks([])  # labels would stack on one spot
+            ax.set_title("top view", fontsize=9)
+        else:
+            ax.set_zlabel("z (m)")
     n_obj = len(result.room.prisms) - result.n_walls
     fig.suptitle(title or f"{result.n_walls} walls, {n_obj} objects, h_max = "
                  f"{result.room.h_max:.2f} m")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
