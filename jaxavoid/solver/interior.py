@@ -3,22 +3,21 @@ finish`` over a :class:`~jaxavoid.solver.state.State` pytree; :func:`solve` is t
 
 Method, per :func:`step`:
 
-* constraints ``c(x) >= 0`` (:mod:`jaxavoid.nlp.stencil`) with slacks, ``c(x) - s + v = 0``,
-  ``s >= 0``; on the prism and obstacle rows an l1-elastic variable ``v >= 0`` with penalty
-  ``options.elastic_penalty`` lets a start that lies inside a prism or a safety sphere (a
-  straight line through a box, a replan from inside an inflated margin) move out without a
-  separate restoration phase; ``v`` vanishes at a solution of the original NLP, and a solve
-  that cannot drive it to zero keeps a violation and ends INFEASIBLE;
+* constraints ``c(x) >= 0`` (:mod:`jaxavoid.nlp.stencil`, a row vector ``{kind: (m, R)}``)
+  with slacks, ``c(x) - s + v = 0``, ``s >= 0``; with ``options.elastic_penalty > 0`` the
+  prism and obstacle rows carry an l1-elastic variable ``v >= 0`` (an elastic mode: a start
+  inside a prism or a safety sphere moves out; ``v`` vanishes at a solution of the original
+  NLP, and a solve that cannot drive it to zero keeps a violation and ends INFEASIBLE);
 * prisms from the broad phase (:mod:`jaxavoid.nlp.broadphase`): each segment is constrained
   against its nearest ``config.candidate_prisms`` prisms, chosen again at every step;
 * a positive-definite Gauss-Newton Newton matrix, block-pentadiagonal over the interior points
   with a tf border (:class:`~jaxavoid.nlp.stencil.Band`): cost Hessian, the convex curvature
   of the speed and acceleration rows, ``J^T Sigma J`` assembled from the stencil Jacobians by
-  shifted slices, a small shift; symmetric diagonal scaling; block ``L D L^T`` by a scan
+  shifted slices, a proximal shift; symmetric diagonal scaling; block Cholesky by a scan
   (:mod:`jaxavoid.solver.banded`), no dense matrix;
 * Mehrotra predictor-corrector on one factorisation, fraction-to-boundary, and a backtracking
   filter-style line search in a bounded ``while_loop``;
-* the prism smoothing length shrinks with the barrier parameter (exact max at convergence).
+* the prism smoothing length shrinks with the barrier parameter.
 
 Stopping (:func:`terminate`): CONVERGED at the strict or the acceptable KKT level (and only
 when every prism the broad phase left out is clear of the path), NONFINITE, INFEASIBLE after
@@ -32,7 +31,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ..errors import InvalidProblemError, SolveError
 from ..nlp import broadphase, model, seeds, stencil
@@ -46,48 +44,35 @@ from .state import State, where
 _ALPHAS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.02, 0.005, 0.001)
 
 
-# ----------------------------------------------------------------------------- static layout
+# ----------------------------------------------------------------------------- row vectors
 
 
-def _layout(problem: Problem, config: Config) -> stencil.Layout:
-    return stencil.layout(config, problem.room.centers.shape[0],
-                          problem.obstacles.coeffs.shape[0],
-                          broadphase.num_candidates(config, problem.room.centers.shape[0]))
+def _rmap(fn, *trees):
+    return jax.tree_util.tree_map(fn, *trees)
 
 
-def elastic_rows(problem: Problem, config: Config) -> np.ndarray:
-    """``(m,)`` bool, static: the rows that carry an elastic variable (prisms, obstacles)."""
-    lay = _layout(problem, config)
-    seg = np.zeros((lay.nseg, lay.m_seg), bool)
-    seg[:, : lay.seg_prisms + (lay.obstacles if config.between_nodes else 0)] = True
-    node = np.zeros((lay.nnode, lay.m_node), bool)
-    if not config.between_nodes:
-        node[:, 5:] = True
-    trip = np.zeros((lay.nnode, 1), bool)
-    return np.concatenate([seg.reshape(-1), node.reshape(-1), trip.reshape(-1)])
+def _rsum(tree):
+    return sum(jnp.sum(v) for v in jax.tree_util.tree_leaves(tree))
 
 
-def _prism_block(problem: Problem, config: Config):
-    """Where the prism rows sit in the flat constraint vector (static): the group's offset,
-    its rows and width, and the prism columns ``[first, first + k)``."""
-    lay = _layout(problem, config)
-    if config.between_nodes:
-        return 0, lay.nseg, lay.m_seg, 0, lay.seg_prisms
-    return lay.nseg * lay.m_seg, lay.nnode, lay.m_node, 5, lay.node_prisms
+def _rmax(tree):
+    return functools.reduce(jnp.maximum, [jnp.max(v) for v in jax.tree_util.tree_leaves(tree)])
 
 
-def prism_rows(flat, problem: Problem, config: Config):
-    """The prism rows of a flat ``(m,)`` vector, ``(R, k)`` (by slicing)."""
-    start, rows, width, first, k = _prism_block(problem, config)
-    return flat[start : start + rows * width].reshape(rows, width)[:, first : first + k]
+def _rmin(tree):
+    return functools.reduce(jnp.minimum, [jnp.min(v) for v in jax.tree_util.tree_leaves(tree)])
 
 
-def with_prism_rows(flat, new, problem: Problem, config: Config):
-    """``flat`` with its prism rows replaced by ``new (R, k)`` (by slicing, no scatter)."""
-    start, rows, width, first, k = _prism_block(problem, config)
-    block = flat[start : start + rows * width].reshape(rows, width)
-    block = jnp.concatenate([block[:, :first], new, block[:, first + k :]], axis=1)
-    return jnp.concatenate([flat[:start], block.reshape(-1), flat[start + rows * width :]])
+def _rall_finite(tree):
+    return functools.reduce(jnp.logical_and,
+                            [jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(tree)])
+
+
+def elastic_rows(problem: Problem, config: Config, options: SolverOptions) -> dict:
+    """``{kind: bool}`` (static): the kinds whose rows carry an elastic variable."""
+    on = options.elastic_penalty > 0
+    return {name: kind.geometric and on
+            for name, kind in stencil.problem_kinds(problem, config).items()}
 
 
 def _smoothing(mu, options: SolverOptions):
@@ -101,6 +86,25 @@ def _candidates(x, problem: Problem, config: Config):
         return None
     positions, _ = model.unpack(x, problem, config)
     return broadphase.select(positions, problem.room, config)
+
+
+def _elastic_start(c, s, lam, mu, elastic: bool, options: SolverOptions):
+    """Elastic pair of rows with slack ``s`` and multiplier ``lam``: the dual ``w = rho - lam``
+    (dual feasible) and ``v`` closing the gap ``s - c`` plus ``mu / w``; ``(0, 1)`` on rows
+    without an elastic variable."""
+    if not elastic:
+        return jnp.zeros_like(s), jnp.ones_like(s)
+    rho = options.elastic_penalty
+    w = jnp.maximum(rho - lam, 0.5 * rho)
+    return jnp.maximum(s - c, 0.0) + mu / w, w
+
+
+def _row_start(c, mu, elastic: bool, options: SolverOptions):
+    """Slack, multiplier and elastic pair of rows started from constraint values ``c``:
+    ``s = max(c, 0.01)``, ``lambda = mu / s`` and :func:`_elastic_start`."""
+    s = jnp.maximum(c, 1e-2)
+    lam = mu / s
+    return (s, lam) + _elastic_start(c, s, lam, mu, elastic, options)
 
 
 # ----------------------------------------------------------------------------- init
@@ -123,8 +127,9 @@ def init(problem: Problem, config: Config, options: SolverOptions | None = None,
 
     Args:
       init: ``None`` (the ``line`` seed of :mod:`jaxavoid.nlp.seeds`: the scheduled straight
-        line, slightly perturbed), a decision vector, a ``(positions (nstep, 3), tf)`` pair, or
-        a previous :class:`Solution` of the same shapes (warm start with its slacks and
+        line, bent around the prisms it passes through and timed within the limits), a
+        decision vector, a ``(positions (nstep, 3), tf)`` pair, or a previous
+        :class:`Solution` of the same problem shapes (warm start with its slacks and
         multipliers).
     """
     if options is None:
@@ -133,30 +138,29 @@ def init(problem: Problem, config: Config, options: SolverOptions | None = None,
     dtype = x0.dtype
     cand = _candidates(x0, problem, config)
     c0 = stencil.values(x0, problem, config, options.smoothing, cand)
-    elastic = jnp.asarray(elastic_rows(problem, config)) & (options.elastic_penalty > 0)
+    elastic = elastic_rows(problem, config, options)
+    mu0 = jnp.asarray(options.mu_init, dtype)
+    start = {k: _row_start(c0[k], mu0, elastic[k], options) for k in c0}
+    s0 = {k: v[0] for k, v in start.items()}
+    l0 = {k: v[1] for k, v in start.items()}
     if isinstance(init, Solution):
-        s0 = jnp.asarray(init.slacks, dtype)
-        l0 = jnp.asarray(init.multipliers, dtype)
-        if s0.shape != c0.shape:
-            raise InvalidProblemError("init.slacks", s0.shape, f"must be {c0.shape} for this "
-                                      "problem and config")
+        if jax.tree_util.tree_structure(init.slacks) != jax.tree_util.tree_structure(c0):
+            raise InvalidProblemError("init.slacks", jax.tree_util.tree_structure(init.slacks),
+                                      "must come from a solve of the same problem shapes")
+        s_old, l_old = dict(init.slacks), dict(init.multipliers)
         if cand is not None and init.candidates is not None:
-            c_rows = prism_rows(c0, problem, config)
-            s_rows, _ = broadphase.carry_rows(init.candidates, cand,
-                                              prism_rows(s0, problem, config), c_rows)
-            l_rows, _ = broadphase.carry_rows(init.candidates, cand,
-                                              prism_rows(l0, problem, config),
-                                              options.mu_init / jnp.maximum(c_rows, 1e-2))
-            s0 = with_prism_rows(s0, s_rows, problem, config)
-            l0 = with_prism_rows(l0, l_rows, problem, config)
-        s0 = jnp.maximum(s0, jnp.maximum(c0, 1e-8))
-        l0 = jnp.maximum(l0, 1e-8)
-        mu0 = jnp.maximum(jnp.mean(s0 * l0), options.mu_min)
-    else:
-        s0 = jnp.maximum(c0, 1e-2)
-        l0 = options.mu_init / s0
-        mu0 = jnp.asarray(options.mu_init, dtype)
-    v0, w0 = _elastic_start(c0, s0, l0, mu0, elastic, options)
+            s_old["prism"], _ = broadphase.carry_rows(init.candidates, cand, s_old["prism"],
+                                                      s0["prism"])
+            l_old["prism"], _ = broadphase.carry_rows(init.candidates, cand, l_old["prism"],
+                                                      l0["prism"])
+        s0 = _rmap(lambda s, c: jnp.maximum(jnp.asarray(s, dtype), jnp.maximum(c, 1e-8)),
+                   s_old, c0)
+        l0 = _rmap(lambda v: jnp.maximum(jnp.asarray(v, dtype), 1e-8), l_old)
+        mu0 = jnp.maximum(_rsum(_rmap(jnp.multiply, s0, l0)) / stencil.count(
+            stencil.problem_kinds(problem, config)), options.mu_min)
+    pairs = {k: _elastic_start(c0[k], s0[k], l0[k], mu0, elastic[k], options) for k in c0}
+    v0 = {k: p[0] for k, p in pairs.items()}
+    w0 = {k: p[1] for k, p in pairs.items()}
     f = functools.partial(jnp.asarray, dtype=dtype)
     return State(
         problem=problem, x=x0, slacks=s0, multipliers=l0, elastic=v0, elastic_duals=w0,
@@ -164,35 +168,26 @@ def init(problem: Problem, config: Config, options: SolverOptions | None = None,
         best_violation=f(jnp.inf), stall=jnp.asarray(0, jnp.int32),
         acceptable=jnp.asarray(0, jnp.int32), iteration=jnp.asarray(0, jnp.int32),
         step_size=f(0.0), trials=jnp.asarray(0, jnp.int32),
-        status=jnp.asarray(Status.ITERATION_LIMIT, jnp.int32),
-        done=jnp.asarray(False), config=config, options=options)
+        status=jnp.asarray(Status.ITERATION_LIMIT, jnp.int32), done=jnp.asarray(False),
+        config=config, options=options)
 
 
-def _elastic_start(c, s, lam, mu, elastic, options: SolverOptions):
-    """Elastic pair of rows (re)started with slack ``s`` and multiplier ``lam``: the dual
-    ``w = rho - lam`` (dual feasible), and ``v`` closing the gap ``s - c`` plus ``mu / w``."""
-    rho = options.elastic_penalty
-    if rho <= 0:
-        return jnp.zeros_like(s), jnp.ones_like(s)
-    w = jnp.maximum(rho - lam, 0.5 * rho)
-    v = jnp.maximum(s - c, 0.0) + mu / w
-    return jnp.where(elastic, v, 0.0), jnp.where(elastic, w, 1.0)
-
-
-# ----------------------------------------------------------------------------- the step
+# ----------------------------------------------------------------------------- linear algebra
 
 
 def _max_step(v, dv, tau):
-    """Largest alpha in (0, 1] with ``v + alpha dv >= (1 - tau) v``."""
-    ratio = jnp.where(dv < 0, -tau * v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
-    return jnp.minimum(1.0, jnp.min(ratio))
+    """Largest alpha in (0, 1] with ``v + alpha dv >= (1 - tau) v``, over a row vector."""
+    def one(a, b):
+        ratio = jnp.where(b < 0, -tau * a / jnp.where(b < 0, b, -1.0), jnp.inf)
+        return jnp.min(ratio)
+
+    return jnp.minimum(1.0, _rmin(_rmap(one, v, dv)))
 
 
-def _newton_band(lin, sigma, lam, x, problem, config, options):
-    """The scaled Newton matrix's band, its factor, and the diagonal scaling."""
-    lay = _layout(problem, config)
-    band = stencil.gauss_newton_band(lin, sigma)
-    band = stencil.difference_curvature(band, lam, lin, x, problem, config, lay)
+def _newton_factor(lin, sigma, lam, x, problem, config, options):
+    """The scaled Newton matrix's factor and the diagonal scaling."""
+    band = stencil.gauss_newton_band(lin, sigma, problem, config)
+    band = stencil.difference_curvature(band, lam, x, problem, config)
     band = stencil.cost_hessian_band(band, x, problem, config)
     bs = 2 if config.horizontal_only else 3
     diag, sub1, sub2 = band.diag[..., :bs, :bs], band.sub1[..., :bs, :bs], band.sub2[..., :bs, :bs]
@@ -215,8 +210,7 @@ def _newton_band(lin, sigma, lam, x, problem, config, options):
 
 def _newton_solve(fac, d, dt, rhs, config):
     """Solves the scaled system for an unscaled right-hand side ``(nvar,)``."""
-    nb = d.shape[0]
-    bs = d.shape[1]
+    nb, bs = d.shape
     pts = rhs[:-1].reshape(nb, 3)[:, :bs]
     scaled = jnp.concatenate([(pts * d).reshape(-1), (rhs[-1] * dt)[None]])
     sol = banded.solve(fac, scaled)
@@ -226,43 +220,46 @@ def _newton_solve(fac, d, dt, rhs, config):
     return jnp.concatenate([dp.reshape(-1), (sol[-1] * dt)[None]])
 
 
+# ----------------------------------------------------------------------------- the step
+
+
 def _refresh_candidates(state: State):
     """Broad phase at the current iterate. Rows that keep their prism keep their slack,
-    multiplier and elastic pair; returns the moved state and the ``(R, k)`` mask of new rows
+    multiplier and elastic pair; returns the moved state and the ``(k, R)`` mask of new rows
     (None without a broad phase)."""
-    problem, config = state.problem, state.config
-    cand = _candidates(state.x, problem, config)
+    cand = _candidates(state.x, state.problem, state.config)
     if cand is None:
         return state, None
-    old = (state.slacks, state.multipliers, state.elastic, state.elastic_duals)
-    moved, carried = [], None
-    for o in old:
-        rows = prism_rows(o, problem, config)
-        values, carried = broadphase.carry_rows(state.candidates, cand, rows, rows)
-        moved.append(with_prism_rows(o, values, problem, config))
-    s, lam, v, w = moved
-    return state.replace(candidates=cand, slacks=s, multipliers=lam, elastic=v,
-                         elastic_duals=w), ~carried
+    moved, carried = {}, None
+    for field in ("slacks", "multipliers", "elastic", "elastic_duals"):
+        tree = dict(getattr(state, field))
+        tree["prism"], carried = broadphase.carry_rows(state.candidates, cand, tree["prism"],
+                                                       tree["prism"])
+        moved[field] = tree
+    return state.replace(candidates=cand, **moved), ~carried
 
 
-def _restart_rows(state: State, c, fresh):
-    """Slack, multiplier and elastic pair of rows whose prism is new, started as in
-    :func:`init` from their constraint values ``c (m,)``."""
+def _restart_rows(state: State, c_prism, fresh, elastic: bool):
+    """Slack, multiplier and elastic pair of the prism rows whose prism is new, started from
+    their constraint values as in :func:`init`."""
     if fresh is None:
         return state
-    problem, config, options = state.problem, state.config, state.options
-    cr = prism_rows(c, problem, config)
-    s_new = jnp.maximum(cr, 1e-2)
-    lam_new = state.mu / s_new
-    v_new, w_new = _elastic_start(cr, s_new, lam_new, state.mu, True, options)
+    new = _row_start(c_prism, state.mu, elastic, state.options)
+    out = {}
+    for field, value in zip(("slacks", "multipliers", "elastic", "elastic_duals"), new,
+                            strict=True):
+        tree = dict(getattr(state, field))
+        tree["prism"] = jnp.where(fresh, value, tree["prism"])
+        out[field] = tree
+    return state.replace(**out)
 
-    def put(arr, new):
-        return with_prism_rows(arr, jnp.where(fresh, new, prism_rows(arr, problem, config)),
-                               problem, config)
 
-    return state.replace(slacks=put(state.slacks, s_new), multipliers=put(state.multipliers,
-                         lam_new), elastic=put(state.elastic, v_new),
-                         elastic_duals=put(state.elastic_duals, w_new))
+def _left_out_clear(x, problem, config, cand):
+    """Every prism the broad phase left out is clear of the path (always, without it)."""
+    if cand is None or (not config.between_nodes and config.prism_form == "closest"):
+        return jnp.asarray(True)
+    positions, _ = model.unpack(x, problem, config)
+    return broadphase.left_out_clearance(positions, problem.room, config, cand) > 0.0
 
 
 def step(state: State) -> State:
@@ -272,46 +269,64 @@ def step(state: State) -> State:
     state, fresh = _refresh_candidates(state)
     cand = state.candidates
     dtype = state.x.dtype
-    e = jnp.asarray(elastic_rows(problem, config)) & (options.elastic_penalty > 0)
-    ef = e.astype(dtype)
+    elastic = elastic_rows(problem, config, options)
+    ef = {k: jnp.asarray(float(e), dtype) for k, e in elastic.items()}
     rho = jnp.asarray(options.elastic_penalty, dtype)
-    m_total = state.slacks.shape[0] + jnp.sum(ef)
-    mu_start = jnp.maximum((jnp.dot(state.slacks, state.multipliers)
-                            + jnp.dot(ef * state.elastic, state.elastic_duals)) / m_total,
+    m_total = sum(k.rows * k.size * (1 + elastic[name])
+                  for name, k in stencil.problem_kinds(problem, config).items())
+
+    def average_complementarity(s, lam, v, w):
+        return (_rsum(_rmap(jnp.multiply, s, lam))
+                + _rsum(_rmap(lambda e, a, b: e * a * b, ef, v, w))) / m_total
+
+    mu_start = jnp.maximum(average_complementarity(state.slacks, state.multipliers,
+                                                   state.elastic, state.elastic_duals),
                            options.mu_min)
     smoothing = _smoothing(mu_start, options)
     lin = stencil.linearize(state.x, problem, config, smoothing, cand)
-    c = stencil.flatten(lin)
-    state = _restart_rows(state.replace(mu=mu_start), c, fresh)
+    c = {k: g.c for k, g in lin.items()}
+    state = _restart_rows(state.replace(mu=mu_start), c["prism"], fresh, elastic["prism"])
     x, s, lam, v, w = state.x, state.slacks, state.multipliers, state.elastic, state.elastic_duals
-    mu = jnp.maximum((jnp.dot(s, lam) + jnp.dot(ef * v, w)) / m_total, options.mu_min)
+    mu = jnp.maximum(average_complementarity(s, lam, v, w), options.mu_min)
     grad = jax.grad(model.objective)(x, problem, config)
-    rd = grad - stencil.vjp(lin, lam)
-    rv = ef * (rho - lam - w)
-    rp = c - s + ef * v
-    sd = jnp.maximum(100.0, jnp.sum(jnp.abs(lam)) / s.shape[0]) / 100.0
-    violation = jnp.max(jnp.maximum(-c, 0.0))
-    comp = jnp.maximum(jnp.max(jnp.maximum(c, 0.0) * lam), jnp.max(ef * v * w))
-    kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(rd)), jnp.max(jnp.abs(rv))) / sd,
+    rd = grad - stencil.vjp(lin, lam, problem, config)
+    rv = _rmap(lambda e, a, b: e * (rho - a - b), ef, lam, w)
+    rp = _rmap(lambda a, b, e, vv: a - b + e * vv, c, s, ef, v)
+    sd = jnp.maximum(100.0, _rsum(_rmap(jnp.abs, lam)) / stencil.count(
+        stencil.problem_kinds(problem, config))) / 100.0
+    violation = _rmax(_rmap(lambda a: jnp.maximum(-a, 0.0), c))
+    comp = jnp.maximum(_rmax(_rmap(lambda a, b: jnp.maximum(a, 0.0) * b, c, lam)),
+                       _rmax(_rmap(lambda e, a, b: e * a * b, ef, v, w)))
+    kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(rd)), _rmax(_rmap(jnp.abs, rv))) / sd,
                       jnp.maximum(violation, comp / sd))
-    w_safe = jnp.where(e, w, 1.0)
-    sigma = 1.0 / (s / lam + ef * v / w_safe)
-    fac, dsc, dtsc = _newton_band(lin, sigma, lam, x, problem, config, options)
+    w_safe = _rmap(lambda e, a: jnp.where(e > 0, a, 1.0), ef, w)
+    v_safe = _rmap(lambda e, a: jnp.where(e > 0, a, 1.0), ef, v)
+    sigma = _rmap(lambda a, b, e, vv, ww: 1.0 / (a / b + e * vv / ww), s, lam, ef, v, w_safe)
+    fac, dsc, dtsc = _newton_factor(lin, sigma, lam, x, problem, config, options)
 
     def direction(rc_s, rc_v):
-        q = rp + rc_s / lam - ef * (rc_v + v * rv) / w_safe
-        dx = _newton_solve(fac, dsc, dtsc, -rd - stencil.vjp(lin, sigma * q), config)
-        dlam = -sigma * (q + stencil.jvp(lin, dx))
-        ds = -(rc_s + s * dlam) / lam
-        dw = ef * (rv - dlam)
-        dv = -ef * (rc_v + v * dw) / w_safe
+        q = _rmap(lambda p, r, la, e, r2, vv, r3, ww: p + r / la - e * (r2 + vv * r3) / ww,
+                  rp, rc_s, lam, ef, rc_v, v, rv, w_safe)
+        dx = _newton_solve(fac, dsc, dtsc, -rd - stencil.vjp(
+            lin, _rmap(jnp.multiply, sigma, q), problem, config), config)
+        jdx = stencil.jvp(lin, dx, problem, config)
+        dlam = _rmap(lambda sg, a, b: -sg * (a + b), sigma, q, jdx)
+        ds = _rmap(lambda r, ss, dl, la: -(r + ss * dl) / la, rc_s, s, dlam, lam)
+        dw = _rmap(lambda e, r3, dl: e * (r3 - dl), ef, rv, dlam)
+        dv = _rmap(lambda e, r2, vv, d2, ww: -e * (r2 + vv * d2) / ww, ef, rc_v, v, dw, w_safe)
         return dx, ds, dlam, dv, dw
 
     def step_bounds(d, tau):
         _, ds, dlam, dv, dw = d
-        primal = jnp.minimum(_max_step(s, ds, tau), _max_step(jnp.where(e, v, 1.0), dv, tau))
+        primal = jnp.minimum(_max_step(s, ds, tau), _max_step(v_safe, dv, tau))
         dual = jnp.minimum(_max_step(lam, dlam, tau), _max_step(w_safe, dw, tau))
         return primal, dual
+
+    # After a poor step at an infeasible iterate, the barrier is not allowed to collapse below
+    # a fraction of the infeasibility (iterates that hug the bounds stall there otherwise).
+    poor = (jnp.abs(state.step_size) < 0.05) & (violation > options.tol) & (state.iteration > 0)
+    mu_floor = jnp.where(poor, jnp.maximum(jnp.minimum(violation, 1.0), options.mu_min),
+                         options.mu_min)
 
     # Mehrotra: the predictor (affine scaling) sets the centering and the second-order term of
     # the corrector; both solve with the same factorisation (a loop of two, compiled once).
@@ -320,106 +335,127 @@ def step(state: State) -> State:
         d = direction(rc_s, rc_v)
         _, ds_a, dl_a, dv_a, dw_a = d
         ap, ad = step_bounds(d, 1.0)
-        mu_aff = (jnp.dot(s + ap * ds_a, lam + ad * dl_a)
-                  + jnp.dot(ef * (v + ap * dv_a), w + ad * dw_a)) / m_total
-        mu_c = jnp.maximum(jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0) * mu, options.mu_min)
+        mu_aff = average_complementarity(_rmap(lambda a, b: a + ap * b, s, ds_a),
+                                         _rmap(lambda a, b: a + ad * b, lam, dl_a),
+                                         _rmap(lambda a, b: a + ap * b, v, dv_a),
+                                         _rmap(lambda a, b: a + ad * b, w, dw_a))
+        mu_c = jnp.maximum(jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0) * mu, mu_floor)
         predictor = i == 0
-        return (jnp.where(predictor, s * lam + ds_a * dl_a - mu_c, rc_s),
-                jnp.where(predictor, ef * (v * w + dv_a * dw_a - mu_c), rc_v),
-                jnp.where(predictor, mu_c, mu_t), d)
+        next_s = _rmap(lambda a, b, da, db, r: jnp.where(predictor, a * b + da * db - mu_c, r),
+                       s, lam, ds_a, dl_a, rc_s)
+        next_v = _rmap(lambda e, a, b, da, db, r: jnp.where(
+            predictor, e * (a * b + da * db - mu_c), r), ef, v, w, dv_a, dw_a, rc_v)
+        return next_s, next_v, jnp.where(predictor, mu_c, mu_t), d
 
-    zeros = (jnp.zeros_like(x), jnp.zeros_like(s), jnp.zeros_like(s), jnp.zeros_like(s),
-             jnp.zeros_like(s))
-    _, _, mu_t, d = jax.lax.fori_loop(0, 2, predictor_corrector,
-                                      (s * lam, ef * v * w, mu, zeros))
+    zeros = (jnp.zeros_like(x),) + tuple(_rmap(jnp.zeros_like, s) for _ in range(4))
+    _, _, mu_t, d = jax.lax.fori_loop(
+        0, 2, predictor_corrector,
+        (_rmap(jnp.multiply, s, lam), _rmap(lambda e, a, b: e * a * b, ef, v, w), mu, zeros))
     dx, ds, dlam, dv, dw = d
     ap_max, ad_max = step_bounds(d, jnp.maximum(0.99, 1.0 - mu_t))
+    accepted, alpha, c_new, trials = _line_search(
+        state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho, m_total)
+    return _advance(state0, state, accepted, alpha, trials, c_new, (dx, ds, dlam, dv, dw),
+                    ad_max, kkt, mu, violation, ef)
 
-    def merit(ct, xt, st, vt):
-        theta = jnp.sum(jnp.abs(ct - st + ef * vt))
-        phi = (model.objective(xt, problem, config) + rho * jnp.sum(ef * vt)
-               - mu_t * jnp.sum(jnp.log(st)) - mu_t * jnp.sum(ef * jnp.log(jnp.where(e, vt, 1.0))))
-        return theta, phi
 
-    theta0, phi0 = merit(c, x, s, v)
-    steps = jnp.asarray(_ALPHAS, dtype) * ap_max
+def _merit(ct, xt, st, vt, ef, rho, mu_t, problem, config):
+    """Infeasibility ``theta = sum |c - s + v|`` and the barrier function ``phi``."""
+    theta = _rsum(_rmap(lambda a, b, e, vv: jnp.abs(a - b + e * vv), ct, st, ef, vt))
+    barrier = _rsum(_rmap(jnp.log, st)) + _rsum(_rmap(
+        lambda e, vv: e * jnp.log(jnp.where(e > 0, vv, 1.0)), ef, vt))
+    phi = (model.objective(xt, problem, config) + rho * _rsum(_rmap(jnp.multiply, ef, vt))
+           - mu_t * barrier)
+    return theta, phi
+
+
+def _line_search(state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho, m_total):
+    """Backtracking over a fixed list of step lengths, one trial at a time (most steps accept
+    the first): accept when the infeasibility or the barrier function drops enough, and the
+    infeasibility grows by at most ``options.infeasibility_growth``. Returns
+    ``(accepted, alpha, constraint values at the trial, trials)``."""
+    problem, config, options = state.problem, state.config, state.options
+    theta0, phi0 = _merit(c, x, s, v, ef, rho, mu_t, problem, config)
+    steps = jnp.asarray(_ALPHAS, x.dtype) * ap_max
     gamma = 1e-5
-    # Below this infeasibility (the solver's tolerance, summed over rows) a step only needs
-    # to keep phi from rising: near a solution the second-order error of a full step in the
+    # Below this infeasibility (the solver's tolerance, summed over rows) a step only needs to
+    # keep phi from rising: near a solution the second-order error of a full step in the
     # constraints would otherwise always fail the pure decrease test.
     theta_small = options.tol * m_total
 
-    def acceptable_step(theta, phi):
+    def acceptable(theta, phi):
         finite = jnp.isfinite(theta) & jnp.isfinite(phi)
         better = (theta <= (1.0 - gamma) * theta0) | (phi <= phi0 - gamma * theta0)
         tiny = (theta <= theta_small) & (phi <= phi0 + 1e-12 * jnp.abs(phi0))
         bounded = theta <= options.infeasibility_growth * jnp.maximum(theta0, theta_small)
         return finite & (better | tiny) & bounded
 
-    # Backtracking over the fixed list of step lengths, one trial at a time (most steps
-    # accept the first).
-    def search_cond(carry):
+    def cond(carry):
         k, ok, _ = carry
         return ~ok & (k < len(_ALPHAS) - 1)
 
-    def search_body(carry):
+    def body(carry):
         k, _, _ = carry
         a = steps[k + 1]
-        xt, st, vt = x + a * dx, s + a * ds, v + a * dv
-        ct = stencil.values(xt, problem, config, smoothing, cand)
-        return k + 1, acceptable_step(*merit(ct, xt, st, vt)), ct
+        xt = x + a * dx
+        st = _rmap(lambda p, q: p + a * q, s, ds)
+        vt = _rmap(lambda p, q: p + a * q, v, dv)
+        ct = stencil.values(xt, problem, config, smoothing, state.candidates)
+        return k + 1, acceptable(*_merit(ct, xt, st, vt, ef, rho, mu_t, problem, config)), ct
 
-    first, accepted, c_new = jax.lax.while_loop(
-        search_cond, search_body, (jnp.asarray(-1), jnp.asarray(False), c))
-    alpha = steps[first]
+    first, accepted, c_new = jax.lax.while_loop(cond, body, (jnp.asarray(-1),
+                                                             jnp.asarray(False), c))
+    return accepted, steps[first], c_new, first + 1
+
+
+def _advance(state0, state, accepted, alpha, trials, c_new, d, ad_max, kkt, mu, violation, ef):
+    """The iterate after the step, the stopping counters and the status."""
+    problem, config, options = state.problem, state.config, state.options
+    dx, ds, dlam, dv, dw = d
+    tiny = jnp.finfo(state.x.dtype).tiny
+    x, s, lam, v, w = state.x, state.slacks, state.multipliers, state.elastic, state.elastic_duals
     x_new = x + alpha * dx
-    s_new = s + alpha * ds
-    v_new = jnp.where(e, v + alpha * dv, 0.0)
-    lam_new = jnp.maximum(lam + ad_max * dlam, jnp.finfo(dtype).tiny)
-    w_new = jnp.where(e, jnp.maximum(w + ad_max * dw, jnp.finfo(dtype).tiny), 1.0)
+    v_new = _rmap(lambda e, a, b: e * (a + alpha * b), ef, v, dv)
+    lam_new = _rmap(lambda a, b: jnp.maximum(a + ad_max * b, tiny), lam, dlam)
+    w_new = _rmap(lambda e, a, b: jnp.where(e > 0, jnp.maximum(a + ad_max * b, tiny), 1.0),
+                  ef, w, dw)
     # Safeguard: a slack never lags far behind its constraint value.
-    s_new = jnp.maximum(s_new, jnp.minimum(c_new + ef * v_new, s_new + 10.0 * jnp.abs(ds) + 1.0))
-    good = (jnp.all(jnp.isfinite(x_new)) & jnp.all(jnp.isfinite(s_new))
-            & jnp.all(jnp.isfinite(lam_new)) & jnp.all(jnp.isfinite(v_new))
-            & jnp.all(jnp.isfinite(w_new)))
-    violation_new = jnp.max(jnp.maximum(-c_new, 0.0))
+    s_new = _rmap(lambda a, b, cn, e, vn: jnp.maximum(a + alpha * b, jnp.minimum(
+        cn + e * vn, a + alpha * b + 10.0 * jnp.abs(b) + 1.0)), s, ds, c_new, ef, v_new)
+    good = (jnp.all(jnp.isfinite(x_new)) & _rall_finite(s_new) & _rall_finite(lam_new)
+            & _rall_finite(v_new) & _rall_finite(w_new))
+    violation_new = _rmax(_rmap(lambda a: jnp.maximum(-a, 0.0), c_new))
     progress = violation_new < 0.99 * state.best_violation
     stuck = ~progress & (violation_new > options.infeasible_violation)
     stall = jnp.where(stuck, state.stall + 1, 0)
-    clear = _left_out_clear(x, problem, config, cand)
+    clear = _left_out_clear(x, problem, config, state.candidates)
     strict = (kkt < options.tol) & (mu <= 10 * options.tol) & clear
     near = (kkt < options.acceptable_tol) & (violation < options.tol) & clear
     acceptable = jnp.where(near, state.acceptable + 1, 0)
     converged = strict | (acceptable >= options.acceptable_iter)
     iteration = state.iteration + 1
     nonfinite = ~good | ~jnp.isfinite(kkt)
-    out_of_budget = iteration >= options.max_iter
     stalled = stall >= options.stall_iters
     status = jnp.where(
         converged, Status.CONVERGED,
         jnp.where(nonfinite, Status.NONFINITE,
                   jnp.where(stalled | (violation_new > options.infeasible_violation),
                             Status.INFEASIBLE, Status.ITERATION_LIMIT))).astype(jnp.int32)
-    done = converged | nonfinite | out_of_budget | stalled
+    done = converged | nonfinite | (iteration >= options.max_iter) | stalled
     take = good & ~converged
+
+    def pick(new, old):
+        return _rmap(lambda a, b: jnp.where(take, a, b), new, old)
+
     new = state.replace(
-        x=jnp.where(take, x_new, x), slacks=jnp.where(take, s_new, s),
-        multipliers=jnp.where(take, lam_new, lam), elastic=jnp.where(take, v_new, v),
-        elastic_duals=jnp.where(take, w_new, w),
-        mu=mu, kkt=kkt, violation=jnp.where(take, violation_new, violation),
+        x=pick(x_new, x), slacks=pick(s_new, s), multipliers=pick(lam_new, lam),
+        elastic=pick(v_new, v), elastic_duals=pick(w_new, w), mu=mu, kkt=kkt,
+        violation=jnp.where(take, violation_new, violation),
         best_violation=jnp.minimum(state.best_violation, violation_new), stall=stall,
         acceptable=acceptable, iteration=jnp.where(converged, state.iteration, iteration),
-        step_size=jnp.where(accepted, alpha, -alpha), trials=(first + 1).astype(jnp.int32),
+        step_size=jnp.where(accepted, alpha, -alpha), trials=trials.astype(jnp.int32),
         status=status, done=done)
     return where(state0.done, state0, new)
-
-
-def _left_out_clear(x, problem, config, cand):
-    """Every prism the broad phase left out is clear of the path (always, without it)."""
-    if cand is None or (not config.between_nodes and config.prism_form == "closest"):
-        return jnp.asarray(True)
-    positions, _ = model.unpack(x, problem, config)
-    return broadphase.left_out_clearance(positions, problem.room, config, cand) > 0.0
 
 
 def terminate(state: State):

@@ -87,7 +87,7 @@ class SolverOptions:
     min_smoothing: float = 1e-4
     mu_init: float = 0.1
     mu_min: float = 1e-11
-    regularization: float = 1e-5
+    regularization: float = 3e-6
     infeasibility_growth: float = 2.0
     verify_tol: float = 1e-5
     stall_iters: int = 25
