@@ -112,12 +112,14 @@ def test_sweep_table_columns_and_files(swept, tmp_path):
 
 
 def test_unconverged_members_are_never_results(hall, swept):
-    # One slice of budget: members needing more stop at the cap and must not carry a plan.
-    tight = IterationPolicy(chunk_size=4, slice_iters=SLICE, max_iter=SLICE, compact_below=0.25,
+    # A budget below what some members need: those stop at the cap and must not carry a plan.
+    its = np.sort(swept.table["iterations"])
+    cap = int(its[len(its) // 2])
+    tight = IterationPolicy(chunk_size=4, slice_iters=SLICE, max_iter=cap, compact_below=0.25,
                             min_lanes=1)
     res = batch.sweep(hall, A_VALUES, B_VALUES, nstep=NSTEP, policy=tight)
     t = res.table
-    slow = swept.table["iterations"] >= SLICE
+    slow = swept.table["iterations"] >= cap
     assert slow.any() and (~slow).any()
     assert np.all(t["status"][slow] != Status.CONVERGED)
     assert np.all(t["status"][~slow] == Status.CONVERGED)
@@ -227,6 +229,8 @@ def test_binomial_intervals():
     assert lo < 0.25 < hi and abs(lo - 0.0866) < 1e-3 and abs(hi - 0.4910) < 1e-3
     lo, hi = batch.binomial_ci([3, 0], [10, 0])
     assert hi[1] == 1.0 and lo[1] == 0.0
+    lo, hi = batch.binomial_ci([10, 0], [10, 10])  # all or none: the interval holds the estimate
+    assert hi[0] == 1.0 and lo[1] == 0.0 and lo[0] < 1.0 < hi[0] + 1e-12
 
 
 # ----------------------------------------------------------------------------- multi-start
@@ -339,7 +343,6 @@ def test_solve_batch_checks_problems(hall):
 # ----------------------------------------------------------------------------- a = 0, summaries
 
 
-@pytest.mark.xfail(strict=True, reason="solver: a = 0 (lead)")
 def test_a_zero_sweeps_converge(hall):
     """a = 0 is a legal weight (tf is free within its bounds): every cell must converge."""
     res = batch.sweep(hall, (0.0,), (0.0, 1.0, 3.0, 10.0), nstep=NSTEP, policy=POLICY)

@@ -141,7 +141,8 @@ def test_segments_are_the_jax_solvers_constraint_set(name):
     problem = sc.problem(a=1.0, b=1.0)
     config = sc.config(25, between_nodes=True)
     ref, _ = reference.reference_for(problem, config)
-    rows = jax.jit(stencil.values, static_argnums=(2, 3))
+    rows = jax.jit(lambda x, p, c, s: stencil.flatten(stencil.values(x, p, c, s)),
+                   static_argnums=(2, 3))
     rng = np.random.default_rng(5)
     for x in _random_points(problem, config, rng, 6):
         theirs = np.asarray(rows(jnp.asarray(x), problem, config, None))

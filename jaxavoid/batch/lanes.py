@@ -6,7 +6,7 @@ A *member* is one problem to solve; a *lane* is a slot of the compiled, vmapped 
 1. **fill**: lanes without a member take the next waiting members; their solver state starts
    with :func:`jaxavoid.solver.init` inside the same compiled call (no extra round trip);
 2. **step**: one compiled call advances every lane by at most ``policy.slice_iters``
-   :func:`jaxavoid.solver.step`\ s (a ``while_loop`` that stops when every lane is done; a
+   :func:`jaxavoid.solver.step` calls (a ``while_loop`` that stops when every lane is done; a
    finished lane's step is a no-op, so it never changes);
 3. **retire**: lanes whose state is done hand it to the *finisher queue* and become free;
 4. **compact**: when no member waits and few lanes are busy, the busy lanes move to a smaller

@@ -285,7 +285,9 @@ def binomial_ci(k, n, level=0.95, method="wilson"):
         denom = 1.0 + z * z / nn
         centre = (p + z * z / (2 * nn)) / denom
         half = z * np.sqrt(p * (1 - p) / nn + z * z / (4 * nn * nn)) / denom
-        lo, hi = np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
+        # The interval contains the estimate (rounding can put an end a hair inside at 0 or 1).
+        lo = np.clip(np.minimum(centre - half, p), 0, 1)
+        hi = np.clip(np.maximum(centre + half, p), 0, 1)
     else:
         alpha = 1.0 - level
         with np.errstate(invalid="ignore"):

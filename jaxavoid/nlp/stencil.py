@@ -124,7 +124,7 @@ def _difference_rows(positions, tf, problem: Problem, config: Config):
 def _group(value, jac, jac_tf, kind: Kind, config: Config) -> Group:
     """A :class:`Group` with ``(m, R)`` arrays; derivatives of fixed points and, in
     horizontal-only mode, of z are zeroed."""
-    shape = (kind.size, kind.rows)
+    shape = jnp.shape(value) if jnp.ndim(value) == 2 else (kind.size, kind.rows)
     n = config.nstep
     value = jnp.broadcast_to(value, shape)
     jac_tf = jnp.broadcast_to(jac_tf, shape)

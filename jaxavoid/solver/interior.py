@@ -184,8 +184,14 @@ def _max_step(v, dv, tau):
     return jnp.minimum(1.0, _rmin(_rmap(one, v, dv)))
 
 
-def _newton_factor(lin, sigma, lam, x, problem, config, options):
-    """The scaled Newton matrix's factor and the diagonal scaling."""
+def newton_factor(lin, sigma, lam, x, problem: Problem, config: Config, options: SolverOptions):
+    """The Newton matrix of a step, scaled and factorised: ``(factor, d, dt)``.
+
+    The band (:func:`jaxavoid.nlp.stencil.gauss_newton_band` of ``sigma``, the difference rows'
+    curvature weighted by ``lam``, the cost Hessian, ``options.regularization``) is scaled
+    symmetrically to a unit diagonal (``d`` for the points, ``dt`` for tf) and factorised by
+    :func:`jaxavoid.solver.banded.factor`. Public as a stage of the per-stage profile.
+    """
     band = stencil.gauss_newton_band(lin, sigma, problem, config)
     band = stencil.difference_curvature(band, lam, x, problem, config)
     band = stencil.cost_hessian_band(band, x, problem, config)
@@ -208,8 +214,8 @@ def _newton_factor(lin, sigma, lam, x, problem, config, options):
     return fac, d, dt
 
 
-def _newton_solve(fac, d, dt, rhs, config):
-    """Solves the scaled system for an unscaled right-hand side ``(nvar,)``."""
+def newton_solve(fac, d, dt, rhs, config: Config):
+    """Solves the Newton system of :func:`newton_factor` for a right-hand side ``(nvar,)``."""
     nb, bs = d.shape
     pts = rhs[:-1].reshape(nb, 3)[:, :bs]
     scaled = jnp.concatenate([(pts * d).reshape(-1), (rhs[-1] * dt)[None]])
@@ -302,12 +308,12 @@ def step(state: State) -> State:
     w_safe = _rmap(lambda e, a: jnp.where(e > 0, a, 1.0), ef, w)
     v_safe = _rmap(lambda e, a: jnp.where(e > 0, a, 1.0), ef, v)
     sigma = _rmap(lambda a, b, e, vv, ww: 1.0 / (a / b + e * vv / ww), s, lam, ef, v, w_safe)
-    fac, dsc, dtsc = _newton_factor(lin, sigma, lam, x, problem, config, options)
+    fac, dsc, dtsc = newton_factor(lin, sigma, lam, x, problem, config, options)
 
     def direction(rc_s, rc_v):
         q = _rmap(lambda p, r, la, e, r2, vv, r3, ww: p + r / la - e * (r2 + vv * r3) / ww,
                   rp, rc_s, lam, ef, rc_v, v, rv, w_safe)
-        dx = _newton_solve(fac, dsc, dtsc, -rd - stencil.vjp(
+        dx = newton_solve(fac, dsc, dtsc, -rd - stencil.vjp(
             lin, _rmap(jnp.multiply, sigma, q), problem, config), config)
         jdx = stencil.jvp(lin, dx, problem, config)
         dlam = _rmap(lambda sg, a, b: -sg * (a + b), sigma, q, jdx)

@@ -1,0 +1,125 @@
+"""Per-stage cost of one interior-point iteration, single and batched (used by the benchmarks).
+
+Each stage is timed as its own jitted, vmapped program on solver states a few steps into a
+solve (so the fusion across stages is lost: an upper bound on each share), then the whole
+``step`` is timed the same way. Times are microseconds per problem and iteration. The line
+search's trial count is the mean over lanes and the mean over steps of the maximum over lanes:
+under ``vmap`` a ``while_loop`` runs until its slowest lane is done, so every lane pays the
+maximum.
+
+    python bench/stages.py --batch 1 64 256        # prints the table
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+STAGES = ("broad phase", "linearize", "values (one trial)", "Newton matrix + factor",
+          "one solve", "step")
+
+
+def _timeit(fn, *args, reps=10):
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def stage_profile(problems, config, options, batches, warm_steps=4, reps=10):
+    """Rows ``{batch, stage: us per problem and iteration, trials_mean, trials_max}``."""
+    from jaxavoid.nlp import broadphase, model, stencil
+    from jaxavoid.solver import interior
+
+    rows = []
+    for size in batches:
+        sub = jax.tree_util.tree_map(lambda v: jnp.asarray(np.asarray(v)[:size]), problems)
+
+        def vm(fn):
+            return jax.jit(jax.vmap(fn))
+
+        states = vm(lambda p: interior.init(p, config, options))(sub)
+        step = vm(interior.step)
+        trials = []
+        for _ in range(warm_steps):
+            states = step(states)
+            trials.append(np.asarray(states.trials))
+        smoothing = options.smoothing * 0.1
+
+        def lin_fn(st):
+            return stencil.linearize(st.x, st.problem, config, smoothing, st.candidates)
+
+        def sigma_of(st):
+            return jax.tree_util.tree_map(jnp.divide, st.multipliers, st.slacks)
+
+        lin = vm(lin_fn)(states)
+        fac = vm(lambda ln, st: interior.newton_factor(ln, sigma_of(st), st.multipliers, st.x,
+                                                       st.problem, config, options))(lin, states)
+        out = {"batch": size}
+        out["broad phase"] = _timeit(vm(lambda st: broadphase.select(
+            model.unpack(st.x, st.problem, config)[0], st.problem.room, config)), states,
+            reps=reps)
+        out["linearize"] = _timeit(vm(lin_fn), states, reps=reps)
+        out["values (one trial)"] = _timeit(vm(lambda st: stencil.values(
+            st.x, st.problem, config, smoothing, st.candidates)), states, reps=reps)
+        out["Newton matrix + factor"] = _timeit(vm(lambda ln, st: interior.newton_factor(
+            ln, sigma_of(st), st.multipliers, st.x, st.problem, config, options)), lin, states,
+            reps=reps)
+        out["one solve"] = _timeit(vm(lambda f, st: interior.newton_solve(*f, st.x, config)),
+                                   fac, states, reps=reps)
+        out["step"] = _timeit(step, states, reps=reps)
+        for name in STAGES:
+            out[name] = 1e6 * out[name] / size
+        t = np.stack(trials)
+        out["trials_mean"] = float(t.mean())
+        out["trials_max"] = float(t.max(axis=1).mean())
+        rows.append(out)
+    return rows
+
+
+def markdown(rows) -> list:
+    """The profile as markdown table lines."""
+    lines = ["| stage (us per problem and iteration) | " + " | ".join(
+        f"batch {r['batch']}" for r in rows) + " |", "|---|" + "---:|" * len(rows)]
+    for name in STAGES:
+        lines.append(f"| {name} | " + " | ".join(f"{r[name]:.1f}" for r in rows) + " |")
+    lines.append("| line-search trials per step, mean over lanes | " + " | ".join(
+        f"{r['trials_mean']:.2f}" for r in rows) + " |")
+    lines.append("| line-search trials per step, max over lanes (paid by all) | " + " | ".join(
+        f"{r['trials_max']:.2f}" for r in rows) + " |")
+    return lines
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 64, 256])
+    parser.add_argument("--nstep", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=3)
+    args = parser.parse_args(argv)
+    import jaxavoid as ja
+    from jaxavoid import batch
+
+    problems, _, _ = batch.random_problems(max(args.batch), seed=args.seed, nstep=args.nstep,
+                                           min_boxes=3, max_boxes=15)
+    config = ja.Config(nstep=args.nstep)
+    rows = stage_profile(problems, config, ja.SolverOptions(), args.batch)
+    print("\n".join(markdown(rows)))
+
+
+if __name__ == "__main__":
+    main()
