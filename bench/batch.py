@@ -31,7 +31,8 @@ if __name__ == "__main__":
     for _i, _a in enumerate(sys.argv):
         if _a == "--host-devices" and _i + 1 < len(sys.argv):
             _devices = int(sys.argv[_i + 1])
-    _flags = os.environ.get("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+    _flags = os.environ.get("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
+                            "intra_op_parallelism_threads=1")
     if _devices > 1:
         _flags += f" --xla_force_host_platform_device_count={_devices}"
     os.environ["XLA_FLAGS"] = _flags

@@ -113,13 +113,14 @@ def test_sweep_table_columns_and_files(swept, tmp_path):
 
 def test_unconverged_members_are_never_results(hall, swept):
     # A budget below what some members need: those stop at the cap and must not carry a plan.
-    its = np.sort(swept.table["iterations"])
-    cap = int(its[len(its) // 2])
+    its = np.unique(swept.table["iterations"])
+    assert len(its) > 1, its  # the sweep's members need different numbers of iterations
+    cap = int(its[len(its) // 2 - 1])  # some members need more, some not
     tight = IterationPolicy(chunk_size=4, slice_iters=SLICE, max_iter=cap, compact_below=0.25,
                             min_lanes=1)
     res = batch.sweep(hall, A_VALUES, B_VALUES, nstep=NSTEP, policy=tight)
     t = res.table
-    slow = swept.table["iterations"] >= cap
+    slow = swept.table["iterations"] > cap
     assert slow.any() and (~slow).any()
     assert np.all(t["status"][slow] != Status.CONVERGED)
     assert np.all(t["status"][~slow] == Status.CONVERGED)

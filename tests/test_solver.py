@@ -135,7 +135,7 @@ def test_warm_start_from_previous_solution():
     assert abs(float(warm.objective) - float(cold.objective)) < 1e-6
 
 
-@pytest.mark.parametrize("index", [0, 4, 5])
+@pytest.mark.parametrize("index", range(6))
 def test_float32_converges(index):
     scenario = paper_scenarios()[index]
     problem, config = scenario.problem(b=1.0, dtype="float32"), scenario.config(25)

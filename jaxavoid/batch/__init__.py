@@ -26,21 +26,20 @@ batch functions therefore run a *lane scheduler* (:func:`jaxavoid.batch_core.run
 
 1. ``chunk_size`` lanes are in flight; one call of the compiled, vmapped *iterate* program
    advances every lane by at most ``slice_iters`` iterations;
-2. after the call, lanes whose member ended (CONVERGED; NONFINITE; INFEASIBLE by stalling,
-   i.e. no 10 % drop of the violation for ``stall_iters`` iterations, counted across slices;
-   or out of its total budget) are refilled with waiting members; members stopped only by the
-   slice cap continue in the next call warm-started from their iterate, slacks and
-   multipliers, as ``solve(..., init=Solution)`` does;
+2. after the call, lanes whose member ended (:func:`jaxavoid.solver.terminate` says done:
+   CONVERGED, NONFINITE, INFEASIBLE by the solver's stall rule, or out of its budget) are
+   refilled with waiting members; members stopped only by the slice cap continue in the next
+   call from their :class:`jaxavoid.solver.State`, exactly where they stopped;
 3. when no member waits and at most ``compact_below`` of the lanes are busy, the busy ones move
    to a smaller lane pool (one more compiled shape per level), so the tail is cheap;
 4. ended members pass once through the *finish* program: the exact verification (a plan that
    fails it becomes UNVERIFIED), objective and clearances, in batches of ``chunk_size``.
 
-A member's budget is ``options.max_iter`` (as a single solve) rounded up to whole slices, and
-a member that converges within its first slice follows exactly the iterates of
-:func:`jaxavoid.solver.solve`. Only CONVERGED members carry a plan in the results: the plan
-fields of the others are NaN and their ``status`` says why. :class:`BatchStats` records the
-lane-iterations spent against the iterations the members needed.
+A member's budget is ``options.max_iter`` Newton steps, as a single solve, and every member
+follows exactly the iterates of :func:`jaxavoid.solver.solve`, whichever lanes it shared.
+Only CONVERGED members carry a plan in the results: the plan fields of the others are NaN and
+their ``status`` says why. :class:`BatchStats` records the lane-iterations spent against the
+iterations the members needed.
 
 Devices and sharding
 --------------------

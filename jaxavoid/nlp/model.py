@@ -26,10 +26,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from ..problem import Config, Leg, Obstacles, Problem, Room
+from .numerics import smooth_max
 
 INACTIVE = 1.0
 
@@ -184,8 +184,9 @@ def prism_margin(points, room: Room, horizontal_only: bool = False, form: str = 
 def smooth_prism_margin(points, room: Room, smoothing, horizontal_only: bool = False):
     """Smooth lower bound of :func:`prism_margin` (``form="all"``), ``(n, P)`` metres.
 
-    ``|d|`` becomes ``sqrt(d^2 + s^2) - s`` and the max over axes a log-sum-exp at temperature
-    ``s`` minus ``s log(naxes)``. Both are <= their exact counterparts, so a point feasible for
+    ``|d|`` becomes ``sqrt(d^2 + s^2) - s`` and the max over axes
+    :func:`~jaxavoid.nlp.numerics.smooth_max` at length ``s``. Both are <= their exact
+    counterparts, so a point feasible for
     the smoothed constraint is feasible for the exact one, and both converge to the exact form
     as ``smoothing`` (metres) goes to 0.
     """
@@ -197,8 +198,7 @@ def smooth_prism_margin(points, room: Room, smoothing, horizontal_only: bool = F
     _, mask = _axis_margins(points, room, horizontal_only)
     if horizontal_only:
         margins = margins[..., :2]
-    naxes = margins.shape[-1]
-    smooth = s * jax.nn.logsumexp(margins / s, axis=-1) - s * jnp.log(naxes)
+    smooth, _ = smooth_max([margins[..., k] for k in range(margins.shape[-1])], s)
     return jnp.where(mask, smooth, INACTIVE)
 
 
@@ -354,8 +354,7 @@ def segment_prism_margin(pa, pb, room: Room, horizontal_only: bool = False, smoo
         active = jnp.argmax(gaps, axis=-1)[:, None]
         margin = jnp.take_along_axis(gaps, active, axis=-1)[:, 0]
     else:
-        naxes = gaps.shape[-1]
-        margin = s * jax.nn.logsumexp(gaps / s, axis=-1) - s * jnp.log(naxes)
+        margin, _ = smooth_max([gaps[..., k] for k in range(gaps.shape[-1])], s)
     return jnp.where(room.mask, margin, INACTIVE)
 
 

@@ -9,6 +9,8 @@ Units follow the caller (metres and seconds in jaxavoid).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -123,3 +125,44 @@ def leg_frame(start, end):
     side = jnp.where(hn > 1e-9, horiz / jnp.where(hn > 1e-9, hn, 1.0), ex)
     up = jnp.zeros_like(d).at[..., 2].set(1.0)
     return along, side, up
+
+
+def smooth_max(values, s):
+    """Conservative smooth maximum of a list of equally shaped arrays, and its weights.
+
+    Pairs are combined by ``m(a, b) = (a + b + sqrt((a - b)^2 + s^2) - s) / 2`` in a balanced
+    tree. ``m`` lies in ``[max(a, b) - s / 2, max(a, b)]`` and is smooth, so the result is a
+    lower bound of the exact max within ``s / 2`` per tree level (three levels for six values)
+    and tends to it as ``s -> 0``; square roots only, no exponentials. ``s = None`` is the exact
+    max, with the weight on the first maximal entry.
+
+    Returns:
+      ``(value, weights)``: the smooth max and the list of its derivatives with respect to each
+      entry (non-negative, summing to 1).
+    """
+    if s is None:
+        top = functools.reduce(jnp.maximum, values)
+        weights, taken = [], jnp.zeros(top.shape, bool)
+        for g in values:
+            pick = (g == top) & ~taken
+            weights.append(pick.astype(top.dtype))
+            taken = taken | pick
+        return top, weights
+    level = [(v, [jnp.ones_like(v) if j == i else None for j in range(len(values))])
+             for i, v in enumerate(values)]
+    while len(level) > 1:
+        nxt = []
+        for k in range(0, len(level) - 1, 2):
+            (a, wa), (b, wb) = level[k], level[k + 1]
+            diff = a - b
+            root = jnp.sqrt(diff * diff + s * s)
+            da, db = 0.5 * (1.0 + diff / root), 0.5 * (1.0 - diff / root)
+            merged = [None if x is None and y is None else
+                      (0.0 if x is None else da * x) + (0.0 if y is None else db * y)
+                      for x, y in zip(wa, wb, strict=True)]
+            nxt.append((0.5 * (a + b + root - s), merged))
+        if len(level) % 2:
+            nxt.append(level[-1])
+        level = nxt
+    value, weights = level[0]
+    return value, [jnp.zeros_like(value) if w is None else w for w in weights]

@@ -10,13 +10,10 @@ derivatives with ``jax.jacfwd`` of the model's functions); units are metres and 
 
 from __future__ import annotations
 
-import functools
-import math
-
 import jax.numpy as jnp
 
 from .model import INACTIVE
-from .numerics import powers
+from .numerics import powers, smooth_max
 
 _EPS = 1e-9  # as numerics.safe_norm
 
@@ -35,23 +32,6 @@ def soft_abs(v, s):
     return root, v / root
 
 
-def soft_max(values, s):
-    """Conservative smooth max of a list of equally shaped arrays: ``s log sum exp(g / s) -
-    s log n`` and its softmax weights. ``s = None`` is the exact max, with the weight on the
-    first maximal entry."""
-    top = functools.reduce(jnp.maximum, values)
-    if s is None:
-        weights, taken = [], jnp.zeros(top.shape, bool)
-        for g in values:
-            pick = (g == top) & ~taken
-            weights.append(pick.astype(top.dtype))
-            taken = taken | pick
-        return top, weights
-    es = [jnp.exp((g - top) / s) for g in values]
-    total = sum(es)
-    return top + s * jnp.log(total) - s * math.log(len(values)), [e / total for e in es]
-
-
 def segment_prism(pa, pb, centers, inflated, mask, smoothing):
     """Segment-box separation of :func:`jaxavoid.nlp.model.segment_prism_margin`.
 
@@ -67,8 +47,8 @@ def segment_prism(pa, pb, centers, inflated, mask, smoothing):
     Separating axes: the box normals ``e_k`` (gap ``sabs(r_k) - H_k - |d_k| / 2``) and
     ``d x e_k`` (gap ``sabs(r . u_k) - H . |u_k|``), with ``r`` the segment midpoint relative to
     the centre, ``d`` the segment and ``sabs(v) = sqrt(v^2 + s^2) - s``; the max over the six
-    is a log-sum-exp at temperature s. Axes with ``|d x e_k|^2 <= 1e-12 (1 + |d|^2)`` are
-    skipped, as in the model.
+    is :func:`~jaxavoid.nlp.numerics.smooth_max` at length s. Axes with
+    ``|d x e_k|^2 <= 1e-12 (1 + |d|^2)`` are skipped, as in the model.
     """
     s = smoothing_length(smoothing)
     s0 = 0.0 if s is None else s
@@ -88,7 +68,7 @@ def segment_prism(pa, pb, centers, inflated, mask, smoothing):
         root, slope = soft_abs(proj, s)
         gaps.append(jnp.where(usable, root - s0 - radius, -1e6))
         cross.append((i, j, usable, inv, proj, radius, slope))
-    margin, weights = soft_max(gaps, s)
+    margin, weights = smooth_max(gaps, s)
     grad_r = [weights[k] * soft[k][1] for k in range(3)]
     grad_d = [-0.5 * weights[k] * jnp.sign(d[k]) for k in range(3)]
     for k, (i, j, usable, inv, proj, radius, slope) in enumerate(cross):
@@ -127,11 +107,17 @@ def point_prism(points, centers, inflated, mask, smoothing, horizontal_only):
     if horizontal_only:
         active = active & (jnp.abs(delta[2]) - inflated[2] < 0.0)
         axes = 2
-    value, weights = soft_max(margins[:axes], s)
+    value, weights = smooth_max(margins[:axes], s)
     grad = [weights[k] * soft[k][1] for k in range(axes)]
     if horizontal_only:
         grad.append(jnp.zeros_like(grad[0]))
     return (jnp.where(active, value, INACTIVE), tuple(jnp.where(active, g, 0.0) for g in grad))
+
+
+def _poly_rows(coeffs, basis):
+    """``sum_d coeffs[k, d] basis[r, d]`` as explicit products: ``(K, R)`` (fuses, unlike a
+    small dot)."""
+    return sum(coeffs[:, d][:, None] * basis[None, :, d] for d in range(coeffs.shape[-1]))
 
 
 def obstacle_path(obstacles, t):
@@ -142,11 +128,11 @@ def obstacle_path(obstacles, t):
     phi = powers(t, ncoef)  # (R, D)
     i = jnp.arange(ncoef, dtype=t.dtype)
     dphi = i * jnp.concatenate([jnp.zeros_like(phi[:, :1]), phi[:, :-1]], axis=1)
-    pos = tuple(coeffs[:, a, :] @ phi.T for a in range(3))
-    vel = tuple(coeffs[:, a, :] @ dphi.T for a in range(3))
+    pos = tuple(_poly_rows(coeffs[:, a, :], phi) for a in range(3))
+    vel = tuple(_poly_rows(coeffs[:, a, :], dphi) for a in range(3))
     cov = jnp.sum(obstacles.cov, axis=1)  # (K, D, D): summed over axes
-    var = jnp.einsum("rd,kde,re->kr", phi, cov, phi)
-    dvar = 2.0 * jnp.einsum("rd,kde,re->kr", phi, cov, dphi)
+    var = sum(_poly_rows(cov[:, d, :], phi) * phi[None, :, d] for d in range(ncoef))
+    dvar = 2.0 * sum(_poly_rows(cov[:, d, :], dphi) * phi[None, :, d] for d in range(ncoef))
     root = jnp.sqrt(jnp.maximum(var, 0.0) + 1e-18)
     dsigma = jnp.where(var > 0.0, dvar / (2.0 * root), 0.0)
     k = obstacles.inflation[:, None]
@@ -162,25 +148,29 @@ def obstacle_bow(obstacles, tm):
     phi = powers(tm, ncoef)
     shift2 = jnp.pad(phi[:, : max(ncoef - 2, 0)], ((0, 0), (2, 0)))[:, :ncoef]
     shift3 = jnp.pad(phi[:, : max(ncoef - 3, 0)], ((0, 0), (3, 0)))[:, :ncoef]
-    acc = [coeffs[:, a, :] @ (i * (i - 1) * shift2).T for a in range(3)]
-    jerk = [coeffs[:, a, :] @ (i * (i - 1) * (i - 2) * shift3).T for a in range(3)]
+    acc = [_poly_rows(coeffs[:, a, :], i * (i - 1) * shift2) for a in range(3)]
+    jerk = [_poly_rows(coeffs[:, a, :], i * (i - 1) * (i - 2) * shift3) for a in range(3)]
     root = jnp.sqrt(sum(v * v for v in acc) + _EPS * _EPS)
     return root - _EPS, sum(a * j for a, j in zip(acc, jerk, strict=True)) / root
 
 
-def segment_obstacle(pa, pb, ta, tb, obstacles):
+def segment_obstacle(pa, pb, t, obstacles):
     """Segment closest approach of :func:`jaxavoid.nlp.model.segment_obstacle_margin`.
 
     Args:
-      pa, pb: tuples of three ``(R,)`` arrays. ta, tb: ``(R,)`` times of the end points, s.
+      pa, pb: tuples of three ``(R,)`` arrays. t: ``(R + 1,)`` times of the points, seconds
+        (segment r runs from ``t[r]`` to ``t[r + 1]``).
 
     Returns:
       ``(margin (K, R), d/dpa, d/dpb, d/dta (K, R), d/dtb (K, R))``, the point derivatives
       tuples of three ``(K, R)`` arrays. The distance's derivatives follow from the envelope
       theorem (the closest-approach fraction is optimal, so its own variation does not count).
     """
-    oa, va, da, dda = obstacle_path(obstacles, ta)
-    ob, vb, db, ddb = obstacle_path(obstacles, tb)
+    pos, vel, dist, ddist = obstacle_path(obstacles, t)
+    oa, ob = tuple(v[:, :-1] for v in pos), tuple(v[:, 1:] for v in pos)
+    va, vb = tuple(v[:, :-1] for v in vel), tuple(v[:, 1:] for v in vel)
+    da, db, dda, ddb = dist[:, :-1], dist[:, 1:], ddist[:, :-1], ddist[:, 1:]
+    ta, tb = t[:-1], t[1:]
     r0 = [p[None] - o for p, o in zip(pa, oa, strict=True)]
     r1 = [p[None] - o for p, o in zip(pb, ob, strict=True)]
     dr = [b - a for a, b in zip(r0, r1, strict=True)]

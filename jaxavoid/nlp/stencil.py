@@ -47,8 +47,8 @@ class Group(NamedTuple):
 
     Attributes:
       c: ``(m, R)`` values (feasible when >= 0).
-      jac: per stencil point a tuple of the three ``(m, R)`` component derivatives (zero for
-        the fixed end points and, in horizontal-only mode, for z).
+      jac: per stencil point the ``(3, m, R)`` derivatives by component (zero for the fixed
+        end points and, in horizontal-only mode, for z).
       jac_tf: ``(m, R)`` derivatives with respect to tf.
     """
 
@@ -130,14 +130,12 @@ def _group(value, jac, jac_tf, kind: Kind, config: Config) -> Group:
     jac_tf = jnp.broadcast_to(jac_tf, shape)
     out = []
     for u, off in enumerate(kind.offsets):
-        comps = []
-        for k in range(3):
-            g = jnp.broadcast_to(jac[u][k], shape)
-            if config.horizontal_only and k == 2:
-                g = jnp.zeros(shape, value.dtype)
-            points = off + jnp.arange(kind.rows)
-            comps.append(jnp.where((points == 0) | (points == n - 1), 0.0, g))
-        out.append(tuple(comps))
+        points = off + jnp.arange(kind.rows)
+        free = ((points != 0) & (points != n - 1)).astype(value.dtype)
+        comps = [jnp.broadcast_to(jac[u][k], shape) * free for k in range(3)]
+        if config.horizontal_only:
+            comps[2] = jnp.zeros(shape, value.dtype)
+        out.append(jnp.stack(comps))
     return Group(value, tuple(out), jac_tf)
 
 
@@ -170,7 +168,7 @@ def linearize(x, problem: Problem, config: Config, smoothing, candidates=None) -
     if config.between_nodes:
         pm, pga, pgb = rows.segment_prism(a_pts, b_pts, centers, inflated, mask, smoothing)
         groups["prism"] = _group(pm, (pga, pgb), 0.0, prism, config)
-        om, oga, ogb, ogta, ogtb = rows.segment_obstacle(a_pts, b_pts, t[:-1], t[1:], obs)
+        om, oga, ogb, ogta, ogtb = rows.segment_obstacle(a_pts, b_pts, t, obs)
         ot = ogta * frac[None, :-1] + ogtb * frac[None, 1:]
         groups["obstacle"] = _group(om, (oga, ogb), ot, obstacle, config)
     else:
@@ -223,8 +221,7 @@ def jvp(lin: dict, dx, problem: Problem, config: Config) -> dict:
         kind = spec[name]
         acc = g.jac_tf * dx[-1]
         for u, off in enumerate(kind.offsets):
-            for k in range(3):
-                acc = acc + g.jac[u][k] * dp[k, off : off + kind.rows][None]
+            acc = acc + jnp.sum(g.jac[u] * dp[:, None, off : off + kind.rows], axis=0)
         out[name] = acc
     return out
 
@@ -233,16 +230,15 @@ def vjp(lin: dict, w: dict, problem: Problem, config: Config) -> jnp.ndarray:
     """``J^T w`` for a row vector ``w``: ``(3 (nstep - 2) + 1,)``; sums by shifted slices."""
     n = config.nstep
     spec = problem_kinds(problem, config)
-    grad = [jnp.zeros(n, w["speed"].dtype) for _ in range(3)]
+    grad = jnp.zeros((3, n), w["speed"].dtype)
     dtf = jnp.zeros((), w["speed"].dtype)
     for name, g in lin.items():
         kind, wk = spec[name], w[name]
         for u, off in enumerate(kind.offsets):
-            for k in range(3):
-                part = jnp.sum(g.jac[u][k] * wk, axis=0)
-                grad[k] = grad[k] + jnp.pad(part, (off, n - kind.rows - off))
+            part = jnp.sum(g.jac[u] * wk[None], axis=1)  # (3, R)
+            grad = grad + jnp.pad(part, ((0, 0), (off, n - kind.rows - off)))
         dtf = dtf + jnp.sum(g.jac_tf * wk)
-    pts = jnp.stack(grad, 1)[1:-1]
+    pts = grad.T[1:-1]
     return jnp.concatenate([pts.reshape(-1), dtf[None]])
 
 
@@ -264,11 +260,6 @@ class Band(NamedTuple):
     corner: jnp.ndarray
 
 
-def _block(entries):
-    """``(R, 3, 3)`` from a 3 x 3 nested list of ``(R,)`` arrays."""
-    return jnp.stack([jnp.stack(row, -1) for row in entries], -2)
-
-
 def gauss_newton_band(lin: dict, sigma: dict, problem: Problem, config: Config) -> Band:
     """``J^T diag(sigma) J`` as a :class:`Band` over the interior points (shifted slices, no
     scatter-adds; sums over each kind's m constraints run over the major axis)."""
@@ -287,14 +278,13 @@ def gauss_newton_band(lin: dict, sigma: dict, problem: Problem, config: Config) 
             return jnp.pad(block, ((off, n - kind.rows - off),) + ((0, 0),) * (block.ndim - 1))
 
         for u, ou in enumerate(kind.offsets):
-            wu = [sg * g.jac[u][k] for k in range(3)]
-            border = border + place(jnp.stack([jnp.sum(wu[k] * g.jac_tf, 0)
-                                               for k in range(3)], -1), ou)
+            wu = sg[None] * g.jac[u]  # (3, m, R)
+            border = border + place(jnp.sum(wu * g.jac_tf[None], axis=1).T, ou)
             for v, ov in enumerate(kind.offsets):
                 if ou - ov not in (0, 1, 2):
                     continue
-                block = place(_block([[jnp.sum(wu[k] * g.jac[v][l], 0) for l in range(3)]
-                                      for k in range(3)]), ou)
+                outer = jnp.sum(wu[:, None] * g.jac[v][None], axis=2)  # (3, 3, R)
+                block = place(jnp.transpose(outer, (2, 0, 1)), ou)
                 if ou == ov:
                     diag = diag + block
                 elif ou - ov == 1:

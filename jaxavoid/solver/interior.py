@@ -439,16 +439,20 @@ def _advance(state0, state, accepted, alpha, trials, c_new, d, ad_max, kkt, mu, 
     near = (kkt < options.acceptable_tol) & (violation < options.tol) & clear
     acceptable = jnp.where(near, state.acceptable + 1, 0)
     converged = strict | (acceptable >= options.acceptable_iter)
-    iteration = state.iteration + 1
-    nonfinite = ~good | ~jnp.isfinite(kkt)
-    stalled = stall >= options.stall_iters
+    # The budget counts Newton steps: an iterate reached by the last allowed step is still
+    # tested for convergence (by this call, which then takes no step).
+    limit = ~converged & (state.iteration >= options.max_iter)
+    iteration = jnp.where(converged | limit, state.iteration, state.iteration + 1)
+    nonfinite = ~limit & (~good | ~jnp.isfinite(kkt))
+    stalled = ~limit & (stall >= options.stall_iters)
+    final_violation = jnp.where(limit, violation, violation_new)
     status = jnp.where(
         converged, Status.CONVERGED,
         jnp.where(nonfinite, Status.NONFINITE,
-                  jnp.where(stalled | (violation_new > options.infeasible_violation),
+                  jnp.where(stalled | (final_violation > options.infeasible_violation),
                             Status.INFEASIBLE, Status.ITERATION_LIMIT))).astype(jnp.int32)
-    done = converged | nonfinite | (iteration >= options.max_iter) | stalled
-    take = good & ~converged
+    done = converged | limit | nonfinite | stalled
+    take = good & ~converged & ~limit
 
     def pick(new, old):
         return _rmap(lambda a, b: jnp.where(take, a, b), new, old)
@@ -458,7 +462,7 @@ def _advance(state0, state, accepted, alpha, trials, c_new, d, ad_max, kkt, mu, 
         elastic=pick(v_new, v), elastic_duals=pick(w_new, w), mu=mu, kkt=kkt,
         violation=jnp.where(take, violation_new, violation),
         best_violation=jnp.minimum(state.best_violation, violation_new), stall=stall,
-        acceptable=acceptable, iteration=jnp.where(converged, state.iteration, iteration),
+        acceptable=acceptable, iteration=iteration,
         step_size=jnp.where(accepted, alpha, -alpha), trials=trials.astype(jnp.int32),
         status=status, done=done)
     return where(state0.done, state0, new)

@@ -45,7 +45,7 @@ class SolverOptions:
     """Static settings of the interior-point solver.
 
     Attributes:
-      max_iter: iteration cap of the ``while_loop``.
+      max_iter: budget of Newton steps; the iterate the last one reaches is still tested.
       tol: tolerance on the scaled KKT error (dual residual, constraint violation in the
         constraints' units, complementarity).
       acceptable_tol, acceptable_iter: the solve also stops as converged after
@@ -97,10 +97,17 @@ class SolverOptions:
 
     @classmethod
     def for_dtype(cls, dtype, **kw):
-        """Defaults suited to ``dtype`` (looser tolerances in float32)."""
+        """Defaults suited to ``dtype``.
+
+        float32: ``tol`` 1e-4 (constraint violation, metres), ``acceptable_tol`` 0.2 for 5
+        iterations (float32 rounding of ``J^T lambda`` floors the scaled dual residual near
+        0.1 on these problems), barrier floor 1e-7, proximal shift 1e-5, and the exact check
+        to 1 mm (``verify_tol`` 1e-3). The plan is still verified exactly: only the optimality
+        of a float32 plan is looser (objectives within about 1 % of float64 on the paper cases).
+        """
         if jnp.dtype(dtype) == jnp.float32:
             base = dict(tol=1e-4, mu_min=1e-7, regularization=1e-5, verify_tol=1e-3,
-                        acceptable_tol=5e-2, acceptable_iter=5)
+                        acceptable_tol=0.2, acceptable_iter=5)
             base.update(kw)
             return cls(**base)
         return cls(**kw)
