@@ -29,7 +29,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from ..problem import Config, Leg, Obstacles, Problem, Room
-from .numerics import smooth_max
+from .numerics import powers as time_powers, safe_norm, smooth_max
 
 INACTIVE = 1.0
 
@@ -77,11 +77,6 @@ def times(tf, nstep: int):
     return jnp.linspace(0.0, 1.0, nstep, dtype=jnp.result_type(tf)) * tf
 
 
-def _safe_norm(v, axis=-1, eps=1e-9):
-    """Euclidean norm that is differentiable at 0 and never exceeds the true norm."""
-    return jnp.sqrt(jnp.sum(v * v, axis=axis) + eps * eps) - eps
-
-
 def horizontal_deviation(positions, leg: Leg):
     """Horizontal distance of each point from the leg's line, ``(nstep,)`` metres.
 
@@ -96,7 +91,7 @@ def horizontal_deviation(positions, leg: Leg):
     safe_len = jnp.sqrt(jnp.where(vertical, 1.0, length2))
     rel = positions[:, :2] - leg.end[:2]
     cross = (d[0] * rel[:, 1] - d[1] * rel[:, 0]) / safe_len
-    radial = _safe_norm(positions[:, :2] - leg.start[:2])
+    radial = safe_norm(positions[:, :2] - leg.start[:2])
     return jnp.where(vertical, radial, jnp.abs(cross))
 
 
@@ -132,12 +127,14 @@ def accel_margin(positions, tf, leg: Leg, a_max):
     dt = tf / (positions.shape[0] - 1)
     dd = second_differences(positions, tf, leg)
     margin = 1.0 - jnp.sum(dd * dd, axis=-1) / (a_max * dt * dt) ** 2
-    active = jnp.concatenate([leg.fix_v_start[None], jnp.ones(dd.shape[0] - 2, bool), leg.fix_v_end[None]])
+    active = jnp.concatenate([leg.fix_v_start[None], jnp.ones(dd.shape[0] - 2, bool),
+                              leg.fix_v_end[None]])
     return jnp.where(active, margin, INACTIVE)
 
 
 def _axis_margins(points, room: Room, horizontal_only: bool):
-    """Per-axis ``|P - centre| - (half + d_cl)``, ``(n, P, 3)`` metres, and a prism mask ``(n, P)``."""
+    """Per-axis ``|P - centre| - (half + d_cl)``, ``(n, P, 3)`` metres, and a prism mask
+    ``(n, P)``."""
     inflated = room.halves + room.clearance
     delta = points[:, None, :] - room.centers[None]
     margins = jnp.abs(delta) - inflated[None]
@@ -202,12 +199,6 @@ def smooth_prism_margin(points, room: Room, smoothing, horizontal_only: bool = F
     return jnp.where(mask, smooth, INACTIVE)
 
 
-def time_powers(t, ncoef: int):
-    """``(1, t, t^2, ...)`` for ``t (n,)``: ``(n, ncoef)``, by products (differentiable at 0)."""
-    reps = jnp.concatenate([jnp.ones_like(t)[:, None], jnp.repeat(t[:, None], ncoef - 1, axis=1)], 1)
-    return jnp.cumprod(reps, axis=1)
-
-
 def obstacle_positions(obstacles: Obstacles, t):
     """Predicted centres ``(len(t), K, 3)`` metres at times ``t`` (seconds), Eq. (10)."""
     powers = time_powers(t, obstacles.coeffs.shape[-1])
@@ -225,7 +216,7 @@ def obstacle_safety(obstacles: Obstacles, t):
 def obstacle_margin(points, t, obstacles: Obstacles):
     """Eq. (11), intended sign: ``|P - O(t)| - d(t)`` per point and obstacle, ``(n, K)`` metres."""
     centres = obstacle_positions(obstacles, t)
-    dist = _safe_norm(points[:, None, :] - centres)
+    dist = safe_norm(points[:, None, :] - centres)
     margin = dist - obstacle_safety(obstacles, t)
     return jnp.where(obstacles.mask[None], margin, INACTIVE)
 
@@ -376,7 +367,7 @@ def segment_obstacle_margin(pa, pb, ta, tb, obstacles: Obstacles):
     frac = jnp.clip(-jnp.sum(r0 * dr, axis=-1) / jnp.where(denom > 1e-18, denom, 1.0), 0.0, 1.0)
     frac = jnp.where(denom > 1e-18, frac, 0.0)
     closest = r0 + frac[:, None] * dr
-    dist = _safe_norm(closest)
+    dist = safe_norm(closest)
     safety = jnp.max(obstacle_safety(obstacles, t), axis=0)
     ncoef = obstacles.coeffs.shape[-1]
     tm = 0.5 * (ta + tb)
@@ -384,7 +375,7 @@ def segment_obstacle_margin(pa, pb, ta, tb, obstacles: Obstacles):
     shifted = jnp.pad(time_powers(tm[None], ncoef)[0, : max(ncoef - 2, 0)], (2, 0))[:ncoef]
     second = i * (i - 1) * shifted
     accel = jnp.einsum("kad,d->ka", obstacles.coeffs, second)
-    bow = _safe_norm(accel) * (tb - ta) ** 2 / 8.0
+    bow = safe_norm(accel) * (tb - ta) ** 2 / 8.0
     return jnp.where(obstacles.mask, dist - safety - bow, INACTIVE)
 
 

@@ -48,7 +48,8 @@ def check_seeds(seeds, config: Config) -> tuple:
     if bad:
         raise InvalidProblemError("seeds", bad, f"unknown; expected names from {SEEDS_3D}")
     if config.horizontal_only and "over" in seeds:
-        raise InvalidProblemError("seeds", "over", "needs 3D flight (config.horizontal_only is set)")
+        raise InvalidProblemError("seeds", "over",
+                                  "needs 3D flight (config.horizontal_only is set)")
     return seeds
 
 

@@ -18,12 +18,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from ..problem import Problem
-
-_GOLDEN = 0.6180339887498949
+from .numerics import golden_min, polyval, powers
 
 
 class VerifyReport(NamedTuple):
@@ -85,21 +83,6 @@ def segment_enters_box(p0, p1, center, half):
     return ok_parallel & (enter < leave)
 
 
-def golden_min(fun, lo, hi, iterations):
-    """Minimum of a unimodal ``fun`` on ``[lo, hi]`` (elementwise arrays) by golden section."""
-
-    def body(_, state):
-        a, b = state
-        c = b - _GOLDEN * (b - a)
-        d = a + _GOLDEN * (b - a)
-        left = fun(c) < fun(d)
-        return jnp.where(left, a, c), jnp.where(left, d, b)
-
-    a, b = jax.lax.fori_loop(0, iterations, body, (lo, hi))
-    mid = 0.5 * (a + b)
-    return jnp.minimum(jnp.minimum(fun(lo), fun(hi)), fun(mid))
-
-
 def segment_box_signed_distance(p0, p1, center, half, iterations=64):
     """Minimum over the segment of the signed distance to the box, metres.
 
@@ -116,17 +99,6 @@ def segment_box_signed_distance(p0, p1, center, half, iterations=64):
     return golden_min(along, zeros, jnp.ones_like(zeros), iterations)
 
 
-def _poly(coeffs, t):
-    """``sum_i coeffs[..., i] t^i`` for coeffs ``(..., D)`` and t broadcastable to ``(...)``."""
-    return jnp.sum(coeffs * _powers(t, coeffs.shape[-1]), axis=-1)
-
-
-def _powers(t, ncoef):
-    """``t[..., None] ** (0, 1, ..., ncoef - 1)`` with explicit broadcasting."""
-    exponents = jnp.arange(ncoef, dtype=t.dtype).reshape((1,) * t.ndim + (ncoef,))
-    return t[..., None] ** exponents
-
-
 def _obstacle_gap(problem: Problem, p0, p1, t0, t1, t):
     """``distance - d(t)`` between the UAV on segment ``p0 -> p1`` (times t0..t1) and obstacles.
 
@@ -136,10 +108,10 @@ def _obstacle_gap(problem: Problem, p0, p1, t0, t1, t):
     span = jnp.where(t1 > t0, t1 - t0, 1.0)
     s = jnp.clip((t - t0[:, None, None]) / span[:, None, None], 0.0, 1.0)
     uav = p0[:, None, None, :] + s[..., None] * (p1 - p0)[:, None, None, :]
-    centre = _poly(obs.coeffs[None, :, None, :, :], t[..., None])
+    centre = polyval(obs.coeffs[None, :, None, :, :], t[..., None])
     dist = jnp.sqrt(jnp.sum((uav - centre) ** 2, axis=-1))
-    powers = _powers(t, obs.coeffs.shape[-1])
-    var = jnp.einsum("skmd,kade,skme->skm", powers, obs.cov, powers)
+    basis = powers(t, obs.coeffs.shape[-1])
+    var = jnp.einsum("skmd,kade,skme->skm", basis, obs.cov, basis)
     safety = obs.d_safety[None, :, None] + obs.inflation[None, :, None] * jnp.sqrt(
         jnp.maximum(var, 0.0)
     )

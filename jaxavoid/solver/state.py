@@ -32,12 +32,13 @@ class State:
     Attributes:
       problem: the :class:`~jaxavoid.problem.Problem` being solved.
       x: ``(nvar,)`` decision vector (interior points row-major, then tf).
-      slacks: ``(m,)`` slacks ``s > 0`` of the constraints ``c(x) - s + v = 0``.
-      multipliers: ``(m,)`` their multipliers ``lambda > 0``.
-      elastic: ``(m,)`` elastic variables ``v >= 0`` (the l1 relaxation that lets a start
-        inside a prism or an obstacle's safety sphere move out; 0 on rows without it).
-      elastic_duals: ``(m,)`` their duals ``w > 0``.
-      candidates: ``(R, k)`` int32 prisms each row is constrained against (see
+      slacks: row vector ``{kind: (m, R)}`` (see :func:`jaxavoid.nlp.stencil.kinds`) of the
+        slacks ``s > 0`` of the constraints ``c(x) - s + v = 0``.
+      multipliers: row vector of their multipliers ``lambda > 0``.
+      elastic: row vector of elastic variables ``v >= 0`` (the l1 relaxation that lets a
+        start inside a prism or an obstacle's safety sphere move out; 0 on rows without it).
+      elastic_duals: row vector of their duals ``w > 0``.
+      candidates: ``(k, R)`` int32 prisms each prism row is constrained against (see
         :mod:`jaxavoid.nlp.broadphase`), or None where every prism is.
       mu: ``()`` barrier parameter of the last step.
       kkt: ``()`` scaled KKT error at ``x`` (inf before the first step).
@@ -58,10 +59,10 @@ class State:
 
     problem: Problem
     x: jnp.ndarray
-    slacks: jnp.ndarray
-    multipliers: jnp.ndarray
-    elastic: jnp.ndarray
-    elastic_duals: jnp.ndarray
+    slacks: dict
+    multipliers: dict
+    elastic: dict
+    elastic_duals: dict
     candidates: jnp.ndarray | None
     mu: jnp.ndarray
     kkt: jnp.ndarray
