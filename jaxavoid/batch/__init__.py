@@ -1,7 +1,7 @@
 """Batches of solves: parametric sweeps, Monte Carlo, multi-start, over every local device.
 
-Public surface (implementation in ``batch_core``, ``batch_sweep``, ``batch_montecarlo``,
-``batch_multistart``, ``batch_plots``):
+Public surface (implementation in ``lanes`` with ``policy``, ``programs``, ``trees`` and
+``devices``, then ``weight_sweep``, ``monte_carlo``, ``multi_start``, ``plots``):
 
 * :func:`solve_batch` ``(problems, config, options=None, init=None, *, policy, devices)`` solves
   a :class:`~jaxavoid.problem.Problem` whose leaves carry a leading axis N and returns a
@@ -21,7 +21,7 @@ Iteration policy
 ----------------
 Under ``vmap`` a ``while_loop`` runs until its slowest member is done, so one straggler keeps
 the whole batch iterating, while a fixed iteration cap reports the stragglers unconverged. The
-batch functions therefore run a *lane scheduler* (:func:`jaxavoid.batch_core.run_lanes`,
+batch functions therefore run a *lane scheduler* (:func:`jaxavoid.batch.run_lanes`,
 :class:`IterationPolicy`):
 
 1. ``chunk_size`` lanes are in flight; one call of the compiled, vmapped *iterate* program
@@ -71,17 +71,11 @@ scheduler avoids.)
 from __future__ import annotations
 
 from ..nlp.seeds import default_seeds as default_seeds, seed_guesses as seed_guesses
+from .devices import local_members as local_members, local_mesh as local_mesh
 from .lanes import (
     BatchResult as BatchResult,
-    BatchStats as BatchStats,
-    IterationPolicy as IterationPolicy,
-    broadcast as broadcast,
-    local_members as local_members,
-    local_mesh as local_mesh,
     run_lanes as run_lanes,
     solve_batch as solve_batch,
-    stack as stack,
-    take as take,
 )
 from .monte_carlo import (
     MonteCarloResult as MonteCarloResult,
@@ -109,6 +103,8 @@ from .plots import (
     save_sweep_figures as save_sweep_figures,
     sweep_heatmap as sweep_heatmap,
 )
+from .policy import BatchStats as BatchStats, IterationPolicy as IterationPolicy
+from .trees import broadcast as broadcast, stack as stack, take as take
 from .weight_sweep import (
     SweepResult as SweepResult,
     parse_values as parse_values,

@@ -20,266 +20,50 @@ whichever lanes it shared and however its steps were sliced. Only the ``done`` f
 iteration counts travel to the host after a call; :class:`BatchStats` records the host time per
 call beside the device time.
 
-Also here: :func:`solve_batch`, the batched counterpart of :func:`jaxavoid.solve`, pytree
-helpers to stack, broadcast and index batched problems (numpy on the host), and sharding over
-local devices.
+The pieces it is built from live beside it and are re-exported here: :mod:`.policy`
+(:class:`IterationPolicy`, :class:`BatchStats`), :mod:`.programs` (the compiled start, advance
+and finish programs, ``MODE_DEFAULT`` / ``MODE_GUESS``), :mod:`.trees` (pytree helpers to
+stack, broadcast and index batched problems, numpy on the host) and :mod:`.devices` (sharding
+over local devices). Also here: :func:`solve_batch`, the batched counterpart of
+:func:`jaxavoid.solve`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InvalidProblemError
 from ..nlp.model import num_variables
 from ..problem import Config, Problem
-from ..solver import interior
 from ..solver.solution import Solution, SolverOptions, Status
-from ..solver.state import where as state_where
 from ..validate import check_problem
-
-MODE_DEFAULT = 0
-"""Lane mode: start from the solver's default seed, like ``solve(init=None)``."""
-MODE_GUESS = 1
-"""Lane mode: start from the member's own decision vector."""
-
-
-# ----------------------------------------------------------------------------- policy
-
-
-@dataclasses.dataclass(frozen=True)
-class IterationPolicy:
-    """How a batch spends its iterations (static, hashable).
-
-    Attributes:
-      chunk_size: lanes in flight (the batch shape of the compiled step); bounds the memory of
-        one call. Rounded up to a multiple of the number of devices.
-      slice_iters: steps per compiled call; after each call finished lanes are refilled. Short
-        slices keep lanes busy, long ones save host round trips.
-      max_iter: iteration budget of a member (default: ``options.max_iter``, as a single solve).
-      compact_below: when no member waits and at most this fraction of the lanes is busy, the
-        busy lanes move to a pool ``1 / compact_below`` times smaller (0 disables compaction).
-      min_lanes: smallest pool compaction goes down to.
-    """
-
-    chunk_size: int = 64
-    slice_iters: int = 10
-    max_iter: int | None = None
-    compact_below: float = 0.5
-    min_lanes: int = 4
-
-    def __post_init__(self):
-        for name in ("chunk_size", "slice_iters", "min_lanes"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise InvalidProblemError(f"policy.{name}", v, "must be an integer >= 1")
-        if self.max_iter is not None and (not isinstance(self.max_iter, int) or self.max_iter < 1):
-            raise InvalidProblemError("policy.max_iter", self.max_iter, "must be None or >= 1")
-        if not 0.0 <= float(self.compact_below) < 1.0:
-            raise InvalidProblemError("policy.compact_below", self.compact_below,
-                                      "must be in [0, 1)")
-
-    def total_budget(self, options: SolverOptions) -> int:
-        """Iterations a member may use."""
-        return options.max_iter if self.max_iter is None else self.max_iter
-
-    def ladder(self, ndev: int = 1) -> tuple:
-        """Pool sizes, largest first: ``chunk_size`` shrunk by the compaction factor."""
-        def up(n):
-            return max(ndev, ndev * math.ceil(n / ndev))
-
-        sizes = [up(self.chunk_size)]
-        if self.compact_below > 0:
-            factor = 1.0 / self.compact_below
-            while True:
-                nxt = up(max(self.min_lanes, int(sizes[-1] / factor)))
-                if nxt >= sizes[-1]:
-                    break
-                sizes.append(nxt)
-        return tuple(sizes)
-
-
-class BatchStats(NamedTuple):
-    """Work done by one batched run.
-
-    Attributes:
-      members: problems solved.
-      calls: calls of the compiled step program.
-      lane_iterations: steps executed, summed over lanes (idle lanes included): the cost of
-        the run on hardware where a lane costs the same busy or idle.
-      useful_iterations: steps the members themselves needed (their iterations, plus the
-        converging step, which runs but is not counted in ``Solution.iterations``).
-      wall_s: wall time of the run, seconds (compilation included on first use).
-      pools: lane-pool sizes used.
-      device_s: time spent inside the compiled step calls, seconds.
-      host_s: time spent between them (filling, retiring, finishing), seconds.
-    """
-
-    members: int
-    calls: int
-    lane_iterations: int
-    useful_iterations: int
-    wall_s: float
-    pools: tuple
-    device_s: float = 0.0
-    host_s: float = 0.0
-
-    @property
-    def efficiency(self) -> float:
-        """``useful_iterations / lane_iterations`` (1 is no waste)."""
-        return self.useful_iterations / max(self.lane_iterations, 1)
-
-
-# ----------------------------------------------------------------------------- pytree helpers
-
-
-def batch_size(tree) -> int:
-    """Length of the leading axis shared by every leaf of ``tree``."""
-    sizes = {np.shape(x)[0] for x in jax.tree_util.tree_leaves(tree)}
-    if len(sizes) != 1:
-        raise InvalidProblemError("batch", sorted(sizes), "leaves disagree on the batch size")
-    return sizes.pop()
-
-
-def take(tree, index):
-    """Rows ``index`` of every leaf (numpy on the host)."""
-    return jax.tree_util.tree_map(lambda x: np.asarray(x)[index], tree)
-
-
-def stack(trees):
-    """Stacks equal-shaped pytrees (e.g. problems) along a new leading axis (numpy)."""
-    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees)
-
-
-def broadcast(tree, n: int):
-    """``n`` copies of an unbatched pytree along a new leading axis (numpy)."""
-    def rep(x):
-        x = np.asarray(x)
-        return np.broadcast_to(x, (n,) + x.shape).copy()
-
-    return jax.tree_util.tree_map(rep, tree)
-
-
-def to_host(tree):
-    """Every leaf as a numpy array."""
-    return jax.tree_util.tree_map(np.asarray, tree)
-
-
-def concat(trees):
-    """Concatenates batched pytrees along the leading axis (numpy)."""
-    return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *trees)
-
-
-# ----------------------------------------------------------------------------- devices
-
-
-def local_mesh(devices=None):
-    """A 1-D :class:`jax.sharding.Mesh` with axis ``"lanes"`` over ``devices``.
-
-    ``devices=None`` takes every local device; an int takes the first that many; a sequence is
-    used as given. Returns ``None`` for a single device (no sharding needed).
-    """
-    if devices is None:
-        devs = jax.local_devices()
-    elif isinstance(devices, int):
-        devs = jax.local_devices()[:devices]
-        if len(devs) < devices:
-            raise InvalidProblemError("devices", devices,
-                                      f"only {len(jax.local_devices())} local devices")
-    else:
-        devs = list(devices)
-    if len(devs) <= 1:
-        return None
-    return jax.sharding.Mesh(np.asarray(devs), ("lanes",))
-
-
-def local_members(n: int) -> np.ndarray:
-    """Indices of the members this process solves in a multi-host run (round robin)."""
-    return np.arange(jax.process_index(), n, jax.process_count())
-
-
-# ----------------------------------------------------------------------------- the programs
-
-
-def _lane_start(config, options, build, context, member, mode):
-    """The solver state of a member at its start (default seed, or its guess)."""
-    problem, guess, _ = build(context, member)
-    state = interior.init(problem, config, options, None)
-    if guess is None:
-        return state
-    guessed = interior.init(problem, config, options, guess)
-    return state_where(mode == MODE_GUESS, guessed, state)
-
-
-def _shard(fn, mesh, n_args):
-    """``shard_map`` over the lane axis of every argument but the first (the context)."""
-    if mesh is None:
-        return fn
-    spec = jax.sharding.PartitionSpec
-    return jax.shard_map(fn, mesh=mesh, in_specs=(spec(),) + (spec("lanes"),) * n_args,
-                         out_specs=spec("lanes"), check_vma=False)
-
-
-class Programs(NamedTuple):
-    """The compiled programs of a lane pool (one set per configuration, cached)."""
-
-    start: Callable  # (context, members, modes) -> states
-    advance: Callable  # (context, states, members, modes, refill) -> (states, trips)
-    finish: Callable  # (context, members, states) -> (solutions, extras)
-
-
-_PROGRAMS: dict = {}
-
-
-def programs(config: Config, options: SolverOptions, build, evaluate, slice_iters: int,
-             mesh=None) -> Programs:
-    """The jitted (and, over several devices, shard_mapped) programs of a lane pool."""
-    key = (config, options, build, evaluate, slice_iters,
-           None if mesh is None else tuple(mesh.devices.flat))
-    progs = _PROGRAMS.get(key)
-    if progs is not None:
-        return progs
-
-    def start(context, members, modes):
-        return jax.vmap(lambda m, md: _lane_start(config, options, build, context, m, md))(
-            members, modes)
-
-    def advance(context, states, members, modes, refill):
-        fresh = start(context, members, modes)
-        states = jax.vmap(state_where)(refill, fresh, states)
-
-        def cond(carry):
-            k, st = carry
-            return (k < slice_iters) & ~jnp.all(st.done)
-
-        def body(carry):
-            k, st = carry
-            return k + 1, jax.vmap(interior.step)(st)
-
-        trips, states = jax.lax.while_loop(cond, body, (jnp.asarray(0), states))
-        return states, jnp.broadcast_to(trips, refill.shape)
-
-    def finish(context, members, states):
-        def one(member, state):
-            sol = interior.finish(state)
-            if evaluate is None:
-                return sol, None
-            problem, _, aux = build(context, member)
-            return sol, evaluate(context, member, aux, problem, sol)
-
-        return jax.vmap(one)(members, states)
-
-    progs = Programs(jax.jit(_shard(start, mesh, 2)), jax.jit(_shard(advance, mesh, 4)),
-                     jax.jit(_shard(finish, mesh, 2)))
-    _PROGRAMS[key] = progs
-    return progs
-
+from .devices import (
+    local_members as local_members,
+    local_mesh as local_mesh,
+    put_lanes,
+    put_replicated,
+)
+from .policy import BatchStats as BatchStats, IterationPolicy as IterationPolicy
+from .programs import (
+    MODE_DEFAULT as MODE_DEFAULT,
+    MODE_GUESS as MODE_GUESS,
+    Programs as Programs,
+    programs as programs,
+)
+from .trees import (
+    batch_size as batch_size,
+    broadcast as broadcast,
+    concat as concat,
+    stack as stack,
+    take as take,
+    to_host as to_host,
+)
 
 # ----------------------------------------------------------------------------- the pool
 
@@ -361,7 +145,7 @@ class LanePool:
         self.modes = np.asarray(modes, np.int32)
         if self.modes.shape != (self.n,):
             raise InvalidProblemError("modes", self.modes.shape, f"must have shape ({self.n},)")
-        self.context_dev = self._put_replicated(context)
+        self.context_dev = put_replicated(context, self.mesh)
         self.lanes = self.ladder[0]
         self.width = self.ladder[0]  # the finish program's batch
         self.lane_member = np.full(self.lanes, -1, np.int64)
@@ -374,20 +158,6 @@ class LanePool:
         self.pools = [self.lanes]
         self.store = None
         self.treedef = None
-
-    # -- devices --------------------------------------------------------------------------
-
-    def _put_replicated(self, tree):
-        if self.mesh is None:
-            return jax.device_put(tree)
-        spec = jax.sharding.PartitionSpec()
-        return jax.device_put(tree, jax.sharding.NamedSharding(self.mesh, spec))
-
-    def _put_lanes(self, tree):
-        if self.mesh is None:
-            return tree
-        spec = jax.sharding.PartitionSpec("lanes")
-        return jax.device_put(tree, jax.sharding.NamedSharding(self.mesh, spec))
 
     # -- the steps of the loop --------------------------------------------------------------
 
@@ -415,9 +185,10 @@ class LanePool:
         rows, modes = self._lane_rows()
         t0 = time.perf_counter()
         if self.states is None:
-            self.states = self.programs.start(self.context_dev, *self._put_lanes((rows, modes)))
+            self.states = self.programs.start(self.context_dev,
+                                              *put_lanes((rows, modes), self.mesh))
         self.states, trips = self.programs.advance(
-            self.context_dev, self.states, *self._put_lanes((rows, modes, refill)))
+            self.context_dev, self.states, *put_lanes((rows, modes, refill), self.mesh))
         done, iteration, status, trips = jax.device_get(
             (self.states.done, self.states.iteration, self.states.status, trips))
         self.counters.device_s += time.perf_counter() - t0
@@ -454,8 +225,8 @@ class LanePool:
             return
         keep = np.concatenate([busy, np.full(target - busy.size, busy[0])])
         host = jax.device_get(self.states)
-        self.states = self._put_lanes(jax.tree_util.tree_map(lambda a: np.asarray(a)[keep],
-                                                             host))
+        self.states = put_lanes(jax.tree_util.tree_map(lambda a: np.asarray(a)[keep], host),
+                                self.mesh)
         self.lane_member = np.concatenate([self.lane_member[busy],
                                            np.full(target - busy.size, -1)])
         self.lanes = target
@@ -471,8 +242,8 @@ class LanePool:
             ids = np.array([g[0] for g in group])[src]
             states = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *[g[1] for g in group])
             states = jax.tree_util.tree_map(lambda a: a[src], states)
-            sol, extra = self.programs.finish(self.context_dev,
-                                              *self._put_lanes((take(self.members, ids), states)))
+            sol, extra = self.programs.finish(
+                self.context_dev, *put_lanes((take(self.members, ids), states), self.mesh))
             sol, extra = jax.device_get((sol, extra))
             self._record(ids[:k], sol, extra, k)
             count += k

@@ -15,7 +15,7 @@ or on the other settings) goes through, inside the compiled lane program:
 4. :class:`~jaxavoid.problem.Obstacles` from the fit: safety distance ``d`` (see ``safety``
    below) plus ``k * sigma_pred(t)`` with the fit's covariance (``inflation = k``); a track that
    could not be fitted (too few samples in range) leaves its obstacle unknown to the planner;
-5. the solve (under the batch :class:`~jaxavoid.batch_core.IterationPolicy`);
+5. the solve (under the batch :class:`~jaxavoid.batch.IterationPolicy`);
 6. the score: the true minimum centre distance between the plan and each obstacle's true
    motion over continuous time ``0 <= t <= tf`` (the plan flown straight at constant speed
    between its points; 16 samples per step refined by golden-section search, as
@@ -59,8 +59,10 @@ from ..problem import Config
 from ..solver.solution import Status
 from ..validate import check_problem
 from ..world.scenario import Scenario, load_scenario
-from .lanes import IterationPolicy, default_options, run_lanes, take
+from .lanes import default_options, run_lanes
 from .monte_carlo_settings import MonteCarloSettings
+from .policy import IterationPolicy
+from .trees import take
 
 SAFETY_MODES = ("spec", "formula")
 CI_METHODS = ("wilson", "clopper-pearson")
@@ -317,7 +319,7 @@ class MonteCarloResult(NamedTuple):
         ``_hi``), ``mean_true_distance``, ``min_true_distance``.
       positions: ``(N, nstep, 3)`` plans (NaN where not converged), or None.
       config: the :class:`~jaxavoid.problem.Config` used.
-      stats: the scheduler's :class:`~jaxavoid.batch_core.BatchStats`.
+      stats: the scheduler's :class:`~jaxavoid.batch.BatchStats`.
     """
 
     draws: dict

@@ -26,7 +26,9 @@ from ..nlp.verifier import segment_enters_box
 from ..problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
 from ..solver.solution import SolverOptions, Status
 from ..validate import check_problem
-from .lanes import BatchResult, IterationPolicy, batch_size, broadcast, solve_batch, to_host
+from .lanes import BatchResult, solve_batch
+from .policy import IterationPolicy
+from .trees import batch_size, broadcast, to_host
 
 
 class MultiStartResult(NamedTuple):
@@ -38,7 +40,7 @@ class MultiStartResult(NamedTuple):
       best_seed: ``(N,)`` index into ``seeds`` of the winner, -1 where none converged.
       seeds: seed names.
       status: ``(N, S)`` final status per seed. objective: ``(N, S)`` (NaN where not converged).
-      batch: the :class:`~jaxavoid.batch_core.BatchResult` of all N x S solves.
+      batch: the :class:`~jaxavoid.batch.BatchResult` of all N x S solves.
     """
 
     best: object

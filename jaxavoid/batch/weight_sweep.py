@@ -2,7 +2,7 @@
 
 :func:`sweep` solves one problem for a grid (or a list) of weights in parallel: the problem is
 broadcast to N members whose ``Problem.weights`` differ, and the batch runs through
-:func:`jaxavoid.batch_core.solve_batch`. The result is a table, a dict of ``(N,)`` numpy arrays
+:func:`jaxavoid.batch.solve_batch`. The result is a table, a dict of ``(N,)`` numpy arrays
 that goes straight into ``pandas.DataFrame(table)``, written as CSV and NPZ by
 :func:`save_table`.
 """
@@ -22,7 +22,9 @@ from ..output.files import atomic_open
 from ..problem import Config, Problem
 from ..solver.solution import Status
 from ..world.scenario import Scenario, load_scenario
-from .lanes import BatchResult, IterationPolicy, broadcast, solve_batch, to_host
+from .lanes import BatchResult, solve_batch
+from .policy import IterationPolicy
+from .trees import broadcast, to_host
 
 TABLE_COLUMNS = (
     "a", "b", "status", "status_name", "converged", "tf", "objective", "max_lateral_deviation",
@@ -123,7 +125,7 @@ class SweepResult(NamedTuple):
       positions: ``(N, nstep, 3)`` plans, metres (NaN where not converged).
       a_values, b_values: the grid axes (for ``grid=True``), else the pairs.
       grid: whether the table is the full ``len(a) x len(b)`` grid, a slowest.
-      batch: the underlying :class:`~jaxavoid.batch_core.BatchResult`.
+      batch: the underlying :class:`~jaxavoid.batch.BatchResult`.
       config: the :class:`~jaxavoid.problem.Config` used.
     """
 

@@ -1,0 +1,93 @@
+"""What a batch may spend (:class:`IterationPolicy`) and what it spent (:class:`BatchStats`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+from ..errors import InvalidProblemError
+from ..solver.solution import SolverOptions
+
+
+@dataclasses.dataclass(frozen=True)
+class IterationPolicy:
+    """How a batch spends its iterations (static, hashable).
+
+    Attributes:
+      chunk_size: lanes in flight (the batch shape of the compiled step); bounds the memory of
+        one call. Rounded up to a multiple of the number of devices.
+      slice_iters: steps per compiled call; after each call finished lanes are refilled. Short
+        slices keep lanes busy, long ones save host round trips.
+      max_iter: iteration budget of a member (default: ``options.max_iter``, as a single solve).
+      compact_below: when no member waits and at most this fraction of the lanes is busy, the
+        busy lanes move to a pool ``1 / compact_below`` times smaller (0 disables compaction).
+      min_lanes: smallest pool compaction goes down to.
+    """
+
+    chunk_size: int = 64
+    slice_iters: int = 10
+    max_iter: int | None = None
+    compact_below: float = 0.5
+    min_lanes: int = 4
+
+    def __post_init__(self):
+        for name in ("chunk_size", "slice_iters", "min_lanes"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise InvalidProblemError(f"policy.{name}", v, "must be an integer >= 1")
+        if self.max_iter is not None and (not isinstance(self.max_iter, int) or self.max_iter < 1):
+            raise InvalidProblemError("policy.max_iter", self.max_iter, "must be None or >= 1")
+        if not 0.0 <= float(self.compact_below) < 1.0:
+            raise InvalidProblemError("policy.compact_below", self.compact_below,
+                                      "must be in [0, 1)")
+
+    def total_budget(self, options: SolverOptions) -> int:
+        """Iterations a member may use."""
+        return options.max_iter if self.max_iter is None else self.max_iter
+
+    def ladder(self, ndev: int = 1) -> tuple:
+        """Pool sizes, largest first: ``chunk_size`` shrunk by the compaction factor."""
+        def up(n):
+            return max(ndev, ndev * math.ceil(n / ndev))
+
+        sizes = [up(self.chunk_size)]
+        if self.compact_below > 0:
+            factor = 1.0 / self.compact_below
+            while True:
+                nxt = up(max(self.min_lanes, int(sizes[-1] / factor)))
+                if nxt >= sizes[-1]:
+                    break
+                sizes.append(nxt)
+        return tuple(sizes)
+
+
+class BatchStats(NamedTuple):
+    """Work done by one batched run.
+
+    Attributes:
+      members: problems solved.
+      calls: calls of the compiled step program.
+      lane_iterations: steps executed, summed over lanes (idle lanes included): the cost of
+        the run on hardware where a lane costs the same busy or idle.
+      useful_iterations: steps the members themselves needed (their iterations, plus the
+        converging step, which runs but is not counted in ``Solution.iterations``).
+      wall_s: wall time of the run, seconds (compilation included on first use).
+      pools: lane-pool sizes used.
+      device_s: time spent inside the compiled step calls, seconds.
+      host_s: time spent between them (filling, retiring, finishing), seconds.
+    """
+
+    members: int
+    calls: int
+    lane_iterations: int
+    useful_iterations: int
+    wall_s: float
+    pools: tuple
+    device_s: float = 0.0
+    host_s: float = 0.0
+
+    @property
+    def efficiency(self) -> float:
+        """``useful_iterations / lane_iterations`` (1 is no waste)."""
+        return self.useful_iterations / max(self.lane_iterations, 1)

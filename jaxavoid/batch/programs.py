@@ -1,0 +1,90 @@
+"""The compiled programs of a lane pool: start, advance (refill and step) and finish lanes.
+
+Every program is jitted once per configuration (and shard_mapped over the ``"lanes"`` mesh
+with several devices); :func:`programs` caches them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..problem import Config
+from ..solver import interior
+from ..solver.solution import SolverOptions
+from ..solver.state import where as state_where
+from .devices import shard_lanes
+
+MODE_DEFAULT = 0
+"""Lane mode: start from the solver's default seed, like ``solve(init=None)``."""
+MODE_GUESS = 1
+"""Lane mode: start from the member's own decision vector."""
+
+
+def _lane_start(config, options, build, context, member, mode):
+    """The solver state of a member at its start (default seed, or its guess)."""
+    problem, guess, _ = build(context, member)
+    state = interior.init(problem, config, options, None)
+    if guess is None:
+        return state
+    guessed = interior.init(problem, config, options, guess)
+    return state_where(mode == MODE_GUESS, guessed, state)
+
+
+class Programs(NamedTuple):
+    """The compiled programs of a lane pool (one set per configuration, cached)."""
+
+    start: Callable  # (context, members, modes) -> states
+    advance: Callable  # (context, states, members, modes, refill) -> (states, trips)
+    finish: Callable  # (context, members, states) -> (solutions, extras)
+
+
+_PROGRAMS: dict = {}
+
+
+def programs(config: Config, options: SolverOptions, build, evaluate, slice_iters: int,
+             mesh=None) -> Programs:
+    """The jitted (and, over several devices, shard_mapped) programs of a lane pool."""
+    key = (config, options, build, evaluate, slice_iters,
+           None if mesh is None else tuple(mesh.devices.flat))
+    progs = _PROGRAMS.get(key)
+    if progs is not None:
+        return progs
+
+    def start(context, members, modes):
+        return jax.vmap(lambda m, md: _lane_start(config, options, build, context, m, md))(
+            members, modes)
+
+    def advance(context, states, members, modes, refill):
+        fresh = start(context, members, modes)
+        states = jax.vmap(state_where)(refill, fresh, states)
+
+        def cond(carry):
+            k, st = carry
+            return (k < slice_iters) & ~jnp.all(st.done)
+
+        def body(carry):
+            k, st = carry
+            return k + 1, jax.vmap(interior.step)(st)
+
+        trips, states = jax.lax.while_loop(cond, body, (jnp.asarray(0), states))
+        return states, jnp.broadcast_to(trips, refill.shape)
+
+    def finish(context, members, states):
+        def one(member, state):
+            sol = interior.finish(state)
+            if evaluate is None:
+                return sol, None
+            problem, _, aux = build(context, member)
+            return sol, evaluate(context, member, aux, problem, sol)
+
+        return jax.vmap(one)(members, states)
+
+    progs = Programs(jax.jit(shard_lanes(start, mesh, 2)),
+                     jax.jit(shard_lanes(advance, mesh, 4)),
+                     jax.jit(shard_lanes(finish, mesh, 2)))
+    _PROGRAMS[key] = progs
+    return progs
