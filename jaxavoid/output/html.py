@@ -89,28 +89,62 @@ def mission_figure(result, title: str | None = None):
     go = _go()
     sc = result.scenario
     path = result.path
-    traces = []
-    mesh = _box_mesh(sc.room.prisms)
-    if mesh is not None:
-        v, t, names = mesh
-        traces.append(go.Mesh3d(x=v[:, 0], y=v[:, 1], z=v[:, 2], i=t[:, 0], j=t[:, 1], k=t[:, 2],
-                                color="#9a9a9a", opacity=0.18, name="room prisms",
-                                text=names, hovertemplate="%{text}<extra>prism</extra>",
-                                showlegend=True, flatshading=True))
     route = sc.route.waypoints if sc.route is not None else (sc.start, sc.end)
     wp = np.asarray(route, float)
-    traces.append(go.Scatter3d(x=wp[:, 0], y=wp[:, 1], z=wp[:, 2], mode="lines+markers",
-                               name="scheduled route", line=dict(color="black", dash="dot",
-                                                                 width=3),
-                               marker=dict(symbol="square", size=4, color="black"),
-                               text=[f"WP{i + 1}" for i in range(len(wp))],
-                               hovertemplate="%{text} (%{x:.2f}, %{y:.2f}, %{z:.2f}) m"))
+    preds = _predictions(result)
+    traces = (_room_traces(go, sc.room.prisms) + [_route_trace(go, wp), _flown_trace(go, path)]
+              + _plan_traces(go, result) + _solve_traces(go, result)
+              + _obstacle_traces(go, result, preds))
+    times = np.arange(path.start, path.end + 1e-9, FRAME_STEP)
+    first_moving = len(traces)
+    traces += _moving(result, preds, times[0])
+    frames = []
+    for T in times:
+        data = _moving(result, preds, T)
+        frames.append(go.Frame(data=data, name=f"{T:.2f}",
+                               traces=list(range(first_moving, first_moving + len(data)))))
+    fig = go.Figure(data=traces, frames=frames)
     p = path.positions
-    traces.append(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines", name="flown path",
-                               line=dict(color=COLORS[0], width=6),
-                               customdata=path.times, hovertemplate=(
-                                   "T = %{customdata:.2f} s<br>(%{x:.2f}, %{y:.2f}, %{z:.2f}) m"
-                                   "<extra>flown</extra>")))
+    lo = np.minimum(p.min(axis=0), wp.min(axis=0)) - 2.0
+    hi = np.maximum(p.max(axis=0), wp.max(axis=0)) + 2.0
+    fig.update_layout(**_layout(result, title, times, lo, hi))
+    return fig
+
+
+def _room_traces(go, prisms):
+    """The room's prisms as one translucent Mesh3d (none for an empty room)."""
+    mesh = _box_mesh(prisms)
+    if mesh is None:
+        return []
+    v, t, names = mesh
+    return [go.Mesh3d(x=v[:, 0], y=v[:, 1], z=v[:, 2], i=t[:, 0], j=t[:, 1], k=t[:, 2],
+                      color="#9a9a9a", opacity=0.18, name="room prisms",
+                      text=names, hovertemplate="%{text}<extra>prism</extra>",
+                      showlegend=True, flatshading=True)]
+
+
+def _route_trace(go, wp):
+    """The scheduled route through the ``(n, 3)`` waypoints ``wp`` (metres), dotted."""
+    return go.Scatter3d(x=wp[:, 0], y=wp[:, 1], z=wp[:, 2], mode="lines+markers",
+                        name="scheduled route", line=dict(color="black", dash="dot", width=3),
+                        marker=dict(symbol="square", size=4, color="black"),
+                        text=[f"WP{i + 1}" for i in range(len(wp))],
+                        hovertemplate="%{text} (%{x:.2f}, %{y:.2f}, %{z:.2f}) m")
+
+
+def _flown_trace(go, path):
+    """The path flown, solid, with mission time T in the hover."""
+    p = path.positions
+    return go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines", name="flown path",
+                        line=dict(color=COLORS[0], width=6),
+                        customdata=path.times, hovertemplate=(
+                            "T = %{customdata:.2f} s<br>(%{x:.2f}, %{y:.2f}, %{z:.2f}) m"
+                            "<extra>flown</extra>"))
+
+
+def _plan_traces(go, result):
+    """Every adopted NLP plan, dashed, named by its kind and start time T."""
+    traces = []
     for n, plan in enumerate(result.plans):
         q = plan["path"].positions
         solve = next((s for s in result.solves if abs(s["time"] - plan["t0"]) < 1e-9), {})
@@ -119,17 +153,28 @@ def mission_figure(result, title: str | None = None):
             name=f"plan {n + 1}: {plan['kind']} at T = {plan['t0']:.2f} s",
             line=dict(color=COLORS[(n + 1) % len(COLORS)], width=3, dash="dash"),
             hovertemplate=f"{plan['kind']} plan, solve {solve.get('status', '?')}<extra></extra>"))
-    if result.solves:
-        at = np.array([path.at(s["time"])[0] for s in result.solves])
-        info = [f"{s['reason']} solve at T = {s['time']:.2f} s: {s['status']}, "
-                f"{s['wall_time_s']:.3f} s" for s in result.solves]
-        traces.append(go.Scatter3d(x=at[:, 0], y=at[:, 1], z=at[:, 2], mode="markers",
-                                   name="solves (avoid / replan)", text=info,
-                                   marker=dict(symbol="diamond", size=6, color="orange"),
-                                   hovertemplate="%{text}<extra></extra>"))
+    return traces
+
+
+def _solve_traces(go, result):
+    """A diamond where the UAV was at each solve (none without solves)."""
+    if not result.solves:
+        return []
+    at = np.array([result.path.at(s["time"])[0] for s in result.solves])
+    info = [f"{s['reason']} solve at T = {s['time']:.2f} s: {s['status']}, "
+            f"{s['wall_time_s']:.3f} s" for s in result.solves]
+    return [go.Scatter3d(x=at[:, 0], y=at[:, 1], z=at[:, 2], mode="markers",
+                         name="solves (avoid / replan)", text=info,
+                         marker=dict(symbol="diamond", size=6, color="orange"),
+                         hovertemplate="%{text}<extra></extra>")]
+
+
+def _obstacle_traces(go, result, preds):
+    """Per obstacle: its true motion over the mission and its predictions from every fit."""
+    path = result.path
     T_all = np.linspace(path.start, path.end, 400)
-    preds = _predictions(result)
-    for k, spec in enumerate(sc.obstacles):
+    traces = []
+    for k, spec in enumerate(result.scenario.obstacles):
         col = OBSTACLE_COLORS[k % len(OBSTACLE_COLORS)]
         o = result.obstacle_position(k, T_all)
         traces.append(go.Scatter3d(x=o[:, 0], y=o[:, 1], z=o[:, 2], mode="lines",
@@ -149,21 +194,17 @@ def mission_figure(result, title: str | None = None):
                                        name=f"{spec.name}: predicted motion (each fit)",
                                        line=dict(color=col, width=2, dash="dot"),
                                        hoverinfo="skip", connectgaps=False))
-    times = np.arange(path.start, path.end + 1e-9, FRAME_STEP)
-    first_moving = len(traces)
-    traces += _moving(result, preds, times[0])
-    frames = []
-    for T in times:
-        data = _moving(result, preds, T)
-        frames.append(go.Frame(data=data, name=f"{T:.2f}",
-                               traces=list(range(first_moving, first_moving + len(data)))))
-    fig = go.Figure(data=traces, frames=frames)
+    return traces
+
+
+def _layout(result, title, times, lo, hi):
+    """``update_layout`` arguments: title, scene ranges ``lo``/``hi`` (metres), legend, the
+    slider over the frame ``times`` (seconds) and the play/pause buttons."""
+    sc = result.scenario
     steps = [dict(method="animate", label=f"{T:.1f}",
                   args=[[f"{T:.2f}"], dict(mode="immediate", frame=dict(duration=0, redraw=True),
                                            transition=dict(duration=0))]) for T in times]
-    lo = np.minimum(p.min(axis=0), wp.min(axis=0)) - 2.0
-    hi = np.maximum(p.max(axis=0), wp.max(axis=0)) + 2.0
-    fig.update_layout(
+    return dict(
         title=title or f"{sc.name}: {result.status}, {'safe' if result.safe else 'UNSAFE'}",
         scene=dict(xaxis=dict(title="x (m)", range=[lo[0], hi[0]]),
                    yaxis=dict(title="y (m)", range=[lo[1], hi[1]]),
@@ -179,7 +220,6 @@ def mission_figure(result, title: str | None = None):
             dict(label="pause", method="animate",
                  args=[[None], dict(mode="immediate", frame=dict(duration=0, redraw=False))])])],
     )
-    return fig
 
 
 def _moving(result, preds, T):
