@@ -10,7 +10,7 @@ import jax
 import numpy as np
 
 from .errors import InvalidProblemError
-from .problem import Config, Problem
+from .problem import Config, Leg, Limits, Obstacles, Problem, Room, Weights
 
 
 def _first_bad(mask):
@@ -43,15 +43,27 @@ def check_problem(problem: Problem, config: Config) -> None:
         isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(problem)
     ):
         return
-    leaves = jax.tree_util.tree_leaves_with_path(problem)
-    for path, leaf in leaves:
+    _check_finite(problem)
+    room, leg, lim, w, obs = problem
+    _check_scalars(room, leg, lim, w)
+    _check_sizes(room, obs)
+    _check_end_points(room, leg)
+    _check_static_obstacles(leg, obs)
+    _check_resolution(room, leg, obs, config)
+
+
+def _check_finite(problem: Problem) -> None:
+    """Every floating leaf is finite."""
+    for path, leaf in jax.tree_util.tree_leaves_with_path(problem):
         arr = np.asarray(leaf)
         if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
             name = jax.tree_util.keystr(path, simple=True, separator=".")
             bad = _first_bad(~np.isfinite(arr))
             _fail(name, None, arr[bad], f"must be finite (first non-finite at index {bad})")
 
-    room, leg, lim, w, obs = problem
+
+def _check_scalars(room: Room, leg: Leg, lim: Limits, w: Weights) -> None:
+    """Positive limits, schedule and ceiling; non-negative clearance and weights."""
     scalar_checks = [
         ("limits.v_max", lim.v_max, lambda x: x > 0, "must be > 0 (m/s)"),
         ("limits.a_max", lim.a_max, lambda x: x > 0, "must be > 0 (m/s^2)"),
@@ -67,19 +79,24 @@ def check_problem(problem: Problem, config: Config) -> None:
         if bad is not None:
             _fail(name, bad, float(val[bad]), reason)
 
-    centers, halves = np.asarray(room.centers), np.asarray(room.halves)
-    pmask = np.asarray(room.mask)
-    bad = (halves < 0) & pmask[..., None]
+
+def _check_sizes(room: Room, obs: Obstacles) -> None:
+    """Non-negative half sizes of real prisms and safety distances of real obstacles."""
+    halves = np.asarray(room.halves)
+    bad = (halves < 0) & np.asarray(room.mask)[..., None]
     if bad.any():
         i = _first_bad(bad)
         _fail("room.halves", i[:-1], float(halves[i]), "half sizes must be >= 0 (m)")
     dsafe = np.asarray(obs.d_safety)
-    omask = np.asarray(obs.mask)
-    bad = (dsafe < 0) & omask
+    bad = (dsafe < 0) & np.asarray(obs.mask)
     if bad.any():
         i = _first_bad(bad)
         _fail("obstacles.d_safety", i, float(dsafe[i]), "must be >= 0 (m)")
 
+
+def _check_end_points(room: Room, leg: Leg) -> None:
+    """A leg of non-zero length whose end points lie in the height band, outside every
+    inflated prism."""
     start, end = np.asarray(leg.start), np.asarray(leg.end)
     length = np.linalg.norm(end - start, axis=-1)
     bad = _first_bad(length < 1e-6)
@@ -98,7 +115,9 @@ def check_problem(problem: Problem, config: Config) -> None:
                 f"height outside the band [0, h_max = {float(h_max[bad])}] m",
             )
 
-    inflated = halves + np.asarray(room.clearance)[..., None, None]
+    centers, halves = np.asarray(room.centers), np.asarray(room.halves)
+    pmask = np.asarray(room.mask)
+    inflated = _inflated(room)
     for name, point in (("leg.start", start), ("leg.end", end)):
         inside = np.all(np.abs(point[..., None, :] - centers) < inflated, axis=-1) & pmask
         bad = _first_bad(inside)
@@ -112,10 +131,19 @@ def check_problem(problem: Problem, config: Config) -> None:
                 f"half {halves[bad].tolist()}, clearance {float(np.asarray(room.clearance)[b])})",
             )
 
+
+def _inflated(room: Room) -> np.ndarray:
+    """``(..., P, 3)`` half sizes plus the clearance, metres."""
+    return np.asarray(room.halves) + np.asarray(room.clearance)[..., None, None]
+
+
+def _check_static_obstacles(leg: Leg, obs: Obstacles) -> None:
+    """No end point within the safety distance of a static (constant-polynomial) obstacle."""
+    dsafe = np.asarray(obs.d_safety)
     coeffs = np.asarray(obs.coeffs)
-    static = np.all(np.abs(coeffs[..., 1:]) == 0, axis=(-1, -2)) & omask
+    static = np.all(np.abs(coeffs[..., 1:]) == 0, axis=(-1, -2)) & np.asarray(obs.mask)
     centre0 = coeffs[..., 0]
-    for name, point in (("leg.start", start), ("leg.end", end)):
+    for name, point in (("leg.start", np.asarray(leg.start)), ("leg.end", np.asarray(leg.end))):
         dist = np.linalg.norm(point[..., None, :] - centre0, axis=-1)
         bad = _first_bad(static & (dist < dsafe))
         if bad is not None:
@@ -128,8 +156,14 @@ def check_problem(problem: Problem, config: Config) -> None:
                 f"{centre0[bad].tolist()} (distance {float(dist[bad]):.3f} m)",
             )
 
-    full = np.where(pmask[..., None], 2 * inflated, np.inf).min(axis=(-1, -2))
-    resolution = np.minimum(full, np.where(omask, dsafe, np.inf).min(axis=-1))
+
+def _check_resolution(room: Room, leg: Leg, obs: Obstacles, config: Config) -> None:
+    """The straight leg's node spacing resolves the thinnest inflated prism and the smallest
+    safety distance."""
+    pmask, omask = np.asarray(room.mask), np.asarray(obs.mask)
+    length = np.linalg.norm(np.asarray(leg.end) - np.asarray(leg.start), axis=-1)
+    full = np.where(pmask[..., None], 2 * _inflated(room), np.inf).min(axis=(-1, -2))
+    resolution = np.minimum(full, np.where(omask, np.asarray(obs.d_safety), np.inf).min(axis=-1))
     spacing = length / (config.nstep - 1)
     bad = _first_bad(spacing > resolution)
     if bad is not None:
