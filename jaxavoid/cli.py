@@ -19,8 +19,19 @@ from .errors import JaxavoidError
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``jaxavoid`` parser with every sub-command of :mod:`jaxavoid.commands` registered."""
+    return _parser_and_commands()[0]
+
+
+def command_parsers() -> dict[str, argparse.ArgumentParser]:
+    """Sub-command name -> its parser, as :func:`build_parser` registers them."""
+    return _parser_and_commands()[1]
+
+
+def _parser_and_commands() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
     parser = argparse.ArgumentParser(
-        prog="jaxavoid", description="Batch trajectory optimisation for indoor UAV obstacle avoidance."
+        prog="jaxavoid",
+        description="Batch trajectory optimisation for indoor UAV obstacle avoidance.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
@@ -29,10 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         if hasattr(module, "register"):
             module.register(sub)
-    return parser
+    return parser, dict(sub.choices)
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

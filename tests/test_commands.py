@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -11,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from jaxavoid.cli import build_parser, main
+from jaxavoid.cli import command_parsers, main
 from jaxavoid.commands.common import COMPILE_MESSAGE, EXIT_FALLBACK
 from jaxavoid.output import files
 
@@ -115,12 +114,12 @@ def test_check_dir_and_check_file(tmp_path):
 
 
 def test_every_command_has_the_cache_flags():
-    parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    assert set(sub.choices) == {"run", "demo", "sweep", "montecarlo", "scan", "route"}
-    for name in sub.choices:
-        flags = {s for a in sub.choices[name]._actions for s in a.option_strings}
-        assert {"--cache-dir", "--no-cache"} <= flags, name
+    parsers = command_parsers()
+    assert set(parsers) == {"run", "demo", "sweep", "montecarlo", "scan", "route"}
+    for name, parser in parsers.items():
+        usage = parser.format_usage()
+        assert "[--cache-dir CACHE_DIR]" in usage and "[--no-cache]" in usage, (name, usage)
+        assert parser.get_default("no_cache") is False, name
 
 
 def test_setup_jax_turns_the_persistent_cache_on(tmp_path):
