@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import jax
 import numpy as np
 
 from ..errors import InvalidProblemError
+from .trees import PyTree
+
+Devices = int | Sequence[jax.Device] | None
+"""Devices to spread lanes over: None (every local device), a count, or the devices."""
 
 
-def local_mesh(devices=None):
+def local_mesh(devices: Devices = None) -> jax.sharding.Mesh | None:
     """A 1-D :class:`jax.sharding.Mesh` with axis ``"lanes"`` over ``devices``.
 
     ``devices=None`` takes every local device; an int takes the first that many; a sequence is
@@ -33,7 +39,7 @@ def local_members(n: int) -> np.ndarray:
     return np.arange(jax.process_index(), n, jax.process_count())
 
 
-def shard_lanes(fn, mesh, n_args):
+def shard_lanes(fn: Callable, mesh: jax.sharding.Mesh | None, n_args: int) -> Callable:
     """``shard_map`` over the lane axis of every argument but the first (the context)."""
     if mesh is None:
         return fn
@@ -42,7 +48,7 @@ def shard_lanes(fn, mesh, n_args):
                          out_specs=spec("lanes"), check_vma=False)
 
 
-def put_replicated(tree, mesh):
+def put_replicated(tree: PyTree, mesh: jax.sharding.Mesh | None) -> PyTree:
     """``tree`` on the device, or a copy on every device of ``mesh``."""
     if mesh is None:
         return jax.device_put(tree)
@@ -50,7 +56,7 @@ def put_replicated(tree, mesh):
     return jax.device_put(tree, jax.sharding.NamedSharding(mesh, spec))
 
 
-def put_lanes(tree, mesh):
+def put_lanes(tree: PyTree, mesh: jax.sharding.Mesh | None) -> PyTree:
     """``tree`` split along its leading (lane) axis over the devices of ``mesh`` (as is
     without a mesh)."""
     if mesh is None:

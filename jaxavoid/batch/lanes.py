@@ -33,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import jax
 import numpy as np
@@ -44,6 +44,7 @@ from ..problem import Config, Problem
 from ..solver.solution import Solution, SolverOptions, Status
 from ..validate import check_problem
 from .devices import (
+    Devices,
     local_members as local_members,
     local_mesh as local_mesh,
     put_lanes,
@@ -53,10 +54,13 @@ from .policy import BatchStats as BatchStats, IterationPolicy as IterationPolicy
 from .programs import (
     MODE_DEFAULT as MODE_DEFAULT,
     MODE_GUESS as MODE_GUESS,
+    Build as Build,
+    Evaluate as Evaluate,
     Programs as Programs,
     programs as programs,
 )
 from .trees import (
+    PyTree as PyTree,
     batch_size as batch_size,
     broadcast as broadcast,
     concat as concat,
@@ -64,6 +68,20 @@ from .trees import (
     take as take,
     to_host as to_host,
 )
+
+
+class ProgressBar(Protocol):
+    """What a batch reports progress to (a tqdm bar is one)."""
+
+    def update(self, n: int) -> Any:
+        """``n`` more members are finished."""
+
+    def close(self) -> Any:
+        """The run is over."""
+
+
+Progress = bool | ProgressBar | Callable[[int], Any] | None
+"""True for a tqdm bar, a :class:`ProgressBar`, a callable ``f(n_finished_now)``, or None."""
 
 # ----------------------------------------------------------------------------- the pool
 
@@ -124,9 +142,10 @@ class LanePool:
       modes: ``(N,)`` MODE_DEFAULT / MODE_GUESS per member.
     """
 
-    def __init__(self, context, members, build: Callable, config: Config,
-                 options: SolverOptions, policy: IterationPolicy, *, evaluate=None, modes=None,
-                 devices=None, keep_state: bool = False):
+    def __init__(self, context: PyTree, members: PyTree, build: Build, config: Config,
+                 options: SolverOptions, policy: IterationPolicy, *,
+                 evaluate: Evaluate | None = None, modes: np.ndarray | None = None,
+                 devices: Devices = None, keep_state: bool = False):
         self.n = batch_size(members)
         if policy.max_iter is not None:
             options = dataclasses.replace(options, max_iter=policy.max_iter)
@@ -260,7 +279,7 @@ class LanePool:
         for buf, leaf in zip(self.store, leaves, strict=True):
             buf[ids] = np.asarray(leaf)[:k]
 
-    def run(self, progress=None, desc: str = "solve") -> LaneRun:
+    def run(self, progress: Progress = None, desc: str = "solve") -> LaneRun:
         """Fills, steps, retires, compacts and finishes until every member is done."""
         t_start = time.perf_counter()
         bar = _progress_bar(progress, self.n, desc)
@@ -288,9 +307,10 @@ class LanePool:
         return LaneRun(sol, extras, self.iterations.copy(), self.slices.copy(), stats)
 
 
-def run_lanes(context, members, build: Callable, config: Config, options: SolverOptions,
-              policy: IterationPolicy, *, evaluate: Callable | None = None, modes=None,
-              devices=None, keep_state: bool = False, progress=None,
+def run_lanes(context: PyTree, members: PyTree, build: Build, config: Config,
+              options: SolverOptions, policy: IterationPolicy, *,
+              evaluate: Evaluate | None = None, modes: np.ndarray | None = None,
+              devices: Devices = None, keep_state: bool = False, progress: Progress = None,
               desc: str = "solve") -> LaneRun:
     """Solves every member with a :class:`LanePool`; the engine behind the batch functions.
 
@@ -364,7 +384,8 @@ def _build_problem(context, member):
     return member["problem"], member.get("x"), None
 
 
-def default_options(problems) -> SolverOptions:
+def default_options(problems: Problem) -> SolverOptions:
+    """Solver options for the dtype of ``problems`` (batched or not)."""
     dtype = np.asarray(problems.leg.start).dtype
     return SolverOptions.for_dtype(dtype)
 
@@ -373,13 +394,13 @@ def solve_batch(
     problems: Problem,
     config: Config,
     options: SolverOptions | None = None,
-    init=None,
+    init: np.ndarray | None = None,
     *,
     policy: IterationPolicy = IterationPolicy(),
-    devices=None,
+    devices: Devices = None,
     keep_state: bool = False,
-    progress=None,
-    evaluate: Callable | None = None,
+    progress: Progress = None,
+    evaluate: Evaluate | None = None,
 ) -> BatchResult:
     """Solves N problems (a :class:`Problem` whose leaves carry a leading axis N).
 

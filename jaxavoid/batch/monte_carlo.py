@@ -42,11 +42,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import ArrayLike
 
 from ..errors import InvalidProblemError
 from ..nlp.numerics import golden_min
@@ -55,11 +57,12 @@ from ..perception.motion import Motion
 from ..perception.pipeline import scenario_motions, sense_and_fit, sensing_window
 from ..perception.safety import SafetyParams, safety_distance
 from ..perception.sensor import SensorModel
-from ..problem import Config
-from ..solver.solution import Status
+from ..problem import Config, Problem
+from ..solver.solution import SolverOptions, Status
 from ..validate import check_problem
 from ..world.scenario import Scenario, load_scenario
-from .lanes import default_options, run_lanes
+from .devices import Devices
+from .lanes import Progress, default_options, run_lanes
 from .monte_carlo_settings import MonteCarloSettings
 from .policy import IterationPolicy
 from .trees import take
@@ -71,7 +74,7 @@ CI_METHODS = ("wilson", "clopper-pearson")
 # ----------------------------------------------------------------------------- truth
 
 
-def warp_motion(motion: Motion, speed_factor, delay) -> Motion:
+def warp_motion(motion: Motion, speed_factor: ArrayLike, delay: ArrayLike) -> Motion:
     """The motion ``p(f (t - delay))``: the same path, ``f`` times as fast, ``delay`` s later.
 
     Works on one :class:`~jaxavoid.motion.Motion` (``breaks (S,)``, ``coeffs (S, 3, D)``),
@@ -104,7 +107,8 @@ def warp_motion(motion: Motion, speed_factor, delay) -> Motion:
     return Motion(breaks=breaks, coeffs=coeffs)
 
 
-def true_distance(positions, tf, motions: Motion, samples: int = 16, iterations: int = 40):
+def true_distance(positions: jax.Array, tf: ArrayLike, motions: Motion, samples: int = 16,
+                  iterations: int = 40) -> jax.Array:
     """Smallest centre distance between a plan and each true obstacle motion, ``(K,)`` metres.
 
     The plan flies straight at constant speed between its ``(nstep, 3)`` points over
@@ -143,7 +147,7 @@ def true_distance(positions, tf, motions: Motion, samples: int = 16, iterations:
     return jnp.min(jnp.minimum(refined, jnp.min(dist, axis=-1)), axis=0)
 
 
-def peak_speed(motion: Motion, horizon, samples: int = 16):
+def peak_speed(motion: Motion, horizon: ArrayLike, samples: int = 16) -> jax.Array:
     """Largest speed of a motion over ``[0, horizon]`` (``samples`` points), m/s."""
     t = jnp.linspace(0.0, 1.0, samples, dtype=motion.coeffs.dtype) * horizon
     return jnp.max(jnp.linalg.norm(motion_mod.velocity(motion, t), axis=-1))
@@ -268,7 +272,8 @@ def _context(scenario: Scenario, settings: MonteCarloSettings):
 # ----------------------------------------------------------------------------- statistics
 
 
-def binomial_ci(k, n, level=0.95, method="wilson"):
+def binomial_ci(k: npt.ArrayLike, n: npt.ArrayLike, level: float = 0.95,
+                method: str = "wilson") -> tuple[np.ndarray, np.ndarray]:
     """Confidence interval ``(lo, hi)`` of a binomial proportion ``k / n`` (arrays broadcast).
 
     ``"wilson"``: the score interval; ``"clopper-pearson"``: the exact (conservative) interval
@@ -334,17 +339,17 @@ def _as_scenario(scenario) -> Scenario:
 
 
 def collision_curve(
-    scenario,
-    sigmas,
-    inflations=(0.0,),
+    scenario: Scenario | str | Path,
+    sigmas: npt.ArrayLike,
+    inflations: npt.ArrayLike = (0.0,),
     draws: int = 1000,
     settings: MonteCarloSettings = MonteCarloSettings(),
     *,
-    options=None,
+    options: SolverOptions | None = None,
     policy: IterationPolicy = IterationPolicy(),
-    devices=None,
-    progress=None,
-    **fields,
+    devices: Devices = None,
+    progress: Progress = None,
+    **fields: Any,
 ) -> MonteCarloResult:
     """Monte Carlo of the collision probability over a grid of noise levels and inflations.
 
@@ -473,14 +478,15 @@ def _tabulate(run, grid: _Grid, settings: MonteCarloSettings, config) -> MonteCa
     return MonteCarloResult(table, summary, positions, config, run.stats)
 
 
-def montecarlo(scenario, draws: int = 1000, sigma: float = 0.05, *, inflation: float = 0.0,
-               **kw) -> MonteCarloResult:
+def montecarlo(scenario: Scenario | str | Path, draws: int = 1000, sigma: float = 0.05, *,
+               inflation: float = 0.0, **kw: Any) -> MonteCarloResult:
     """:func:`collision_curve` at one noise level ``sigma`` (m) and one inflation ``k``."""
     return collision_curve(scenario, [sigma], [inflation], draws, **kw)
 
 
-def draw_problem(scenario, index: int, sigma: float, *, inflation: float = 0.0,
-                 settings: MonteCarloSettings = MonteCarloSettings(), **fields):
+def draw_problem(scenario: Scenario | str | Path, index: int, sigma: float, *,
+                 inflation: float = 0.0, settings: MonteCarloSettings = MonteCarloSettings(),
+                 **fields: Any) -> tuple[Problem, dict, Config]:
     """The Problem, true motions and true radii of draw ``index`` (host; for inspection).
 
     ``settings`` and ``fields`` as in :func:`collision_curve`.
@@ -493,7 +499,8 @@ def draw_problem(scenario, index: int, sigma: float, *, inflation: float = 0.0,
     return jax.device_get(problem), jax.device_get(aux), config
 
 
-def save_montecarlo(result: MonteCarloResult, out_dir, stem: str = "montecarlo") -> dict:
+def save_montecarlo(result: MonteCarloResult, out_dir: str | Path,
+                    stem: str = "montecarlo") -> dict[str, Path]:
     """``stem_draws.csv``, ``stem_summary.csv`` and ``stem.npz`` (both tables and the plans)."""
     from ..output.files import atomic_open
     from .weight_sweep import write_csv

@@ -10,6 +10,7 @@ settings by name, so ``collision_curve(..., size_sd=0.1)`` still reads as before
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from ..errors import InvalidProblemError
 from ..perception.safety import SafetyParams
@@ -84,7 +85,7 @@ class MonteCarloSettings:
     sensor: SensorFaults = SensorFaults()
     scoring: Scoring = Scoring()
 
-    def with_fields(self, **fields) -> MonteCarloSettings:
+    def with_fields(self, **fields: Any) -> MonteCarloSettings:
         """A copy with settings replaced by their field names, of this class or of a group
         (``size_sd=0.1`` sets ``perturbation.size_sd``).
 

@@ -15,10 +15,12 @@ static shape, so they batch together) for benchmarks such as ``bench/batch.py``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import InvalidProblemError
 from ..nlp.seeds import check_seeds, seed_guesses
@@ -26,7 +28,8 @@ from ..nlp.verifier import segment_enters_box
 from ..problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
 from ..solver.solution import SolverOptions, Status
 from ..validate import check_problem
-from .lanes import BatchResult, solve_batch
+from .devices import Devices
+from .lanes import BatchResult, Progress, solve_batch
 from .policy import IterationPolicy
 from .trees import batch_size, broadcast, to_host
 
@@ -65,12 +68,12 @@ def multistart(
     config: Config,
     options: SolverOptions | None = None,
     *,
-    seeds=None,
-    detour=None,
+    seeds: Sequence[str] | None = None,
+    detour: npt.ArrayLike | None = None,
     slow: float = 1.5,
     policy: IterationPolicy = IterationPolicy(),
-    devices=None,
-    progress=None,
+    devices: Devices = None,
+    progress: Progress = None,
 ) -> MultiStartResult:
     """Solves every problem from several seeds in one batch and keeps the best verified plan.
 
@@ -192,7 +195,8 @@ def _random_scene(rng, nstep, horizontal_only, min_boxes, max_boxes, dtype, pad,
 
 def random_problems(n: int, seed: int = 0, *, nstep: int = 50, horizontal_only: bool = False,
                     max_boxes: int = 5, clutter: str = "room", dtype: str = "float64",
-                    min_boxes: int = 1, blocked: float = 0.0):
+                    min_boxes: int = 1,
+                    blocked: float = 0.0) -> tuple[Problem, Config, list[RandomScene]]:
     """``n`` seeded random problems of one static shape, as ``(batched Problem, Config, scenes)``.
 
     Each: a rectangular room 12-17 m x 8-13 m (ceiling 3-4.5 m, or 2.5 m with

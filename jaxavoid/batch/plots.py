@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from ..output.files import save_figure
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .weight_sweep import SweepResult
 
 
 def _pyplot():
@@ -18,7 +27,8 @@ def _pyplot():
     return plt
 
 
-def robust_limits(values, fence: float = 3.0):
+def robust_limits(values: npt.ArrayLike,
+                  fence: float = 3.0) -> tuple[float, float] | tuple[None, None]:
     """Colour limits ``(vmin, vmax)`` that leave far outliers out (Tukey's outer fences).
 
     The limits are the smallest and largest finite values within ``fence`` interquartile
@@ -37,7 +47,9 @@ def robust_limits(values, fence: float = 3.0):
     return lo, hi
 
 
-def sweep_heatmap(result, column: str, path=None, *, title=None, label=None, ax=None):
+def sweep_heatmap(result: SweepResult, column: str, path: str | Path | None = None, *,
+                  title: str | None = None, label: str | None = None,
+                  ax: Axes | None = None) -> Figure:
     """Heat map of a sweep table column over the ``(a, b)`` grid.
 
     Cells whose solve did not converge have no plan: they are left blank and marked with a red
@@ -89,7 +101,8 @@ def sweep_heatmap(result, column: str, path=None, *, title=None, label=None, ax=
     return fig
 
 
-def save_sweep_figures(result, out_dir, stem: str = "sweep") -> dict:
+def save_sweep_figures(result: SweepResult, out_dir: str | Path,
+                       stem: str = "sweep") -> dict[str, Path]:
     """``stem_tf.png`` and ``stem_deviation.png`` heat maps in ``out_dir`` (grid sweeps)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -103,7 +116,8 @@ def save_sweep_figures(result, out_dir, stem: str = "sweep") -> dict:
     return paths
 
 
-def collision_plot(summary: dict, path=None, *, which=("violation", "collision")):
+def collision_plot(summary: dict, path: str | Path | None = None, *,
+                   which: Sequence[str] = ("violation", "collision")) -> Figure:
     """Probability against sigma with confidence intervals, one line per inflation k.
 
     ``summary`` is :attr:`MonteCarloResult.summary`. Returns the figure; saves it to ``path``.

@@ -12,11 +12,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..problem import Config
+from ..problem import Config, Problem
 from ..solver import interior
-from ..solver.solution import SolverOptions
+from ..solver.solution import Solution, SolverOptions
 from ..solver.state import where as state_where
 from .devices import shard_lanes
+from .trees import PyTree
+
+Build = Callable[[PyTree, PyTree], tuple[Problem, jax.Array | None, PyTree]]
+"""``build(context, member_row) -> (problem, guess or None, aux)``, pure and jittable."""
+Evaluate = Callable[[PyTree, PyTree, PyTree, Problem, Solution], PyTree]
+"""``evaluate(context, member_row, aux, problem, solution) -> pytree``, jittable."""
 
 MODE_DEFAULT = 0
 """Lane mode: start from the solver's default seed, like ``solve(init=None)``."""
@@ -45,8 +51,8 @@ class Programs(NamedTuple):
 _PROGRAMS: dict = {}
 
 
-def programs(config: Config, options: SolverOptions, build, evaluate, slice_iters: int,
-             mesh=None) -> Programs:
+def programs(config: Config, options: SolverOptions, build: Build, evaluate: Evaluate | None,
+             slice_iters: int, mesh: jax.sharding.Mesh | None = None) -> Programs:
     """The jitted (and, over several devices, shard_mapped) programs of a lane pool."""
     key = (config, options, build, evaluate, slice_iters,
            None if mesh is None else tuple(mesh.devices.flat))

@@ -15,14 +15,16 @@ from typing import NamedTuple
 
 import jax
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import InvalidProblemError
 from ..nlp import model as nlp
 from ..output.files import atomic_open
-from ..problem import Config, Problem
-from ..solver.solution import Status
+from ..problem import Config, Leg, Problem
+from ..solver.solution import SolverOptions, Status
 from ..world.scenario import Scenario, load_scenario
-from .lanes import BatchResult, solve_batch
+from .devices import Devices
+from .lanes import BatchResult, Progress, solve_batch
 from .policy import IterationPolicy
 from .trees import broadcast, to_host
 
@@ -55,7 +57,8 @@ def parse_values(text: str) -> np.ndarray:
     return values
 
 
-def weight_pairs(a_values, b_values, grid: bool = True):
+def weight_pairs(a_values: npt.ArrayLike, b_values: npt.ArrayLike,
+                 grid: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """``(a, b)`` arrays ``(N,)``: the full grid (a slowest) or the element-wise pairs."""
     a = np.atleast_1d(np.asarray(a_values, float))
     b = np.atleast_1d(np.asarray(b_values, float))
@@ -71,7 +74,7 @@ def weight_pairs(a_values, b_values, grid: bool = True):
     return a.copy(), b.copy()
 
 
-def with_weights(problem: Problem, a, b) -> Problem:
+def with_weights(problem: Problem, a: npt.ArrayLike, b: npt.ArrayLike) -> Problem:
     """``N`` copies of an unbatched ``problem`` carrying the weights ``a, b`` ``(N,)``."""
     a = np.asarray(a)
     dtype = np.asarray(problem.leg.start).dtype
@@ -81,7 +84,7 @@ def with_weights(problem: Problem, a, b) -> Problem:
     )
 
 
-def plan_metrics(positions, leg) -> tuple[np.ndarray, np.ndarray]:
+def plan_metrics(positions: npt.ArrayLike, leg: Leg) -> tuple[np.ndarray, np.ndarray]:
     """Max horizontal deviation from the leg's line and path length, ``(N,)`` each (metres).
 
     ``positions (N, nstep, 3)``, ``leg`` a batched or unbatched :class:`Leg`; NaN plans give NaN.
@@ -158,18 +161,18 @@ def _problem_and_config(target, nstep, config, dtype):
 
 
 def sweep(
-    target,
-    a_values,
-    b_values,
+    target: Scenario | str | Path | Problem,
+    a_values: npt.ArrayLike,
+    b_values: npt.ArrayLike,
     *,
     grid: bool = True,
     nstep: int = 50,
     config: Config | None = None,
-    options=None,
+    options: SolverOptions | None = None,
     policy: IterationPolicy = IterationPolicy(),
-    devices=None,
+    devices: Devices = None,
     dtype: str = "float64",
-    progress=None,
+    progress: Progress = None,
 ) -> SweepResult:
     """Solves ``target`` for every weight pair ``(a, b)`` in parallel.
 
@@ -208,7 +211,7 @@ def failed_cells(result: SweepResult) -> list:
 # ----------------------------------------------------------------------------- files
 
 
-def write_csv(table: dict, path) -> Path:
+def write_csv(table: dict, path: str | Path) -> Path:
     """Writes a dict of equal-length 1-D arrays as CSV (header = keys) atomically; returns the
     path."""
     path = Path(path)
@@ -234,7 +237,7 @@ def write_csv(table: dict, path) -> Path:
     return path
 
 
-def read_csv(path) -> dict:
+def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     """Reads a CSV written by :func:`write_csv` back to a dict of numpy arrays."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
@@ -258,7 +261,8 @@ def read_csv(path) -> dict:
     return out
 
 
-def save_table(table: dict, out_dir, stem: str, **arrays) -> dict:
+def save_table(table: dict, out_dir: str | Path, stem: str,
+               **arrays: np.ndarray | None) -> dict[str, Path]:
     """``stem.csv`` (the table) and ``stem.npz`` (the table plus ``arrays``) in ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -269,7 +273,7 @@ def save_table(table: dict, out_dir, stem: str, **arrays) -> dict:
     return {"csv": csv_path, "npz": npz_path}
 
 
-def save_sweep(result: SweepResult, out_dir, stem: str = "sweep") -> dict:
+def save_sweep(result: SweepResult, out_dir: str | Path, stem: str = "sweep") -> dict[str, Path]:
     """Table as CSV and NPZ (with the plans and the grid axes) in ``out_dir``."""
     return save_table(result.table, out_dir, stem, positions=result.positions,
                       a_values=result.a_values, b_values=result.b_values)
