@@ -24,13 +24,29 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
+
+if TYPE_CHECKING:
+    from ..batch.policy import IterationPolicy
+
+Written = TypeVar("Written")
 
 COMPILE_MESSAGE = "compiling (first call; cached for next time)"
 EXIT_FALLBACK = 3
 DEFAULT_CACHE = os.path.join("~", ".cache", "jaxavoid", "jax")
 
 
-def setup_jax(args: argparse.Namespace | None = None):
+class Subparsers(Protocol):
+    """What ``argparse.ArgumentParser.add_subparsers`` returns, as the commands use it."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        """Adds the parser of sub-command ``name``."""
+
+
+def setup_jax(args: argparse.Namespace | None = None) -> ModuleType:
     """Enables float64 (unless ``args.dtype == "float32"``) and the persistent compilation cache.
 
     Returns the ``jax`` module. The cache directory is ``args.cache_dir``, else
@@ -85,9 +101,9 @@ def add_batch_options(p: argparse.ArgumentParser) -> None:
     add_cache_options(p)
 
 
-def policy_from(args: argparse.Namespace):
+def policy_from(args: argparse.Namespace) -> IterationPolicy:
     """The batch :class:`~jaxavoid.batch.IterationPolicy` of the batch flags."""
-    from ..batch.lanes import IterationPolicy
+    from ..batch.policy import IterationPolicy
 
     return IterationPolicy(chunk_size=args.chunk, slice_iters=args.slice_iters,
                            max_iter=args.max_iter)
@@ -128,7 +144,7 @@ class Spinner:
             self.stream.write(f"\r{self.label} {frame} {time.perf_counter() - self.t0:5.1f} s")
             self.stream.flush()
 
-    def stop(self, failed: bool = False):
+    def stop(self, failed: bool = False) -> None:
         """Ends the phase (idempotent) and prints its elapsed time."""
         if self.t0 is None:
             return
@@ -183,7 +199,8 @@ class BatchProgress:
             self.bar = None
 
 
-def write_or_fallback(command: str, out, write):
+def write_or_fallback(command: str, out: Path | None,
+                      write: Callable[[Path | None], Written]) -> tuple[Written, int]:
     """Runs ``write(directory)`` on ``out``; if that raises ``OSError``, on a fall-back directory.
 
     ``out`` None stands for the paths the command was given (``write`` then knows them).

@@ -12,17 +12,30 @@ compilation altogether.
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .common import Spinner, add_mission_options, compiling, setup_jax, write_or_fallback
+from .common import (
+    Spinner,
+    Subparsers,
+    add_mission_options,
+    compiling,
+    setup_jax,
+    write_or_fallback,
+)
+
+if TYPE_CHECKING:
+    from ..mission.runner import MissionResult
+    from ..world.scenario import Scenario
 
 B_VALUES = (0.0, 1.0, 10.0)
 
 
-def register(subparsers):
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser("demo", help="the six paper cases for b in {0, 1, 10}: table, "
                                            "figures, GIF", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="output directory")
@@ -63,7 +76,8 @@ def _row(result, b):
     }
 
 
-def table(rows):
+def table(rows: list[dict]) -> str:
+    """The demo's results table, one line per mission row."""
     head = (f"{'case':20} {'b':>4} {'status':9} {'safe':5} {'solve':>10} {'solve s':>8} "
             f"{'tf s':>6} {'lat m':>6} {'rise m':>6} {'d_min m':>7} {'prism m':>7} {'replan':>6}")
     lines = [head, "-" * len(head)]
@@ -81,7 +95,8 @@ def _n(v, fmt="{:.3f}"):
     return "-" if v is None else fmt.format(v)
 
 
-def main(args) -> int:
+def main(args: argparse.Namespace) -> int:
+    """Flies the six paper cases for every b of :data:`B_VALUES` and writes the outputs."""
     from ..output.files import check_dir, check_file
 
     t_start = time.perf_counter()
@@ -162,7 +177,10 @@ def main(args) -> int:
     return code or (0 if ok else 1)
 
 
-def write_outputs(out, scenarios, results, rows, gif_result, args, t_warm, wall) -> dict:
+def write_outputs(out: str | Path, scenarios: list[Scenario],
+                  results: dict[str, list[MissionResult]], rows: list[dict],
+                  gif_result: MissionResult | None, args: argparse.Namespace,
+                  t_warm: dict[str, float], wall: float) -> dict[str, Path]:
     """Figures, GIF, per-run reports and ``summary.json`` in ``out``; returns ``{name: path}``."""
     from ..mission import log as mission_log
     from ..output import plot

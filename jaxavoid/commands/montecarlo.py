@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-from .common import BatchProgress, add_batch_options, policy_from, setup_jax, write_or_fallback
+from .common import (
+    BatchProgress,
+    Subparsers,
+    add_batch_options,
+    policy_from,
+    setup_jax,
+    write_or_fallback,
+)
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         "montecarlo", help="collision probability under sensor noise (seeded Monte Carlo)",
         description="For every sigma and inflation k: DRAWS seeded noisy sensor windows, track "

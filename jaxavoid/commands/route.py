@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import Spinner, add_cache_options, setup_jax, write_or_fallback
+from .common import Spinner, Subparsers, add_cache_options, setup_jax, write_or_fallback
 
 
 def _point(text: str) -> tuple:
@@ -17,7 +17,7 @@ def _point(text: str) -> tuple:
     return values
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         "route", help="plan waypoints between two points of a room (A* + line of sight)",
         description="Voxelizes the room with the UAV clearance, runs 3D A* within the flight "

@@ -13,17 +13,29 @@ The flight plan and the trajectory CSV are written only for a mission that compl
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .common import Spinner, add_mission_options, compiling, setup_jax, write_or_fallback
+from .common import (
+    Spinner,
+    Subparsers,
+    add_mission_options,
+    compiling,
+    setup_jax,
+    write_or_fallback,
+)
+
+if TYPE_CHECKING:
+    from ..mission.runner import MissionResult
 
 DEFAULT_HOME = "42.1699,-8.6874"  # University of Vigo (the paper's site)
 
 
-def register(subparsers):
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         "run", help="fly a scenario's route in closed loop (sense, fit, avoid, re-plan, fallback)",
         description=__doc__.split("\n\n")[0],
@@ -53,7 +65,8 @@ def register(subparsers):
     p.set_defaults(func=main)
 
 
-def summary_lines(result):
+def summary_lines(result: MissionResult) -> list[str]:
+    """The mission's outcome, events, solves and closest approaches, one line each."""
     leg = result.avoidance_leg() or {}
     lines = [f"{result.scenario.name}: {result.status}, "
              f"{'safe' if result.safe else 'UNSAFE'}, mission time {result.path.end:.2f} s"]
@@ -89,8 +102,10 @@ def _fmt(v):
     return str(v)
 
 
-def write_outputs(result, out, *, home=(42.1699, -8.6874), heading=0.0, firmware="px4",
-                  gif=False, stem="", force=False, html=None):
+def write_outputs(result: MissionResult, out: str | Path, *,
+                  home: tuple[float, float] = (42.1699, -8.6874), heading: float = 0.0,
+                  firmware: str = "px4", gif: bool = False, stem: str = "", force: bool = False,
+                  html: str | Path | None = None) -> dict[str, Path]:
     """Writes the report, figure (and GIF, and the HTML view to the file ``html``) and, for a
     completed safe mission or with ``force``, the trajectory CSV and the ``.plan``; returns
     ``{kind: path}``."""
@@ -132,7 +147,8 @@ def _beside(file, directory, out):
     return Path(directory) / Path(file).name
 
 
-def main(args) -> int:
+def main(args: argparse.Namespace) -> int:
+    """Flies the scenario's mission and writes its outputs (see the module docstring)."""
     from ..output.export import parse_home
     from ..output.files import check_dir, check_file
 

@@ -6,10 +6,10 @@ import argparse
 
 import numpy as np
 
-from .common import Spinner, add_cache_options, setup_jax, write_or_fallback
+from .common import Spinner, Subparsers, add_cache_options, setup_jax, write_or_fallback
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         "scan", help="fit a room file (prisms) to a point cloud (PLY, PCD, XYZ)",
         description="Levels a point cloud (floor at z = 0, z up, walls along x/y), finds the "

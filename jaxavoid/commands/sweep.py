@@ -4,12 +4,19 @@ from __future__ import annotations
 
 import argparse
 
-from .common import BatchProgress, add_batch_options, policy_from, setup_jax, write_or_fallback
+from .common import (
+    BatchProgress,
+    Subparsers,
+    add_batch_options,
+    policy_from,
+    setup_jax,
+    write_or_fallback,
+)
 
 FAILED_SHOWN = 20  # failed cells listed by name in the summary
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         "sweep", help="solve a scenario for a grid of cost weights (a, b) in parallel",
         description="Solves the scenario's avoidance leg for every (a, b) of the grid (or the "
