@@ -29,7 +29,7 @@ from .common import (
 )
 
 if TYPE_CHECKING:
-    from ..mission.runner import MissionResult
+    from ..mission.summary import MissionResult
     from ..world.scenario import Scenario
 
 B_VALUES = (0.0, 1.0, 10.0)

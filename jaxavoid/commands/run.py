@@ -30,7 +30,7 @@ from .common import (
 )
 
 if TYPE_CHECKING:
-    from ..mission.runner import MissionResult
+    from ..mission.summary import MissionResult
 
 DEFAULT_HOME = "42.1699,-8.6874"  # University of Vigo (the paper's site)
 

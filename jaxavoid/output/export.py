@@ -28,12 +28,18 @@ from __future__ import annotations
 import csv
 import json
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import JaxavoidError, UnsafeExportError
 from ..world.path import Path
-from .files import atomic_open
+from .files import FileName, atomic_open
+
+if TYPE_CHECKING:
+    from ..mission.summary import MissionResult
+    from ..world.scenario import Scenario
 
 WGS84_A = 6378137.0
 WGS84_E2 = 6.69437999014e-3
@@ -52,7 +58,7 @@ class ExportError(JaxavoidError, ValueError):
 # ----------------------------------------------------------------------------- CSV
 
 
-def trajectory_rows(path: Path, dt: float | None = 0.05):
+def trajectory_rows(path: Path, dt: float | None = 0.05) -> np.ndarray:
     """``(n, 7)`` array of ``t, x, y, z, vx, vy, vz``.
 
     With ``dt`` the path is sampled every ``dt`` seconds (plus its last node); with ``None`` at
@@ -85,7 +91,8 @@ def _forward_velocity(path: Path, t):
     return out
 
 
-def write_csv(path: Path, file, dt: float | None = 0.05, *, warning: str | None = None) -> int:
+def write_csv(path: Path, file: FileName, dt: float | None = 0.05, *,
+              warning: str | None = None) -> int:
     """Writes the trajectory CSV (header :data:`CSV_HEADER`, units in the names); returns the
     row count. A ``warning`` becomes a first line ``# WARNING: ...``."""
     rows = trajectory_rows(path, dt)
@@ -99,7 +106,7 @@ def write_csv(path: Path, file, dt: float | None = 0.05, *, warning: str | None 
     return len(rows)
 
 
-def export_warning(result, force: bool = False) -> str | None:
+def export_warning(result: MissionResult, force: bool = False) -> str | None:
     """None for a completed, safe mission; else raises, or with ``force`` returns the warning.
 
     Raises:
@@ -120,7 +127,8 @@ def export_warning(result, force: bool = False) -> str | None:
     return f"NOT SAFE TO FLY: {reason}. Written only because it was forced."
 
 
-def write_result_csv(result, file, dt: float | None = 0.05, *, force: bool = False) -> int:
+def write_result_csv(result: MissionResult, file: FileName, dt: float | None = 0.05, *,
+                     force: bool = False) -> int:
     """The flown path of a :class:`~jaxavoid.mission.MissionResult` as CSV (see
     :func:`export_warning` for the safety rule); returns the row count."""
     return write_csv(result.path, file, dt, warning=export_warning(result, force))
@@ -129,7 +137,7 @@ def write_result_csv(result, file, dt: float | None = 0.05, *, force: bool = Fal
 # ----------------------------------------------------------------------------- geodesy
 
 
-def check_home(home_lat, home_lon) -> tuple[float, float]:
+def check_home(home_lat: float, home_lon: float) -> tuple[float, float]:
     """The home position as floats, degrees; raises :class:`ExportError` when out of range."""
     lat0, lon0 = float(home_lat), float(home_lon)
     if not (-90.0 < lat0 < 90.0) or not math.isfinite(lat0):
@@ -149,7 +157,8 @@ def parse_home(text: str) -> tuple[float, float]:
     return check_home(lat, lon)
 
 
-def local_to_geodetic(xyz, home_lat, home_lon, home_alt=0.0, heading_deg=0.0):
+def local_to_geodetic(xyz: npt.ArrayLike, home_lat: float, home_lon: float,
+                      home_alt: float = 0.0, heading_deg: float = 0.0) -> np.ndarray:
     """Local metres to ``(lat, lon, alt)`` degrees/metres (flat earth about the home).
 
     ``heading_deg`` rotates the room: its x axis points ``heading_deg`` degrees counter-clockwise
@@ -172,7 +181,7 @@ def local_to_geodetic(xyz, home_lat, home_lon, home_alt=0.0, heading_deg=0.0):
 # ----------------------------------------------------------------------------- plan
 
 
-def mission_waypoints(path: Path, min_spacing=1e-3):
+def mission_waypoints(path: Path, min_spacing: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     """Waypoints ``(n, 3)`` and hold times ``(n,)`` s from a flown path's nodes.
 
     Consecutive nodes closer than ``min_spacing`` metres are one waypoint whose hold time is the
@@ -190,9 +199,11 @@ def mission_waypoints(path: Path, min_spacing=1e-3):
     return np.asarray(pts), np.asarray(holds)
 
 
-def plan_document(waypoints, *, home_lat, home_lon, home_alt=0.0, heading_deg=0.0, holds=None,
-                  acceptance_radius=0.2, firmware="px4", cruise_speed=2.0, hover_speed=2.0,
-                  fence=None):
+def plan_document(waypoints: npt.ArrayLike, *, home_lat: float, home_lon: float,
+                  home_alt: float = 0.0, heading_deg: float = 0.0,
+                  holds: npt.ArrayLike | None = None, acceptance_radius: float = 0.2,
+                  firmware: str = "px4", cruise_speed: float = 2.0, hover_speed: float = 2.0,
+                  fence: npt.ArrayLike | None = None) -> dict:
     """A QGroundControl plan (dict) flying ``waypoints`` ``(n, 3)`` local metres in order.
 
     Args:
@@ -253,7 +264,7 @@ def plan_document(waypoints, *, home_lat, home_lon, home_alt=0.0, heading_deg=0.
     }
 
 
-def room_outline(scenario):
+def room_outline(scenario: Scenario) -> np.ndarray | None:
     """The x/y bounding rectangle of the room's prisms (local metres), ``(4, 2)``."""
     c = np.reshape([p.center for p in scenario.room.prisms], (-1, 3))
     h = np.reshape([p.half for p in scenario.room.prisms], (-1, 3))
@@ -263,9 +274,10 @@ def room_outline(scenario):
     return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
 
 
-def result_plan(result, *, home_lat=DEFAULT_HOME[0], home_lon=DEFAULT_HOME[1], home_alt=0.0,
-                heading_deg=0.0, acceptance_radius=0.2, firmware="px4", avoidance_only=False,
-                force=False):
+def result_plan(result: MissionResult, *, home_lat: float = DEFAULT_HOME[0],
+                home_lon: float = DEFAULT_HOME[1], home_alt: float = 0.0,
+                heading_deg: float = 0.0, acceptance_radius: float = 0.2, firmware: str = "px4",
+                avoidance_only: bool = False, force: bool = False) -> dict:
     """The plan of a :class:`~jaxavoid.mission.MissionResult`: its flown path's waypoints.
 
     With ``avoidance_only`` only the avoidance leg (from the maneuver start to its arrival).
@@ -290,7 +302,7 @@ def result_plan(result, *, home_lat=DEFAULT_HOME[0], home_lon=DEFAULT_HOME[1], h
     return doc
 
 
-def write_plan(document: dict, file) -> None:
+def write_plan(document: dict, file: FileName) -> None:
     """Writes a plan as JSON, atomically (NaN yaw already written as null)."""
     with atomic_open(file, "w") as f:
         json.dump(document, f, indent=2, allow_nan=False)

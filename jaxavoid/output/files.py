@@ -16,9 +16,17 @@ import contextlib
 import os
 import tempfile
 import time
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
 
 from ..errors import JaxavoidError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+FileName = str | os.PathLike
+"""A file or directory name: a ``str`` or a :class:`pathlib.Path`."""
 
 
 class OutputError(JaxavoidError, OSError):
@@ -53,7 +61,7 @@ def _probe(directory: Path, option: str, path) -> None:
     os.unlink(name)
 
 
-def check_dir(path, option: str = "--out") -> Path:
+def check_dir(path: FileName, option: str = "--out") -> Path:
     """Creates the output directory ``path`` if needed and checks that files can be written in it.
 
     Raises:
@@ -67,7 +75,7 @@ def check_dir(path, option: str = "--out") -> Path:
     return path
 
 
-def check_file(path, option: str, suffixes=None) -> Path:
+def check_file(path: FileName, option: str, suffixes: Sequence[str] | None = None) -> Path:
     """Checks that the output file ``path`` can be written (its directory is created if needed).
 
     Args:
@@ -87,7 +95,7 @@ def check_file(path, option: str, suffixes=None) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path):
+def atomic_path(path: FileName) -> Iterator[Path]:
     """Yields a temporary path beside ``path`` (same suffix) and renames it to ``path`` on exit.
 
     On an exception the temporary file is removed and ``path`` is left as it was.
@@ -117,13 +125,13 @@ _UMASK = _read_umask()  # read once at import: os.umask is process-wide, not thr
 
 
 @contextlib.contextmanager
-def atomic_open(path, mode: str = "w", **kw):
+def atomic_open(path: FileName, mode: str = "w", **kw: Any) -> Iterator[IO]:
     """``open`` for writing, atomically (see :func:`atomic_path`); ``kw`` go to :func:`open`."""
     with atomic_path(path) as tmp, open(tmp, mode, **kw) as f:
         yield f
 
 
-def write_text(path, text: str) -> Path:
+def write_text(path: FileName, text: str) -> Path:
     """Writes ``text`` to ``path`` atomically; returns the path."""
     with atomic_open(path, "w") as f:
         f.write(text)
@@ -137,7 +145,7 @@ def fallback_dir(command: str) -> Path:
     return Path(tempfile.mkdtemp(prefix=f"jaxavoid-{command}-{stamp}-"))
 
 
-def save_figure(fig, path, **kw) -> Path:
+def save_figure(fig: Figure, path: FileName, **kw: Any) -> Path:
     """``fig.savefig`` to ``path`` atomically (the format follows the suffix); returns the path."""
     with atomic_path(path) as tmp:
         fig.savefig(tmp, **kw)

@@ -22,11 +22,18 @@ animation frames with a slider need no server and no JavaScript of our own, and 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .files import atomic_open
+from .files import FileName, atomic_open
+
+if TYPE_CHECKING:
+    import plotly.graph_objects as go
+
+    from ..mission.summary import MissionResult
 
 FRAME_STEP = 0.25  # seconds between slider frames
 PREDICTION_S = 6.0  # horizon of a drawn prediction, seconds
@@ -84,7 +91,7 @@ def _predicted_at(preds, name, T):
     return best[1] + best[2] * dt + 0.5 * best[3] * dt * dt
 
 
-def mission_figure(result, title: str | None = None):
+def mission_figure(result: MissionResult, title: str | None = None) -> go.Figure:
     """A plotly ``Figure`` of a flown mission (see the module docstring)."""
     go = _go()
     sc = result.scenario
@@ -242,7 +249,8 @@ def _moving(result, preds, T):
     return data
 
 
-def html_document(results, titles=None) -> str:
+def html_document(results: Sequence[MissionResult],
+                  titles: Sequence[str | None] | None = None) -> str:
     """One HTML page with a 3D view per mission, plotly.js embedded once (self-contained)."""
     parts = []
     for n, r in enumerate(results):
@@ -255,7 +263,7 @@ def html_document(results, titles=None) -> str:
             + "\n".join(parts) + "\n</body></html>\n")
 
 
-def write_html(results, path) -> Path:
+def write_html(results: MissionResult | Sequence[MissionResult], path: FileName) -> Path:
     """Writes one or more missions (a result or a list) as one self-contained HTML file,
     atomically; returns the path."""
     if not isinstance(results, (list, tuple)):

@@ -20,13 +20,21 @@ drawn from any thread.
 from __future__ import annotations
 
 import textwrap
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from .files import atomic_path, save_figure
+from .files import FileName, atomic_path, save_figure
+
+if TYPE_CHECKING:
+    from mpl_toolkits.mplot3d import Axes3D
+
+    from ..mission.summary import MissionResult
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 LINES = (("-", 3.0), ("--", 2.0), (":", 1.6), ("-.", 1.2))  # (style, width) per run
@@ -177,7 +185,8 @@ def _runs(ax, results, labels, t_c, proj):
                                         f"collision point (t = {when:.1f} s)") if i == 0 else None)
 
 
-def plot_top_view(ax, results, labels=None, title=None):
+def plot_top_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[str] | None = None,
+                  title: str | None = None) -> None:
     """Top view (x-y) of the flown paths of ``results`` (same scenario)."""
     sc = results[0].scenario
     lo, hi = _window(results, min_aspect=0.3)
@@ -203,7 +212,8 @@ def plot_top_view(ax, results, labels=None, title=None):
     _legend_below(ax, ncol=3)
 
 
-def plot_side_view(ax, results, labels=None, title=None):
+def plot_side_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[str] | None = None,
+                   title: str | None = None) -> None:
     """Side view (x-z) of the flown paths, with the prisms near the leg."""
     sc = results[0].scenario
     lo, hi = _window(results)
@@ -233,7 +243,8 @@ def _box_faces(c, h):
     return [v[i] for i in idx]
 
 
-def plot_3d(ax, results, labels=None, title=None):
+def plot_3d(ax: Axes3D, results: Sequence[MissionResult], labels: Sequence[str] | None = None,
+            title: str | None = None) -> None:
     """3D view of the flown paths, the obstacles' true paths and the prisms near the leg."""
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -281,7 +292,8 @@ def plot_3d(ax, results, labels=None, title=None):
     _legend_below(ax, gap=0.05)
 
 
-def plot_speed(ax, results, labels=None, title=None):
+def plot_speed(ax: Axes, results: Sequence[MissionResult], labels: Sequence[str] | None = None,
+               title: str | None = None) -> None:
     """Speed profiles (m/s) against maneuver time (0 = the scenario's maneuver start)."""
     sc = results[0].scenario
     for i, r in enumerate(results):
@@ -300,14 +312,16 @@ def plot_speed(ax, results, labels=None, title=None):
     _legend_below(ax, ncol=2)
 
 
-def scenario_figure(results, path, labels=None):
+def scenario_figure(results: Sequence[MissionResult], path: FileName,
+                    labels: Sequence[str] | None = None) -> FileName:
     """Writes one PNG for a scenario: top view (or 3D + side view) and speed profiles."""
     fig = scenario_figure_object(results, labels)
     save_figure(fig, path, bbox_inches="tight", pad_inches=0.1)
     return path
 
 
-def scenario_figure_object(results, labels=None) -> Figure:
+def scenario_figure_object(results: Sequence[MissionResult],
+                           labels: Sequence[str] | None = None) -> Figure:
     """The :class:`~matplotlib.figure.Figure` that :func:`scenario_figure` saves."""
     sc = results[0].scenario
     if sc.horizontal_only:
@@ -326,7 +340,9 @@ def scenario_figure_object(results, labels=None) -> Figure:
     return fig
 
 
-def animation_figure(result, *, step=0.25, width=10.5, height=5.0, dpi=80):
+def animation_figure(result: MissionResult, *, step: float = 0.25, width: float = 10.5,
+                     height: float = 5.0,
+                     dpi: int = 80) -> tuple[Figure, Callable[[float], list], np.ndarray]:
     """The GIF's figure, its frame function ``update(T)`` and the frame times (mission s)."""
     sc = result.scenario
     fig = Figure(figsize=(width, height), dpi=dpi, layout="constrained")
@@ -374,7 +390,8 @@ def animation_figure(result, *, step=0.25, width=10.5, height=5.0, dpi=80):
     return fig, update, times
 
 
-def animate(result, path, *, fps=8, step=0.25, width=10.5, height=5.0, dpi=80):
+def animate(result: MissionResult, path: FileName, *, fps: int = 8, step: float = 0.25,
+            width: float = 10.5, height: float = 5.0, dpi: int = 80) -> FileName:
     """Writes an animated GIF of the maneuver seen from above (840 px wide by default): the UAV
     and the obstacles with their safety circles, the path flown so far, axes in metres and the
     maneuver time in the title."""
