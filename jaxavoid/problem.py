@@ -15,11 +15,13 @@ dtype) live in :class:`Config`, which is hashable and steers Python control flow
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 
 from .errors import InvalidProblemError, PrecisionError
 
@@ -120,7 +122,8 @@ class Limits(NamedTuple):
 
 
 class Weights(NamedTuple):
-    """Cost weights of Eq. (5): ``a`` on ``(tf - tf_sched)^2`` (1/s^2), ``b`` on deviation (1/m^2)."""
+    """Cost weights of Eq. (5): ``a`` on ``(tf - tf_sched)^2`` (1/s^2), ``b`` on the deviation
+    (1/m^2)."""
 
     a: jnp.ndarray
     b: jnp.ndarray
@@ -131,9 +134,10 @@ class Obstacles(NamedTuple):
 
     The centre of obstacle k at maneuver time t (seconds) is
     ``sum_i coeffs[k, axis, i] * t**i``. Its safety distance at time t is
-    ``d_safety[k] + inflation[k] * sigma_k(t)`` where ``sigma_k(t)^2`` is the summed variance of the
-    predicted position, ``sum_axis phi(t)^T cov[k, axis] phi(t)`` with ``phi(t) = (1, t, t^2, ...)``.
-    With zero ``inflation`` or zero ``cov`` the distance is the constant ``d_safety``.
+    ``d_safety[k] + inflation[k] * sigma_k(t)`` where ``sigma_k(t)^2`` is the summed variance of
+    the predicted position, ``sum_axis phi(t)^T cov[k, axis] phi(t)`` with
+    ``phi(t) = (1, t, t^2, ...)``. With zero ``inflation`` or zero ``cov`` the distance is the
+    constant ``d_safety``.
 
     Attributes:
       coeffs: ``(K, 3, D)`` polynomial coefficients, metres / s^i.
@@ -171,7 +175,8 @@ def _arr(value, dtype, shape=None):
     return out
 
 
-def make_room(centers, halves, *, clearance=0.0, h_max, pad_to=None, dtype="float64") -> Room:
+def make_room(centers: npt.ArrayLike, halves: npt.ArrayLike, *, clearance: float = 0.0,
+              h_max: float, pad_to: int | None = None, dtype: npt.DTypeLike = "float64") -> Room:
     """Builds a :class:`Room` from ``(n, 3)`` centres and half sizes, padded to ``pad_to`` prisms.
 
     Padding prisms sit far away with unit size and ``mask`` False; at least one slot is kept so
@@ -201,7 +206,9 @@ def make_room(centers, halves, *, clearance=0.0, h_max, pad_to=None, dtype="floa
     )
 
 
-def make_leg(start, end, tf_sched, *, v_start=None, v_end=None, dtype="float64") -> Leg:
+def make_leg(start: npt.ArrayLike, end: npt.ArrayLike, tf_sched: float, *,
+             v_start: npt.ArrayLike | None = None, v_end: npt.ArrayLike | None = None,
+             dtype: npt.DTypeLike = "float64") -> Leg:
     """Builds a :class:`Leg`; a boundary velocity of ``None`` leaves that end free."""
     return Leg(
         start=_arr(start, dtype, (3,)),
@@ -215,7 +222,14 @@ def make_leg(start, end, tf_sched, *, v_start=None, v_end=None, dtype="float64")
 
 
 def make_obstacles(
-    coeffs=(), d_safety=(), *, cov=None, inflation=None, pad_to=None, degree=2, dtype="float64"
+    coeffs: Sequence[npt.ArrayLike] = (),
+    d_safety: npt.ArrayLike = (),
+    *,
+    cov: Sequence[npt.ArrayLike | None] | None = None,
+    inflation: Sequence[float] | None = None,
+    pad_to: int | None = None,
+    degree: int = 2,
+    dtype: npt.DTypeLike = "float64",
 ) -> Obstacles:
     """Builds :class:`Obstacles` from a list of ``(3, d)`` coefficient arrays.
 
@@ -231,11 +245,13 @@ def make_obstacles(
     d_safety = list(np.asarray(d_safety, dtype=float).reshape(-1))
     n = len(coeffs)
     if len(d_safety) != n:
-        raise InvalidProblemError("obstacles.d_safety", d_safety, f"needs one value per obstacle ({n})")
+        raise InvalidProblemError("obstacles.d_safety", d_safety,
+                                  f"needs one value per obstacle ({n})")
     ncoef = max([degree + 1] + [c.shape[1] for c in coeffs])
     size = max(n, 1) if pad_to is None else pad_to
     if size < n:
-        raise InvalidProblemError("obstacles.pad_to", pad_to, f"smaller than the {n} obstacles given")
+        raise InvalidProblemError("obstacles.pad_to", pad_to,
+                                  f"smaller than the {n} obstacles given")
     C = np.zeros((size, 3, ncoef))
     C[:, :, 0] = 1.0e6
     V = np.zeros((size, 3, ncoef, ncoef))
@@ -259,7 +275,9 @@ def make_obstacles(
     )
 
 
-def make_problem(room, leg, *, v_max, a_max, a=1.0, b=0.0, obstacles=None, dtype="float64"):
+def make_problem(room: Room, leg: Leg, *, v_max: float, a_max: float, a: float = 1.0,
+                 b: float = 0.0, obstacles: Obstacles | None = None,
+                 dtype: npt.DTypeLike = "float64") -> Problem:
     """Assembles a :class:`Problem`; ``obstacles=None`` gives one masked-out slot."""
     if obstacles is None:
         obstacles = make_obstacles(dtype=dtype)
@@ -272,7 +290,7 @@ def make_problem(room, leg, *, v_max, a_max, a=1.0, b=0.0, obstacles=None, dtype
     )
 
 
-def astype(problem: Problem, dtype) -> Problem:
+def astype(problem: Problem, dtype: npt.DTypeLike) -> Problem:
     """Casts every floating field of ``problem`` to ``dtype`` (masks stay bool)."""
     import jax
 

@@ -46,7 +46,7 @@ class MissionLog:
     conflicts: list = dataclasses.field(default_factory=list)
     plans: list = dataclasses.field(default_factory=list)
 
-    def event(self, T: float, kind: str, /, **info) -> None:
+    def event(self, T: float, kind: str, /, **info: object) -> None:
         """Records event ``kind`` at mission time ``T`` s with JSON-ready ``info``."""
         self.events.append({"time": round(float(T), 4), "event": kind, **json_ready(info)})
 

@@ -18,7 +18,7 @@ motions and times. :func:`position` and :func:`velocity` are pure ``jax.numpy``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -109,30 +109,31 @@ def piecewise(segments: Sequence, *, max_segments: int | None = None, num_coeffs
     return Motion(breaks=jnp.asarray(breaks, dtype=dtype), coeffs=jnp.asarray(coeffs, dtype=dtype))
 
 
-def polynomial(coeffs: ArrayLike, **kw) -> Motion:
+def polynomial(coeffs: ArrayLike, **kw: Any) -> Motion:
     """Any polynomial motion, ``coeffs (3, d)`` in maneuver time (metres / s^i)."""
     return piecewise([(0.0, coeffs)], **kw)
 
 
 def constant_acceleration(position0: ArrayLike, velocity0: ArrayLike = (0.0, 0.0, 0.0),
-                          acceleration: ArrayLike = (0.0, 0.0, 0.0), **kw) -> Motion:
+                          acceleration: ArrayLike = (0.0, 0.0, 0.0), **kw: Any) -> Motion:
     """``p(t) = p0 + v0 t + a t^2 / 2`` with ``p0, v0, a`` the ``(3,)`` state at t = 0."""
     p, v, a = (np.asarray(x, dtype=float).reshape(3) for x in (position0, velocity0, acceleration))
     return polynomial(np.stack([p, v, 0.5 * a], axis=1), **kw)
 
 
-def constant_velocity(position0: ArrayLike, velocity0: ArrayLike, **kw) -> Motion:
+def constant_velocity(position0: ArrayLike, velocity0: ArrayLike, **kw: Any) -> Motion:
     """``p(t) = p0 + v0 t``: position (metres) and velocity (m/s) at t = 0, ``(3,)`` each."""
     return constant_acceleration(position0, velocity0, **kw)
 
 
-def static(position0: ArrayLike, **kw) -> Motion:
+def static(position0: ArrayLike, **kw: Any) -> Motion:
     """An obstacle at rest at ``position0`` ``(3,)`` metres."""
     return constant_acceleration(position0, **kw)
 
 
 def kinematic(position0: ArrayLike, velocity0: ArrayLike,
-              acceleration: ArrayLike = (0.0, 0.0, 0.0), changes: Sequence = (), **kw) -> Motion:
+              acceleration: ArrayLike = (0.0, 0.0, 0.0), changes: Sequence = (),
+              **kw: Any) -> Motion:
     """Walks, stops and turns: continuous position, velocity/acceleration set at change times.
 
     Args:

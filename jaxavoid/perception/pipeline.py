@@ -18,7 +18,7 @@ field and value, then run the jitted stages. :func:`scenario_motions` and
 from __future__ import annotations
 
 from functools import partial
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -62,7 +62,7 @@ def sense_all(keys: jax.Array, motions: Motion, times: jax.Array, sensor: Sensor
 def fit_all(samples: Samples, sigma: ArrayLike, radius: ArrayLike, *, mask: ArrayLike = None,
             fitted_only: bool = False, params: SafetyParams = SafetyParams(),
             inflation: ArrayLike = 2.0, horizon: ArrayLike = 0.0,
-            **fit_options) -> tuple[Obstacles, TrackFit]:
+            **fit_options: Any) -> tuple[Obstacles, TrackFit]:
     """Track fits of K sample sets and the :class:`Obstacles` built from them (pure, jittable).
 
     Args:
@@ -86,7 +86,7 @@ def fit_all(samples: Samples, sigma: ArrayLike, radius: ArrayLike, *, mask: Arra
 
 def sense_and_fit(keys: jax.Array, motions: Motion, times: jax.Array, sensor: SensorModel,
                   uav_position: ArrayLike, radius: ArrayLike, *, fit_sigma: ArrayLike = None,
-                  **fit_all_options) -> Perception:
+                  **fit_all_options: Any) -> Perception:
     """:func:`sense_all` then :func:`fit_all` (pure, jittable).
 
     ``fit_sigma`` is the noise level the fit assumes (default the sensor's); ``fit_all_options``
@@ -144,7 +144,7 @@ def perceive(
     inflation: float = 2.0,
     horizon: float = 0.0,
     d_safety: ArrayLike | None = None,
-    **fit_options,
+    **fit_options: Any,
 ) -> Perception:
     """Senses K obstacles, fits their tracks and builds :class:`Obstacles` (checked, jitted).
 
@@ -218,7 +218,7 @@ def _checked_fit_options(fit_options: dict, times, sigma, dtype) -> dict:
 
 def scenario_perception(key: jax.Array, scenario: Scenario, *, inflation: float = 2.0,
                         params: SafetyParams = SafetyParams(), use_spec_d_safety: bool = False,
-                        dtype: str = "float64", **fit_options) -> Perception:
+                        dtype: str = "float64", **fit_options: Any) -> Perception:
     """:func:`perceive` on a :class:`~jaxavoid.world.Scenario`'s obstacles and sensing settings.
 
     The UAV flies ``leg.start + v_start * t`` during the window (:func:`sensing_window`); the

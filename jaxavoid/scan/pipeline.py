@@ -13,6 +13,7 @@ import dataclasses
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -74,7 +75,7 @@ class ScanParams:
     seed: int = 0
 
     @classmethod
-    def depth_camera(cls, **overrides) -> ScanParams:
+    def depth_camera(cls, **overrides: Any) -> ScanParams:
         """Settings for a depth-camera frame: z forward, y down, noisy range-quantised depth."""
         base = dict(up="-y", voxel=0.04, plane_dist=0.08, normal_radius=0.2, behind_frac=0.25,
                     max_normal_deg=30.0, min_wall_length=0.8, min_wall_height=1.0,
@@ -138,7 +139,7 @@ def _as_points(cloud):
 
 
 def scan_to_room(cloud: str | os.PathLike | ArrayLike, params: ScanParams | None = None,
-                 **overrides) -> ScanResult:
+                 **overrides: Any) -> ScanResult:
     """Fits a room to a cloud (a PLY/PCD/XYZ path or an ``(N, 3)`` array, metres).
 
     Without ``params``, an organized PCD file (a depth-camera frame) gets

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import InvalidProblemError
 from ..nlp import model as nlp
@@ -132,7 +133,8 @@ def _nlp_eval(kind: str):
     return _NLP_EVAL[kind]
 
 
-def check_against_nlp(problem: Problem, config: Config, x, *, jacobians=False) -> CrossCheck:
+def check_against_nlp(problem: Problem, config: Config, x: npt.ArrayLike, *,
+                      jacobians: bool = False) -> CrossCheck:
     """Evaluates the objective and every constraint group with :mod:`jaxavoid.nlp` and CasADi.
 
     With ``config.between_nodes`` the ``prism`` and ``obstacle`` groups on the JAX side are the

@@ -10,14 +10,18 @@ the answer into a :class:`ReferenceSolution` (metres, seconds, float64).
 from __future__ import annotations
 
 import time
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import InvalidProblemError
 from ..nlp import model as nlp
 from ..problem import Config, Problem
 from .reference_nlp import build_nlp, import_casadi, num_casadi_variables
+
+if TYPE_CHECKING:
+    import casadi
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -93,7 +97,7 @@ class IpoptReference:
 
     # -- layout -------------------------------------------------------------------------------
 
-    def to_casadi(self, x) -> np.ndarray:
+    def to_casadi(self, x: npt.ArrayLike) -> np.ndarray:
         """nlp-layout decision vector to this solver's variables (drops z if horizontal)."""
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         m = self.config.nstep - 2
@@ -103,7 +107,8 @@ class IpoptReference:
             return x.copy()
         return np.concatenate([x[:-1].reshape(m, 3)[:, :2].reshape(-1), x[-1:]])
 
-    def to_nlp(self, w, problem: Problem):
+    def to_nlp(self, w: npt.ArrayLike,
+               problem: Problem) -> tuple[np.ndarray, np.ndarray, np.float64]:
         """This solver's variables to ``(x in the nlp layout, positions (nstep, 3), tf)``."""
         w = np.asarray(w, dtype=np.float64).reshape(-1)
         n = self.config.nstep
@@ -121,7 +126,7 @@ class IpoptReference:
         positions = np.concatenate([start[None], interior, end[None]], axis=0)
         return np.concatenate([interior.reshape(-1), [tf]]), positions, tf
 
-    def bounds(self, problem: Problem):
+    def bounds(self, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
         """Variable bounds ``(lbx, ubx)``: height band on Z, ``tf >= 1e-3 tf_sched``."""
         m = self.config.nstep - 2
         lbx = np.full(self.nw, -np.inf)
@@ -134,7 +139,7 @@ class IpoptReference:
 
     # -- evaluation and solve -----------------------------------------------------------------
 
-    def jacobian(self, problem: Problem, x) -> dict:
+    def jacobian(self, problem: Problem, x: npt.ArrayLike) -> dict[str, np.ndarray]:
         """Jacobians of the ``prism`` and ``obstacle`` rows at nlp ``x``, in the nlp layout:
         ``(rows, 3 (nstep - 2) + 1)`` per group (z columns zero in horizontal-only mode)."""
         ca = import_casadi()
@@ -158,7 +163,7 @@ class IpoptReference:
             res[k] = full
         return res
 
-    def evaluate(self, problem: Problem, x) -> dict:
+    def evaluate(self, problem: Problem, x: npt.ArrayLike) -> dict:
         """Objective and constraint groups (see the module docstring) at nlp ``x``.
 
         ``prism`` and ``obstacle`` have one row per interior point (node form) or per segment
@@ -181,8 +186,9 @@ class IpoptReference:
         res["duration"] = np.array([w[-1] - lbx[-1]])
         return res
 
-    def solver(self, *, max_iter=3000, tol=1e-8, print_level=0, linear_solver="mumps",
-               warm=False):
+    def solver(self, *, max_iter: int = 3000, tol: float = 1e-8, print_level: int = 0,
+               linear_solver: str = "mumps",
+               warm: bool = False) -> tuple[casadi.Function, float]:
         """The IPOPT instance for these options, created on first use. Returns (solver, secs)."""
         key = (int(max_iter), float(tol), int(print_level), str(linear_solver), bool(warm))
         if key in self._solvers:
@@ -211,8 +217,10 @@ class IpoptReference:
         self._solvers[key] = solver
         return solver, time.perf_counter() - t0
 
-    def solve(self, problem: Problem, init=None, *, max_iter=3000, tol=1e-8, print_level=0,
-              linear_solver="mumps", warm=None) -> ReferenceSolution:
+    def solve(self, problem: Problem, init: npt.ArrayLike | None = None, *,
+              max_iter: int = 3000, tol: float = 1e-8, print_level: int = 0,
+              linear_solver: str = "mumps",
+              warm: ReferenceSolution | None = None) -> ReferenceSolution:
         """Solves ``problem`` (whose static shape must match) with IPOPT.
 
         Args:
@@ -283,8 +291,10 @@ def clear_cache() -> None:
     _CACHE.clear()
 
 
-def solve_ipopt(problem: Problem, config: Config, init=None, *, max_iter=3000, tol=1e-8,
-                print_level=0, linear_solver="mumps", warm=None) -> ReferenceSolution:
+def solve_ipopt(problem: Problem, config: Config, init: npt.ArrayLike | None = None, *,
+                max_iter: int = 3000, tol: float = 1e-8, print_level: int = 0,
+                linear_solver: str = "mumps",
+                warm: ReferenceSolution | None = None) -> ReferenceSolution:
     """Solves the NLP of :mod:`jaxavoid.nlp` with IPOPT through CasADi.
 
     The symbolic NLP is cached per static shape (:func:`static_shape`) and the IPOPT instance

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
+import numpy.typing as npt
 
 from ..nlp.verifier import VerifyReport
 
@@ -96,7 +98,7 @@ class SolverOptions:
     elastic_penalty: float = 1e3
 
     @classmethod
-    def for_dtype(cls, dtype, **kw):
+    def for_dtype(cls, dtype: npt.DTypeLike, **kw: Any) -> SolverOptions:
         """Defaults suited to ``dtype``.
 
         float32: ``tol`` 1e-4 (constraint violation, metres), ``acceptable_tol`` 0.2 for 5
@@ -152,6 +154,6 @@ class Solution(NamedTuple):
     report: VerifyReport
 
     @property
-    def success(self):
+    def success(self) -> jax.Array:
         """Bool array: converged and verified."""
         return self.status == Status.CONVERGED

@@ -30,6 +30,7 @@ Everything is numpy on the host; nothing is traced.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Collection
 
 import numpy as np
 
@@ -177,7 +178,7 @@ def preflight(scenario: Scenario, *, mode: str = "refuse", voxel: float = 0.15) 
     return rerouted
 
 
-def plan_around(scenario: Scenario, legs, *, voxel: float = 0.15) -> Scenario:
+def plan_around(scenario: Scenario, legs: Collection[int], *, voxel: float = 0.15) -> Scenario:
     """The scenario with each leg in ``legs`` replaced by a voxel A* detour (hover at its turns).
 
     Leg and hover indices after a replaced leg, and ``avoid_leg``, are shifted to the new

@@ -26,13 +26,25 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+from collections.abc import Collection
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import tomllib
 
 from ..errors import ScenarioFileError
-from ..problem import Config, make_leg, make_obstacles, make_problem, make_room
+from ..problem import (
+    Config,
+    Obstacles,
+    Problem,
+    Room,
+    make_leg,
+    make_obstacles,
+    make_problem,
+    make_room,
+)
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -53,7 +65,7 @@ OBSTACLE_KEYS = ("name", "coeffs", "position", "velocity", "acceleration", "chan
 CHANGE_KEYS = ("time", "velocity", "acceleration")
 
 
-def check_keys(path, table: dict, allowed, where: str = "") -> None:
+def check_keys(path: str | Path, table: dict, allowed: Collection[str], where: str = "") -> None:
     """Raises :class:`ScenarioFileError` for the first key of ``table`` not in ``allowed``.
 
     The message suggests the closest allowed key (``vmax`` -> ``v_max``); ``extra`` is always
@@ -92,7 +104,7 @@ class RoomSpec:
     prisms: tuple
     path: str = ""
 
-    def to_room(self, pad_to=None, dtype="float64"):
+    def to_room(self, pad_to: int | None = None, dtype: npt.DTypeLike = "float64") -> Room:
         """The :class:`~jaxavoid.problem.Room` pytree, padded to ``pad_to`` prisms."""
         centers = [p.center for p in self.prisms]
         halves = [p.half for p in self.prisms]
@@ -133,7 +145,7 @@ class ObstacleSpec:
     radius: float = 0.3
     d_safety: float = 1.0
 
-    def position(self, t):
+    def position(self, t: npt.ArrayLike) -> np.ndarray:
         """True centre at maneuver times ``t`` (seconds), ``(len(t), 3)`` metres (numpy)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         coeffs = np.asarray(self.coeffs, dtype=float)
@@ -205,11 +217,13 @@ class Scenario:
     detect_time: float | None
     path: str = ""
 
-    def config(self, nstep=50, **kw) -> Config:
+    def config(self, nstep: int = 50, **kw: Any) -> Config:
         """Static configuration for this scenario at ``nstep`` collocation points."""
         return Config(nstep=nstep, horizontal_only=self.horizontal_only, **kw)
 
-    def problem(self, *, a=None, b=None, dtype="float64", pad_prisms=None, pad_obstacles=None):
+    def problem(self, *, a: float | None = None, b: float | None = None,
+                dtype: npt.DTypeLike = "float64", pad_prisms: int | None = None,
+                pad_obstacles: int | None = None) -> Problem:
         """The avoidance NLP with the obstacles' true motions as the (exact) prediction.
 
         A piecewise motion is predicted by the polynomial valid at t = 0 (what sensing saw).
@@ -227,7 +241,9 @@ class Scenario:
             pad_prisms=pad_prisms,
         )
 
-    def problem_with(self, obstacles, *, a=None, b=None, dtype="float64", pad_prisms=None):
+    def problem_with(self, obstacles: Obstacles, *, a: float | None = None,
+                     b: float | None = None, dtype: npt.DTypeLike = "float64",
+                     pad_prisms: int | None = None) -> Problem:
         """The avoidance NLP with the given (e.g. fitted) :class:`Obstacles`."""
         return make_problem(
             self.room.to_room(pad_to=pad_prisms, dtype=dtype),
@@ -302,7 +318,7 @@ def _table(path, data, key, field, required=True):
     return value
 
 
-def parse_room(data: dict, path="<room>") -> RoomSpec:
+def parse_room(data: dict, path: str | Path = "<room>") -> RoomSpec:
     """Validates a parsed room document (unknown keys are errors, see :func:`check_keys`)."""
     check_keys(path, data, ROOM_KEYS)
     h_max = _number(path, data, "h_max", "h_max", positive=True)
@@ -322,7 +338,7 @@ def parse_room(data: dict, path="<room>") -> RoomSpec:
     return RoomSpec(h_max=h_max, clearance=clearance, prisms=tuple(out), path=str(path))
 
 
-def load_room(path) -> RoomSpec:
+def load_room(path: str | Path) -> RoomSpec:
     """Reads and validates a room file."""
     return parse_room(_load_toml(path), path)
 
@@ -346,7 +362,7 @@ def _toml_string(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def save_room(room: RoomSpec, path, header: str = "") -> None:
+def save_room(room: RoomSpec, path: str | Path, header: str = "") -> None:
     """Writes a room file (atomically: a temporary file renamed over ``path``)."""
     from ..output.files import write_text
 
@@ -402,7 +418,8 @@ def _obstacle(path, i, data) -> ObstacleSpec:
     )
 
 
-def parse_scenario(data: dict, path="<scenario>", room: RoomSpec | None = None) -> Scenario:
+def parse_scenario(data: dict, path: str | Path = "<scenario>",
+                   room: RoomSpec | None = None) -> Scenario:
     """Validates a parsed scenario document; ``room`` overrides its ``room`` file.
 
     Unknown keys are errors (see :func:`check_keys`); ``[extra]`` holds user metadata.
@@ -481,7 +498,7 @@ def parse_scenario(data: dict, path="<scenario>", room: RoomSpec | None = None) 
     )
 
 
-def load_scenario(path) -> Scenario:
+def load_scenario(path: str | Path) -> Scenario:
     """Reads and validates a scenario file (and the room file it names)."""
     path = Path(path)
     if not path.exists() and not path.suffix and (SCENARIO_DIR / f"{path}.toml").exists():
