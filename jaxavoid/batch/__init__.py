@@ -5,7 +5,7 @@ Public surface (implementation in ``lanes`` with ``policy``, ``programs``, ``tre
 
 * :func:`solve_batch` ``(problems, config, options=None, init=None, *, policy, devices)`` solves
   a :class:`~jaxavoid.problem.Problem` whose leaves carry a leading axis N and returns a
-  :class:`BatchResult` (a stacked :class:`~jaxavoid.solution.Solution` in numpy);
+  :class:`BatchResult` (a stacked :class:`~jaxavoid.solver.solution.Solution` in numpy);
 * :func:`sweep` ``(scenario, a_values, b_values)`` solves one scenario for a grid of Eq. (5)
   weights and returns a :class:`SweepResult` whose ``table`` (dict of numpy arrays:
   ``pandas.DataFrame(result.table)``) holds weights, status, tf, objective, max lateral

@@ -346,7 +346,7 @@ class BatchResult(NamedTuple):
     """Result of :func:`solve_batch` (numpy arrays with a leading batch axis N).
 
     Attributes:
-      solution: stacked :class:`~jaxavoid.solution.Solution`. Only CONVERGED members carry a
+      solution: stacked :class:`~jaxavoid.solver.solution.Solution`. Only CONVERGED members carry a
         plan: for the others ``positions``, ``times``, ``tf``, ``objective``, ``violation``,
         ``kkt_error``, ``x`` and the clearances are NaN, and ``status`` says why (``report``
         keeps the verifier's findings on the last iterate). ``iterations`` is the

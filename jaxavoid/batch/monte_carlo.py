@@ -28,8 +28,8 @@ and is counted apart, in ``n_failed``):
   ``tol`` (1e-4 m, above the solver's verification tolerance), i.e. the plan breaks the margin
   the planner meant to keep. ``d_true`` is ``d`` computed from the true obstacle: the
   scenario's ``d_safety`` (plus the radius perturbation) with ``safety="spec"``, or the
-  formula of :func:`jaxavoid.safety.safety_distance` with the true radius and the true peak
-  speed over ``[0, tf_sched]`` with ``safety="formula"``;
+  formula of :func:`jaxavoid.perception.safety.safety_distance` with the true radius and the
+  true peak speed over ``[0, tf_sched]`` with ``safety="formula"``;
 * **collision**: the true distance falls below the sum of the physical radii,
   ``SafetyParams.uav_radius + r_true``: the bodies touch.
 
@@ -77,10 +77,10 @@ CI_METHODS = ("wilson", "clopper-pearson")
 def warp_motion(motion: Motion, speed_factor: ArrayLike, delay: ArrayLike) -> Motion:
     """The motion ``p(f (t - delay))``: the same path, ``f`` times as fast, ``delay`` s later.
 
-    Works on one :class:`~jaxavoid.motion.Motion` (``breaks (S,)``, ``coeffs (S, 3, D)``),
-    jittable. Segment 0 (maneuver time) is re-expanded around the shifted origin; later segments
-    (local time) have their coefficients scaled by ``f**i`` and their start moved to
-    ``breaks / f + delay``.
+    Works on one :class:`~jaxavoid.perception.motion.Motion` (``breaks (S,)``,
+    ``coeffs (S, 3, D)``), jittable. Segment 0 (maneuver time) is re-expanded around the shifted
+    origin; later segments (local time) have their coefficients scaled by ``f**i`` and their
+    start moved to ``breaks / f + delay``.
     """
     coeffs = motion.coeffs
     d = coeffs.shape[-1]

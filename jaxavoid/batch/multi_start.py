@@ -38,7 +38,7 @@ class MultiStartResult(NamedTuple):
     """Result of :func:`multistart` (numpy, leading axis N problems, S seeds).
 
     Attributes:
-      best: the winning :class:`~jaxavoid.solution.Solution` per problem (NaN plan fields and
+      best: the winning :class:`~jaxavoid.solver.solution.Solution` per problem (NaN plan fields and
         the line seed's failure status where no seed converged).
       best_seed: ``(N,)`` index into ``seeds`` of the winner, -1 where none converged.
       seeds: seed names.

@@ -177,7 +177,7 @@ def sweep(
     """Solves ``target`` for every weight pair ``(a, b)`` in parallel.
 
     Args:
-      target: a :class:`~jaxavoid.scenario.Scenario`, a scenario name or path, or an unbatched
+      target: a :class:`~jaxavoid.world.scenario.Scenario`, a scenario name or path, or an unbatched
         :class:`~jaxavoid.problem.Problem` (then ``config`` is required).
       a_values, b_values: weights of the time and deviation terms of Eq. (5) (1/s^2, 1/m^2).
       grid: the full grid (``len(a) * len(b)`` solves, a slowest) or element-wise pairs.

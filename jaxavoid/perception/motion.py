@@ -161,7 +161,8 @@ def _with_changes(first, changes, **kw) -> Motion:
 
 def motion_from_spec(spec: ObstacleSpec, max_segments: int | None = None, num_coeffs: int = 3,
                      dtype: str = "float64") -> Motion:
-    """The :class:`Motion` of an :class:`~jaxavoid.scenario.ObstacleSpec`; equals ``spec.position``.
+    """The :class:`Motion` of an :class:`~jaxavoid.world.scenario.ObstacleSpec`; equals
+    ``spec.position``.
 
     ``max_segments`` defaults to ``1 + len(spec.changes)``; pass a common value to stack the
     motions of several obstacles.

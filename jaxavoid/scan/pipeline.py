@@ -1,4 +1,4 @@
-"""Scan to room: a point cloud becomes a :class:`~jaxavoid.scenario.RoomSpec` of prisms.
+"""Scan to room: a point cloud becomes a :class:`~jaxavoid.world.scenario.RoomSpec` of prisms.
 
 Steps: read, drop non-finite points, voxel downsample, remove outliers, estimate normals,
 find the floor (largest plane below everything, RANSAC) and level (z up, floor z = 0), align
