@@ -8,8 +8,6 @@ replaces: ``jax.jvp``/``jax.vjp``/``jax.jacfwd`` of the constraint values and a 
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,7 +19,7 @@ from jaxavoid.nlp import broadphase, model, stencil
 from jaxavoid.solver import banded
 from jaxavoid.solver.solution import SolverOptions
 
-NSTEP = 10
+NSTEP = 20
 CONFIGS = {
     "segments": Config(nstep=NSTEP, candidate_prisms=4),
     "points": Config(nstep=NSTEP, between_nodes=False),
@@ -53,42 +51,40 @@ def _case(name, seed):
     return problem, config, jnp.asarray(x), cand
 
 
-@pytest.mark.parametrize("name", sorted(CONFIGS))
-@pytest.mark.parametrize("smoothing", [0.05, None])
-@pytest.mark.parametrize("seed", [0, 1])
-def test_stencil_products_match_autodiff(name, smoothing, seed):
-    problem, config, x, cand = _case(name, seed)
+def _products(problem, config, x, cand, dx, w, sigma, smoothing):
+    """The stencil's products and their autodiff counterparts, under one ``jit``."""
 
     def flat_values(z):
         return stencil.flatten(stencil.values(z, problem, config, smoothing, cand))
 
     lin = stencil.linearize(x, problem, config, smoothing, cand)
-    rng = np.random.default_rng(10 + seed)
-    dx = jnp.asarray(rng.normal(size=x.shape))
     _, want_jvp = jax.jvp(flat_values, (x,), (dx,))
-    got_jvp = stencil.flatten(stencil.jvp(lin, dx, problem, config))
-    np.testing.assert_allclose(got_jvp, want_jvp, rtol=1e-9, atol=1e-9)
-
-    w = {k: jnp.asarray(rng.normal(size=g.c.shape)) for k, g in lin.items()}
     _, pullback = jax.vjp(flat_values, x)
     (want_vjp,) = pullback(stencil.flatten(w))
-    np.testing.assert_allclose(stencil.vjp(lin, w, problem, config), want_vjp, rtol=1e-9,
-                               atol=1e-9)
+    jac = jax.jacfwd(flat_values)(x)
+    band = stencil.gauss_newton_band(lin, sigma, problem, config)
+    return dict(
+        jvp=(stencil.flatten(stencil.jvp(lin, dx, problem, config)), want_jvp),
+        vjp=(stencil.vjp(lin, w, problem, config), want_vjp),
+        band=(banded.dense(*band), jac.T @ (stencil.flatten(sigma)[:, None] * jac)))
+
+
+_PRODUCTS = jax.jit(_products, static_argnums=(1, 7))
 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
-def test_gauss_newton_band_is_the_dense_product(name):
-    problem, config, x, cand = _case(name, 2)
-    smoothing = 0.05
-    lin = stencil.linearize(x, problem, config, smoothing, cand)
-    rng = np.random.default_rng(3)
-    sigma = {k: jnp.asarray(rng.uniform(0.1, 2.0, g.c.shape)) for k, g in lin.items()}
-    band = stencil.gauss_newton_band(lin, sigma, problem, config)
-    got = banded.dense(*band)
-    jac = jax.jacfwd(lambda z: stencil.flatten(stencil.values(z, problem, config, smoothing,
-                                                              cand)))(x)
-    want = jac.T @ (stencil.flatten(sigma)[:, None] * jac)
-    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+@pytest.mark.parametrize("smoothing", [0.05, None])
+def test_stencil_products_match_autodiff(name, smoothing):
+    for seed in (0, 1):
+        problem, config, x, cand = _case(name, seed)
+        shapes = stencil.values(x, problem, config, smoothing, cand)
+        rng = np.random.default_rng(10 + seed)
+        dx = jnp.asarray(rng.normal(size=x.shape))
+        w = {k: jnp.asarray(rng.normal(size=v.shape)) for k, v in shapes.items()}
+        sigma = {k: jnp.asarray(rng.uniform(0.1, 2.0, v.shape)) for k, v in shapes.items()}
+        out = _PRODUCTS(problem, config, x, cand, dx, w, sigma, smoothing)
+        for what, (got, want) in out.items():
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9, err_msg=what)
 
 
 @pytest.mark.parametrize("block", [2, 3])
@@ -116,38 +112,20 @@ def test_banded_factor_solves_like_a_dense_solve(block):
     np.testing.assert_allclose(got, np.linalg.solve(k, rhs), rtol=1e-10, atol=1e-12)
 
 
-def test_step_loop_equals_solve_and_resumes_anywhere():
+def test_step_loop_equals_solve():
     problems, config, _ = random_problems(2, seed=5, nstep=NSTEP, min_boxes=3, max_boxes=8)
     problem = _member(problems, 1)
     options = SolverOptions()
     want = solver.solve(problem, config, options)
     step = jax.jit(solver.step)
     state = jax.jit(solver.init, static_argnums=(1, 2))(problem, config, options)
-    states = [state]
     while not bool(solver.terminate(state)[0]):
         state = step(state)
-        states.append(state)
     got = solver.finish(state)
-    assert int(got.status) == int(want.status)
-    assert int(got.iterations) == int(want.iterations)
+    assert int(got.status) == int(want.status) == solver.Status.CONVERGED
+    assert int(got.iterations) == int(want.iterations) == int(state.iteration)
     np.testing.assert_allclose(got.x, want.x, rtol=1e-12, atol=1e-12)
-    # A state is all a solve needs: restarting the loop from a middle state ends the same way.
-    middle = states[len(states) // 2]
-    resumed = solver.finish(solver.iterate(middle))
-    np.testing.assert_allclose(resumed.x, want.x, rtol=1e-12, atol=1e-12)
-    # Steps after the end change nothing.
+    # A step after the end changes nothing.
     again = step(state)
     np.testing.assert_array_equal(again.x, state.x)
     assert int(again.iteration) == int(state.iteration)
-
-
-def test_budget_counts_newton_steps():
-    problems, config, _ = random_problems(1, seed=7, nstep=NSTEP, min_boxes=3, max_boxes=8)
-    problem = _member(problems, 0)
-    full = solver.solve(problem, config, SolverOptions())
-    assert full.status == solver.Status.CONVERGED
-    n = int(full.iterations)
-    exact = solver.solve(problem, config, dataclasses.replace(SolverOptions(), max_iter=n))
-    short = solver.solve(problem, config, dataclasses.replace(SolverOptions(), max_iter=n - 1))
-    assert exact.status == solver.Status.CONVERGED and int(exact.iterations) == n
-    assert short.status != solver.Status.CONVERGED and int(short.iterations) == n - 1

@@ -193,6 +193,10 @@ def _random_scene(rng, nstep, horizontal_only, min_boxes, max_boxes, dtype, pad,
     return problem, desc
 
 
+_MAX_REJECTED_PER_PROBLEM = 50
+"""Draws that may fail validation per accepted problem before :func:`random_problems` gives up."""
+
+
 def random_problems(n: int, seed: int = 0, *, nstep: int = 50, horizontal_only: bool = False,
                     max_boxes: int = 5, clutter: str = "room", dtype: str = "float64",
                     min_boxes: int = 1,
@@ -225,13 +229,18 @@ def random_problems(n: int, seed: int = 0, *, nstep: int = 50, horizontal_only: 
     rng = np.random.default_rng(seed)
     config = Config(nstep=nstep, horizontal_only=horizontal_only)
     pad = 4 + max_boxes
-    out, scenes = [], []
+    out, scenes, rejected = [], [], 0
     while len(out) < n:
         problem, desc = _random_scene(rng, nstep, horizontal_only, min_boxes, max_boxes, dtype,
                                       pad, clutter, blocked)
         try:
             check_problem(problem, config)
-        except InvalidProblemError:
+        except InvalidProblemError as error:
+            rejected += 1
+            if rejected > _MAX_REJECTED_PER_PROBLEM * (len(out) + 1):
+                raise InvalidProblemError(
+                    "nstep", nstep, f"gives valid random problems too rarely ({len(out)} of "
+                    f"{len(out) + rejected} draws); the last draw failed with: {error}") from None
             continue
         out.append(to_host(problem))
         scenes.append(desc)
