@@ -26,15 +26,6 @@ MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 LONG_FUNCTIONS = {"jaxavoid/solver/interior.py:step"}
 """``path:qualified name`` of the functions allowed over ``MAX_FUNCTION_LINES``."""
-ANNOTATIONS_PENDING = {
-    "jaxavoid/nlp/broadphase.py", "jaxavoid/nlp/model.py", "jaxavoid/nlp/numerics.py",
-    "jaxavoid/nlp/rows.py", "jaxavoid/nlp/seeds.py", "jaxavoid/nlp/stencil.py",
-    "jaxavoid/nlp/verifier.py", "jaxavoid/solver/banded.py", "jaxavoid/solver/interior.py",
-    "jaxavoid/solver/state.py",
-}
-"""Modules whose public functions still lack annotations because they are being rewritten on
-another branch. Their check is a strict xfail: once a module is annotated it passes, the xfail
-fails, and its entry must go."""
 
 
 def modules(root: Path) -> list[Path]:
@@ -179,18 +170,7 @@ def unannotated(path: Path) -> dict[str, list[str]]:
     }
 
 
-PENDING = pytest.mark.xfail(strict=True, reason="annotations pending (module being rewritten "
-                                                "on another branch)")
-
-
-def test_the_pending_annotation_list_names_existing_modules():
-    assert ANNOTATIONS_PENDING <= {relative(p) for p in modules(PACKAGE)}
-
-
-@pytest.mark.parametrize("path", [
-    pytest.param(p, id=relative(p), marks=PENDING if relative(p) in ANNOTATIONS_PENDING else ())
-    for p in modules(PACKAGE)
-])
+@pytest.mark.parametrize("path", modules(PACKAGE), ids=relative)
 def test_public_functions_are_annotated(path):
     missing = unannotated(path)
     assert not missing, f"{relative(path)}: missing annotations {missing}"

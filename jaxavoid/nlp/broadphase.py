@@ -20,6 +20,7 @@ the Eq. (8) ratio.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from ..problem import Config, Room
@@ -40,18 +41,19 @@ def num_candidates(config: Config, num_prisms: int) -> int:
     return min(config.candidate_prisms, num_prisms)
 
 
-def _box_distance(points, room: Room):
+def _box_distance(points: jax.Array, room: Room) -> jax.Array:
     """Euclidean distance of ``points (R, 3)`` to every inflated prism, ``(R, P)``; 0 inside."""
     inflated = room.halves + room.clearance
     q = jnp.maximum(jnp.abs(points[:, None, :] - room.centers[None]) - inflated[None], 0.0)
     return jnp.sqrt(jnp.sum(q * q, axis=-1))
 
 
-def distance_bounds(positions, room: Room, config: Config):
+def distance_bounds(positions: jax.Array, room: Room, config: Config) -> jax.Array:
     """Lower bounds of the distance from each row's geometry to each inflated prism, metres.
 
-    Rows are the segments ``(nstep - 1, P)`` with ``between_nodes``, else the interior points
-    ``(nstep - 2, P)``. Masked prisms get ``inf``.
+    ``positions`` is the ``(nstep, 3)`` path, metres. Rows are the segments ``(nstep - 1, P)``
+    with ``between_nodes``, else the interior points ``(nstep - 2, P)``. Masked prisms get
+    ``inf``.
     """
     if config.between_nodes:
         mid = 0.5 * (positions[1:] + positions[:-1])
@@ -62,7 +64,7 @@ def distance_bounds(positions, room: Room, config: Config):
     return jnp.where(room.mask[None], bounds, jnp.inf)
 
 
-def _closest_by_ratio(points, room: Room, horizontal_only: bool):
+def _closest_by_ratio(points: jax.Array, room: Room, horizontal_only: bool) -> jax.Array:
     """The paper's closest prism per point: smallest ``max_axis |P - c| / (half + d_cl)``,
     ``(1, R)``."""
     inflated = room.halves + room.clearance
@@ -75,8 +77,9 @@ def _closest_by_ratio(points, room: Room, horizontal_only: bool):
     return jnp.argmin(ratio, axis=-1)[None].astype(jnp.int32)
 
 
-def select(positions, room: Room, config: Config):
-    """Candidate prism indices per row, ``(num_candidates, R)`` int32 (see the module doc)."""
+def select(positions: jax.Array, room: Room, config: Config) -> jax.Array:
+    """Candidate prism indices per row of the ``(nstep, 3)`` path ``positions`` (metres),
+    ``(num_candidates, R)`` int32 (see the module doc)."""
     if not config.between_nodes and config.prism_form == "closest":
         return _closest_by_ratio(positions[1:-1], room, config.horizontal_only)
     k = num_candidates(config, room.centers.shape[0])
@@ -90,7 +93,8 @@ def select(positions, room: Room, config: Config):
     return jnp.stack(picked).astype(jnp.int32)
 
 
-def carry_rows(old, new, values, fresh):
+def carry_rows(old: jax.Array, new: jax.Array, values: jax.Array,
+               fresh: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Per-row values that follow their prism from the ``old`` to the ``new`` selection.
 
     Args:
@@ -106,9 +110,11 @@ def carry_rows(old, new, values, fresh):
     return jnp.where(carried, moved, fresh), carried
 
 
-def left_out_clearance(positions, room: Room, config: Config, candidates):
-    """Smallest distance bound between the path and any prism that is not a candidate of its
-    row, metres (``inf`` when every prism is a candidate)."""
+def left_out_clearance(positions: jax.Array, room: Room, config: Config,
+                       candidates: jax.Array) -> jax.Array:
+    """Smallest distance bound between the path ``positions (nstep, 3)`` and any prism that is
+    not among the row's ``candidates (k, R)`` (from :func:`select`), ``()`` metres (``inf``
+    when every prism is a candidate)."""
     bounds = distance_bounds(positions, room, config)  # (R, P)
     p = room.centers.shape[0]
     chosen = jnp.any(candidates[:, None, :] == jnp.arange(p)[None, :, None], axis=0)  # (P, R)

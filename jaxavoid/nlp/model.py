@@ -50,14 +50,16 @@ def num_variables(nstep: int) -> int:
     return 3 * (nstep - 2) + 1
 
 
-def scheduled_z(leg: Leg, nstep: int):
+def scheduled_z(leg: Leg, nstep: int) -> jnp.ndarray:
     """Z profile of the scheduled straight leg, ``(nstep,)`` metres."""
     s = jnp.linspace(0.0, 1.0, nstep, dtype=leg.start.dtype)
     return leg.start[2] + s * (leg.end[2] - leg.start[2])
 
 
-def unpack(x, problem: Problem, config: Config):
-    """Decision vector to ``(positions (nstep, 3), tf)``."""
+def unpack(x: jnp.ndarray, problem: Problem,
+           config: Config) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Decision vector ``x (3 (nstep - 2) + 1,)`` to ``(positions (nstep, 3) metres, tf ()
+    seconds)``."""
     n = config.nstep
     interior = x[:-1].reshape(n - 2, 3)
     if config.horizontal_only:
@@ -67,18 +69,20 @@ def unpack(x, problem: Problem, config: Config):
     return positions, x[-1]
 
 
-def pack(positions, tf):
-    """``(nstep, 3)`` positions and tf to the decision vector (end points dropped)."""
+def pack(positions: jnp.ndarray, tf: float | jnp.ndarray) -> jnp.ndarray:
+    """``(nstep, 3)`` positions (metres) and tf (seconds) to the decision vector
+    ``(3 (nstep - 2) + 1,)`` (end points dropped)."""
     return jnp.concatenate([positions[1:-1].reshape(-1), jnp.reshape(tf, (1,))])
 
 
-def times(tf, nstep: int):
+def times(tf: float | jnp.ndarray, nstep: int) -> jnp.ndarray:
     """Collocation times ``i * tf / (nstep - 1)``, ``(nstep,)`` seconds (Eq. 4)."""
     return jnp.linspace(0.0, 1.0, nstep, dtype=jnp.result_type(tf)) * tf
 
 
-def horizontal_deviation(positions, leg: Leg):
-    """Horizontal distance of each point from the leg's line, ``(nstep,)`` metres.
+def horizontal_deviation(positions: jnp.ndarray, leg: Leg) -> jnp.ndarray:
+    """Horizontal distance of each point of ``positions (nstep, 3)`` from the leg's line,
+    ``(nstep,)`` metres.
 
     This is the square root of the summand of Eq. (5). For a leg with no horizontal extent
     (vertical leg, horizontal length below 1e-9 m) the paper's formula divides by zero; we then
@@ -95,23 +99,27 @@ def horizontal_deviation(positions, leg: Leg):
     return jnp.where(vertical, radial, jnp.abs(cross))
 
 
-def cost(positions, tf, problem: Problem):
-    """Eq. (5): ``a (tf - tf_sched)^2 + (b / nstep) * sum_i deviation_i^2``."""
+def cost(positions: jnp.ndarray, tf: float | jnp.ndarray, problem: Problem) -> jnp.ndarray:
+    """Eq. (5): ``a (tf - tf_sched)^2 + (b / nstep) * sum_i deviation_i^2``, ``()``, of
+    ``positions (nstep, 3)`` metres flown in ``tf`` seconds."""
     nstep = positions.shape[0]
     dev = horizontal_deviation(positions, problem.leg)
     w = problem.weights
     return w.a * (tf - problem.leg.tf_sched) ** 2 + (w.b / nstep) * jnp.sum(dev * dev)
 
 
-def speed_margin(positions, tf, v_max):
-    """Eq. (6) by forward differences: ``1 - |dP|^2 / (v_max dt)^2``, ``(nstep - 1,)``."""
+def speed_margin(positions: jnp.ndarray, tf: float | jnp.ndarray,
+                 v_max: float | jnp.ndarray) -> jnp.ndarray:
+    """Eq. (6) by forward differences: ``1 - |dP|^2 / (v_max dt)^2``, ``(nstep - 1,)``
+    (dimensionless), for ``positions (nstep, 3)`` metres, tf seconds, v_max m/s."""
     dt = tf / (positions.shape[0] - 1)
     d = positions[1:] - positions[:-1]
     return 1.0 - jnp.sum(d * d, axis=-1) / (v_max * dt) ** 2
 
 
-def second_differences(positions, tf, leg: Leg):
-    """Central second differences at every node, ``(nstep, 3)`` metres.
+def second_differences(positions: jnp.ndarray, tf: float | jnp.ndarray, leg: Leg) -> jnp.ndarray:
+    """Central second differences of ``positions (nstep, 3)`` at every node, ``(nstep, 3)``
+    metres.
 
     Entries 0 and nstep-1 use ghost nodes ``start - v_start dt`` and ``end + v_end dt``.
     """
@@ -122,8 +130,10 @@ def second_differences(positions, tf, leg: Leg):
     return jnp.concatenate([first[None], inner, last[None]], axis=0)
 
 
-def accel_margin(positions, tf, leg: Leg, a_max):
-    """Eq. (7) by central differences: ``1 - |d2P|^2 / (a_max dt^2)^2``, ``(nstep,)``."""
+def accel_margin(positions: jnp.ndarray, tf: float | jnp.ndarray, leg: Leg,
+                 a_max: float | jnp.ndarray) -> jnp.ndarray:
+    """Eq. (7) by central differences: ``1 - |d2P|^2 / (a_max dt^2)^2``, ``(nstep,)``
+    (dimensionless), for ``positions (nstep, 3)`` metres, tf seconds, a_max m/s^2."""
     dt = tf / (positions.shape[0] - 1)
     dd = second_differences(positions, tf, leg)
     margin = 1.0 - jnp.sum(dd * dd, axis=-1) / (a_max * dt * dt) ** 2
@@ -132,7 +142,8 @@ def accel_margin(positions, tf, leg: Leg, a_max):
     return jnp.where(active, margin, INACTIVE)
 
 
-def _axis_margins(points, room: Room, horizontal_only: bool):
+def _axis_margins(points: jnp.ndarray, room: Room,
+                  horizontal_only: bool) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Per-axis ``|P - centre| - (half + d_cl)``, ``(n, P, 3)`` metres, and a prism mask
     ``(n, P)``."""
     inflated = room.halves + room.clearance
@@ -146,10 +157,10 @@ def _axis_margins(points, room: Room, horizontal_only: bool):
     return margins, mask
 
 
-def prism_ratio(points, room: Room, horizontal_only: bool = False):
+def prism_ratio(points: jnp.ndarray, room: Room, horizontal_only: bool = False) -> jnp.ndarray:
     """The paper's Eq. (8) quantity ``max_axis |P - c| / (half + d_cl)``, ``(n, P)``; >= 1 outside.
 
-    Masked prisms give ``inf``.
+    ``points`` is ``(n, 3)``, metres. Masked prisms give ``inf``.
     """
     inflated = room.halves + room.clearance
     ratio = jnp.abs(points[:, None, :] - room.centers[None]) / inflated[None]
@@ -159,8 +170,10 @@ def prism_ratio(points, room: Room, horizontal_only: bool = False):
     return jnp.where(mask, jnp.max(ratio, axis=-1), jnp.inf)
 
 
-def prism_margin(points, room: Room, horizontal_only: bool = False, form: str = "all"):
-    """Exact prism constraint ``max_axis (|P - c| - (half + d_cl))`` in metres.
+def prism_margin(points: jnp.ndarray, room: Room, horizontal_only: bool = False,
+                 form: str = "all") -> jnp.ndarray:
+    """Exact prism constraint ``max_axis (|P - c| - (half + d_cl))`` in metres, for ``points
+    (n, 3)`` metres.
 
     Only the active face carries a gradient (``take_along_axis`` of the argmax).
 
@@ -178,8 +191,10 @@ def prism_margin(points, room: Room, horizontal_only: bool = False, form: str = 
     return jnp.take_along_axis(exact, closest, axis=-1)
 
 
-def smooth_prism_margin(points, room: Room, smoothing, horizontal_only: bool = False):
-    """Smooth lower bound of :func:`prism_margin` (``form="all"``), ``(n, P)`` metres.
+def smooth_prism_margin(points: jnp.ndarray, room: Room, smoothing: float | jnp.ndarray,
+                        horizontal_only: bool = False) -> jnp.ndarray:
+    """Smooth lower bound of :func:`prism_margin` (``form="all"``) for ``points (n, 3)``,
+    ``(n, P)`` metres.
 
     ``|d|`` becomes ``sqrt(d^2 + s^2) - s`` and the max over axes
     :func:`~jaxavoid.nlp.numerics.smooth_max` at length ``s``. Both are <= their exact
@@ -199,30 +214,35 @@ def smooth_prism_margin(points, room: Room, smoothing, horizontal_only: bool = F
     return jnp.where(mask, smooth, INACTIVE)
 
 
-def obstacle_positions(obstacles: Obstacles, t):
+def obstacle_positions(obstacles: Obstacles, t: jnp.ndarray) -> jnp.ndarray:
     """Predicted centres ``(len(t), K, 3)`` metres at times ``t`` (seconds), Eq. (10)."""
     powers = time_powers(t, obstacles.coeffs.shape[-1])
     return jnp.einsum("kad,nd->nka", obstacles.coeffs, powers)
 
 
-def obstacle_safety(obstacles: Obstacles, t):
-    """Safety distance ``d_k(t) = d_safety + inflation * sigma_k(t)``, ``(len(t), K)`` metres."""
+def obstacle_safety(obstacles: Obstacles, t: jnp.ndarray) -> jnp.ndarray:
+    """Safety distance ``d_k(t) = d_safety + inflation * sigma_k(t)`` at times ``t (n,)``
+    (seconds), ``(len(t), K)`` metres."""
     powers = time_powers(t, obstacles.coeffs.shape[-1])
     var = jnp.einsum("nd,kade,ne->nk", powers, obstacles.cov, powers)
     sigma = jnp.sqrt(jnp.maximum(var, 0.0) + 1e-18) - 1e-9
     return obstacles.d_safety[None] + obstacles.inflation[None] * sigma
 
 
-def obstacle_margin(points, t, obstacles: Obstacles):
-    """Eq. (11), intended sign: ``|P - O(t)| - d(t)`` per point and obstacle, ``(n, K)`` metres."""
+def obstacle_margin(points: jnp.ndarray, t: jnp.ndarray, obstacles: Obstacles) -> jnp.ndarray:
+    """Eq. (11), intended sign: ``|P - O(t)| - d(t)`` per point and obstacle, ``(n, K)`` metres.
+
+    ``points`` is ``(n, 3)`` metres, ``t`` their ``(n,)`` times in seconds.
+    """
     centres = obstacle_positions(obstacles, t)
     dist = safe_norm(points[:, None, :] - centres)
     margin = dist - obstacle_safety(obstacles, t)
     return jnp.where(obstacles.mask[None], margin, INACTIVE)
 
 
-def height_margin(points, room: Room, horizontal_only: bool = False):
-    """Eq. (9): ``(Z, h_max - Z)`` per point, ``(n, 2)`` metres; inactive in horizontal mode."""
+def height_margin(points: jnp.ndarray, room: Room, horizontal_only: bool = False) -> jnp.ndarray:
+    """Eq. (9): ``(Z, h_max - Z)`` per point of ``points (n, 3)``, ``(n, 2)`` metres; inactive
+    in horizontal mode."""
     z = points[:, 2]
     out = jnp.stack([z, room.h_max - z], axis=-1)
     if horizontal_only:
@@ -230,17 +250,21 @@ def height_margin(points, room: Room, horizontal_only: bool = False):
     return out
 
 
-def duration_margin(tf, leg: Leg):
+def duration_margin(tf: float | jnp.ndarray, leg: Leg) -> jnp.ndarray:
     """``tf - 1e-3 tf_sched`` (seconds), ``(1,)``: keeps the time step positive."""
     return jnp.reshape(tf - 1e-3 * leg.tf_sched, (1,))
 
 
-def node_margins(point, t, problem: Problem, config: Config, smoothing=None):
+def node_margins(point: jnp.ndarray, t: float | jnp.ndarray, problem: Problem, config: Config,
+                 smoothing: float | jnp.ndarray | None = None) -> jnp.ndarray:
     """Node-local constraints of one interior point: prisms, height, obstacles (concatenated).
 
     Args:
       point: ``(3,)`` position, metres. t: ``()`` its time, seconds.
       smoothing: ``None`` for the exact prism constraint, else the smoothing length (metres).
+
+    Returns:
+      ``(P + 2 + K,)`` metres (one prism entry instead of P for ``prism_form="closest"``).
     """
     p = point[None]
     if smoothing is None:
@@ -252,8 +276,10 @@ def node_margins(point, t, problem: Problem, config: Config, smoothing=None):
     return jnp.concatenate([prism[0], height[0], obstacle[0]])
 
 
-def constraints(x, problem: Problem, config: Config, smoothing=None) -> Constraints:
-    """Every constraint group at decision vector ``x`` (margin form, feasible when >= 0)."""
+def constraints(x: jnp.ndarray, problem: Problem, config: Config,
+                smoothing: float | jnp.ndarray | None = None) -> Constraints:
+    """Every constraint group at decision vector ``x (3 (nstep - 2) + 1,)`` (margin form,
+    feasible when >= 0); ``smoothing`` as in :func:`node_margins`."""
     positions, tf = unpack(x, problem, config)
     t = times(tf, config.nstep)
     inner = positions[1:-1]
@@ -271,14 +297,16 @@ def constraints(x, problem: Problem, config: Config, smoothing=None) -> Constrai
     )
 
 
-def objective(x, problem: Problem, config: Config):
-    """Eq. (5) at decision vector ``x``."""
+def objective(x: jnp.ndarray, problem: Problem, config: Config) -> jnp.ndarray:
+    """Eq. (5) at decision vector ``x (3 (nstep - 2) + 1,)``, ``()``."""
     positions, tf = unpack(x, problem, config)
     return cost(positions, tf, problem)
 
 
-def initial_guess(problem: Problem, config: Config, tf=None):
-    """The paper's initial guess: the scheduled straight line flown in ``tf_sched``."""
+def initial_guess(problem: Problem, config: Config,
+                  tf: float | jnp.ndarray | None = None) -> jnp.ndarray:
+    """The paper's initial guess: the scheduled straight line flown in ``tf_sched`` (or ``tf``
+    seconds), as a decision vector ``(3 (nstep - 2) + 1,)``."""
     n = config.nstep
     s = jnp.linspace(0.0, 1.0, n, dtype=problem.leg.start.dtype)[:, None]
     leg = problem.leg
@@ -289,7 +317,7 @@ def initial_guess(problem: Problem, config: Config, tf=None):
 # --- Constraints between the points (Config.between_nodes) -------------------------------------
 
 
-def _sat_axes(d):
+def _sat_axes(d: jnp.ndarray) -> jnp.ndarray:
     """Candidate separating axes of a segment with direction ``d (3,)`` and an axis-aligned box:
     the box normals and ``d x e_k``; ``(6, 3)``."""
     z = jnp.zeros((), d.dtype)
@@ -303,8 +331,11 @@ def _sat_axes(d):
     return jnp.concatenate([jnp.eye(3, dtype=d.dtype), cross])
 
 
-def segment_prism_margin(pa, pb, room: Room, horizontal_only: bool = False, smoothing=None):
-    """Separation of the segment ``pa -> pb`` from each inflated prism, ``(P,)`` metres.
+def segment_prism_margin(pa: jnp.ndarray, pb: jnp.ndarray, room: Room,
+                         horizontal_only: bool = False,
+                         smoothing: float | jnp.ndarray | None = None) -> jnp.ndarray:
+    """Separation of the segment ``pa -> pb`` (``(3,)`` each, metres) from each inflated prism,
+    ``(P,)`` metres.
 
     Separating-axis test: along each candidate axis (box normals and the segment direction
     crossed with them) the gap between the projections of segment and box; the segment misses
@@ -349,8 +380,10 @@ def segment_prism_margin(pa, pb, room: Room, horizontal_only: bool = False, smoo
     return jnp.where(room.mask, margin, INACTIVE)
 
 
-def segment_obstacle_margin(pa, pb, ta, tb, obstacles: Obstacles):
-    """Closest approach of the segment ``pa -> pb`` (times ta..tb) to each obstacle, ``(K,)`` m.
+def segment_obstacle_margin(pa: jnp.ndarray, pb: jnp.ndarray, ta: float | jnp.ndarray,
+                            tb: float | jnp.ndarray, obstacles: Obstacles) -> jnp.ndarray:
+    """Closest approach of the segment ``pa -> pb`` (``(3,)`` each, metres; times ta..tb,
+    seconds) to each obstacle, ``(K,)`` m.
 
     The obstacle's motion over the step is replaced by its chord; the chord's deviation from the
     polynomial path (at most ``|o''| dt^2 / 8``) is added to the safety distance, as is the
@@ -379,8 +412,12 @@ def segment_obstacle_margin(pa, pb, ta, tb, obstacles: Obstacles):
     return jnp.where(obstacles.mask, dist - safety - bow, INACTIVE)
 
 
-def segment_margins(pa, pb, ta, tb, problem: Problem, config: Config, smoothing=None):
-    """Segment-local constraints of segment ``pa -> pb``: prisms then obstacles, concatenated."""
+def segment_margins(pa: jnp.ndarray, pb: jnp.ndarray, ta: float | jnp.ndarray,
+                    tb: float | jnp.ndarray, problem: Problem, config: Config,
+                    smoothing: float | jnp.ndarray | None = None) -> jnp.ndarray:
+    """Segment-local constraints of segment ``pa -> pb`` (as in :func:`segment_prism_margin`
+    and :func:`segment_obstacle_margin`): prisms then obstacles, concatenated, ``(P + K,)``
+    metres."""
     prism = segment_prism_margin(pa, pb, problem.room, config.horizontal_only, smoothing)
     obstacle = segment_obstacle_margin(pa, pb, ta, tb, problem.obstacles)
     return jnp.concatenate([prism, obstacle])

@@ -10,21 +10,28 @@ Units follow the caller (metres and seconds in jaxavoid).
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Sequence
+from types import ModuleType
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 
 GOLDEN = 0.6180339887498949
 """The golden ratio's conjugate, ``(sqrt(5) - 1) / 2``."""
 
+_Array = jax.Array | np.ndarray
+"""A JAX array (or tracer), or a numpy array on the host path."""
 
-def array_module(*arrays):
+
+def array_module(*arrays: object) -> ModuleType:
     """``numpy`` when no input is a JAX array (or tracer), else ``jax.numpy``."""
     return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
 
 
-def _loop(iterations: int, body, init, xp):
+def _loop(iterations: int, body: Callable[[Any, Any], Any], init: Any, xp: ModuleType) -> Any:
     """``body(i, state)`` ``iterations`` times: ``lax.fori_loop`` for JAX, a Python loop on the
     host."""
     if xp is jnp:
@@ -35,7 +42,8 @@ def _loop(iterations: int, body, init, xp):
     return state
 
 
-def golden_section(fun, lo, hi, iterations: int):
+def golden_section(fun: Callable[[_Array], _Array], lo: npt.ArrayLike, hi: npt.ArrayLike,
+                   iterations: int) -> tuple[_Array, _Array]:
     """Minimiser of a unimodal ``fun`` on ``[lo, hi]`` by golden-section search.
 
     Elementwise over arrays: ``fun`` maps an array of trial points shaped like ``lo`` to values
@@ -56,7 +64,8 @@ def golden_section(fun, lo, hi, iterations: int):
     return x, fun(x)
 
 
-def golden_min(fun, lo, hi, iterations: int):
+def golden_min(fun: Callable[[_Array], _Array], lo: npt.ArrayLike, hi: npt.ArrayLike,
+               iterations: int) -> _Array:
     """Minimum of a unimodal ``fun`` on ``[lo, hi]``: the golden-section minimum, or an end
     point where that is lower (so a monotone function gives its exact end value)."""
     xp = array_module(lo, hi)
@@ -64,7 +73,8 @@ def golden_min(fun, lo, hi, iterations: int):
     return xp.minimum(xp.minimum(fun(xp.asarray(lo)), fun(xp.asarray(hi))), inner)
 
 
-def bisect_root(fun, lo, hi, iterations: int):
+def bisect_root(fun: Callable[[_Array], _Array], lo: npt.ArrayLike, hi: npt.ArrayLike,
+                iterations: int) -> _Array:
     """Where ``fun`` turns negative in ``[lo, hi]`` (``fun(lo) >= 0 > fun(hi)``), by bisection.
 
     Elementwise like :func:`golden_section`; returns the right end of the final bracket (a point
@@ -82,7 +92,7 @@ def bisect_root(fun, lo, hi, iterations: int):
     return b
 
 
-def powers(t, ncoef: int):
+def powers(t: npt.ArrayLike, ncoef: int) -> _Array:
     """``(1, t, t^2, ..., t^(ncoef-1))`` along a new last axis: ``t (...)`` to ``(..., ncoef)``.
 
     Built by repeated products, so it is exact and differentiable at ``t = 0``. Numpy (or Python
@@ -96,18 +106,20 @@ def powers(t, ncoef: int):
     return xp.stack(out, axis=-1)
 
 
-def polyval(coeffs, t):
+def polyval(coeffs: _Array, t: npt.ArrayLike) -> _Array:
     """``sum_i coeffs[..., i] t^i`` for ``coeffs (..., D)`` and ``t`` broadcastable to ``(...)``."""
     xp = array_module(coeffs, t)
     return xp.sum(coeffs * powers(t, coeffs.shape[-1]), axis=-1)
 
 
-def safe_norm(v, axis=-1, eps=1e-9):
-    """Euclidean norm that is differentiable at 0 and never exceeds the true norm."""
+def safe_norm(v: jax.Array, axis: int | tuple[int, ...] = -1, eps: float = 1e-9) -> jax.Array:
+    """Euclidean norm over ``axis`` that is differentiable at 0 and never exceeds the true norm
+    (low by at most ``eps``, in the units of ``v``)."""
     return jnp.sqrt(jnp.sum(v * v, axis=axis) + eps * eps) - eps
 
 
-def leg_frame(start, end):
+def leg_frame(start: npt.ArrayLike,
+              end: npt.ArrayLike) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Unit vectors ``(along, side, up)`` of the leg ``start -> end``, each ``(..., 3)``.
 
     ``side`` is horizontal and points to the left of the direction of travel; a leg with no
@@ -127,7 +139,8 @@ def leg_frame(start, end):
     return along, side, up
 
 
-def smooth_max(values, s):
+def smooth_max(values: Sequence[jax.Array],
+               s: float | jax.Array | None) -> tuple[jax.Array, list[jax.Array]]:
     """Conservative smooth maximum of a list of equally shaped arrays, and its weights.
 
     Pairs are combined by ``m(a, b) = (a + b + sqrt((a - b)^2 + s^2) - s) / 2`` in a balanced

@@ -10,29 +10,35 @@ derivatives with ``jax.jacfwd`` of the model's functions); units are metres and 
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
+from ..problem import Obstacles, Room
 from .model import INACTIVE
 from .numerics import powers, smooth_max
 
 _EPS = 1e-9  # as numerics.safe_norm
 
+_Vec = tuple[jax.Array, jax.Array, jax.Array]
+"""A point or vector by components (structure of arrays): three ``(R,)`` or ``(m, R)``."""
 
-def smoothing_length(smoothing):
+
+def smoothing_length(smoothing: float | jax.Array | None) -> jax.Array | None:
     """``None`` (exact constraints) or the smoothing length, floored at 1e-12 m."""
     return None if smoothing is None else jnp.maximum(smoothing, 1e-12)
 
 
-def soft_abs(v, s):
-    """``sqrt(v^2 + s^2)`` (so ``sabs = result - s``) and ``d sabs / dv``; ``s = None`` is the
-    exact absolute value."""
+def soft_abs(v: jax.Array, s: float | jax.Array | None) -> tuple[jax.Array, jax.Array]:
+    """``sqrt(v^2 + s^2)`` (so ``sabs = result - s``) and ``d sabs / dv``, each shaped like
+    ``v``; ``s = None`` is the exact absolute value."""
     if s is None:
         return jnp.abs(v), jnp.sign(v)
     root = jnp.sqrt(v * v + s * s)
     return root, v / root
 
 
-def segment_prism(pa, pb, centers, inflated, mask, smoothing):
+def segment_prism(pa: _Vec, pb: _Vec, centers: _Vec, inflated: _Vec, mask: jax.Array,
+                  smoothing: float | jax.Array | None) -> tuple[jax.Array, _Vec, _Vec]:
     """Segment-box separation of :func:`jaxavoid.nlp.model.segment_prism_margin`.
 
     Args:
@@ -86,13 +92,16 @@ def segment_prism(pa, pb, centers, inflated, mask, smoothing):
     return jnp.where(mask, margin, INACTIVE), ga, gb
 
 
-def point_prism(points, centers, inflated, mask, smoothing, horizontal_only):
+def point_prism(points: _Vec, centers: _Vec, inflated: _Vec, mask: jax.Array,
+                smoothing: float | jax.Array | None,
+                horizontal_only: bool) -> tuple[jax.Array, _Vec]:
     """Point-outside-box margin of :func:`jaxavoid.nlp.model.smooth_prism_margin` (smoothed) or
     :func:`~jaxavoid.nlp.model.prism_margin` (``smoothing=None``).
 
     Args:
-      points: tuple of three ``(R,)`` arrays. centers, inflated: tuples of three ``(m, R)``.
-      mask: ``(m, R)``.
+      points: tuple of three ``(R,)`` arrays, metres. centers, inflated: tuples of three
+        ``(m, R)``, metres.
+      mask: ``(m, R)``. smoothing: length s > 0 (metres), or None for the exact margin.
 
     Returns:
       ``(margin (m, R), d/dpoint)``, the derivative a tuple of three ``(m, R)`` arrays.
@@ -114,15 +123,17 @@ def point_prism(points, centers, inflated, mask, smoothing, horizontal_only):
     return (jnp.where(active, value, INACTIVE), tuple(jnp.where(active, g, 0.0) for g in grad))
 
 
-def _poly_rows(coeffs, basis):
+def _poly_rows(coeffs: jax.Array, basis: jax.Array) -> jax.Array:
     """``sum_d coeffs[k, d] basis[r, d]`` as explicit products: ``(K, R)`` (fuses, unlike a
     small dot)."""
     return sum(coeffs[:, d][:, None] * basis[None, :, d] for d in range(coeffs.shape[-1]))
 
 
-def obstacle_path(obstacles, t):
-    """Predicted centres and velocities at times ``t (R,)`` (tuples of three ``(K, R)``), and
-    the safety distances with their time derivative, ``(K, R)``."""
+def obstacle_path(obstacles: Obstacles,
+                  t: jax.Array) -> tuple[_Vec, _Vec, jax.Array, jax.Array]:
+    """Predicted centres (metres) and velocities (m/s) at times ``t (R,)`` (seconds), tuples of
+    three ``(K, R)``, and the safety distances (metres) with their time derivative (m/s),
+    ``(K, R)``."""
     coeffs = obstacles.coeffs  # (K, 3, D)
     ncoef = coeffs.shape[-1]
     phi = powers(t, ncoef)  # (R, D)
@@ -139,9 +150,10 @@ def obstacle_path(obstacles, t):
     return pos, vel, obstacles.d_safety[:, None] + k * (root - 1e-9), k * dsigma
 
 
-def obstacle_bow(obstacles, tm):
-    """``|o''(tm)|`` and its derivative in tm, ``(K, R)``: the chord of one step bows away from
-    the polynomial path by at most ``|o''| dt^2 / 8``."""
+def obstacle_bow(obstacles: Obstacles, tm: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``|o''(tm)|`` (m/s^2) and its derivative in tm, ``(K, R)``, at the step midpoints
+    ``tm (R,)`` (seconds): the chord of one step bows away from the polynomial path by at most
+    ``|o''| dt^2 / 8``."""
     coeffs = obstacles.coeffs
     ncoef = coeffs.shape[-1]
     i = jnp.arange(ncoef, dtype=tm.dtype)
@@ -154,12 +166,13 @@ def obstacle_bow(obstacles, tm):
     return root - _EPS, sum(a * j for a, j in zip(acc, jerk, strict=True)) / root
 
 
-def segment_obstacle(pa, pb, t, obstacles):
+def segment_obstacle(pa: _Vec, pb: _Vec, t: jax.Array,
+                     obstacles: Obstacles) -> tuple[jax.Array, _Vec, _Vec, jax.Array, jax.Array]:
     """Segment closest approach of :func:`jaxavoid.nlp.model.segment_obstacle_margin`.
 
     Args:
-      pa, pb: tuples of three ``(R,)`` arrays. t: ``(R + 1,)`` times of the points, seconds
-        (segment r runs from ``t[r]`` to ``t[r + 1]``).
+      pa, pb: tuples of three ``(R,)`` arrays, metres. t: ``(R + 1,)`` times of the points,
+        seconds (segment r runs from ``t[r]`` to ``t[r + 1]``).
 
     Returns:
       ``(margin (K, R), d/dpa, d/dpb, d/dta (K, R), d/dtb (K, R))``, the point derivatives
@@ -197,9 +210,11 @@ def segment_obstacle(pa, pb, t, obstacles):
             jnp.where(on, g_tb, 0.0))
 
 
-def point_obstacle(points, t, obstacles):
-    """Point distance of :func:`jaxavoid.nlp.model.obstacle_margin`: ``(margin (K, R),
-    d/dpoint (tuple of three (K, R)), d/dt (K, R))``."""
+def point_obstacle(points: _Vec, t: jax.Array,
+                   obstacles: Obstacles) -> tuple[jax.Array, _Vec, jax.Array]:
+    """Point distance of :func:`jaxavoid.nlp.model.obstacle_margin` for ``points`` (tuple of
+    three ``(R,)``, metres) at times ``t (R,)`` (seconds): ``(margin (K, R), d/dpoint (tuple of
+    three (K, R)), d/dt (K, R))``."""
     pos, vel, safety, dsafety = obstacle_path(obstacles, t)
     rel = [p[None] - o for p, o in zip(points, pos, strict=True)]
     root = jnp.sqrt(sum(v * v for v in rel) + _EPS * _EPS)
@@ -210,7 +225,8 @@ def point_obstacle(points, t, obstacles):
             tuple(jnp.where(on, u, 0.0) for u in unit), jnp.where(on, g_t, 0.0))
 
 
-def gather_prisms(room, candidates, rows: int):
+def gather_prisms(room: Room, candidates: jax.Array | None,
+                  rows: int) -> tuple[_Vec, _Vec, jax.Array]:
     """Centres, inflated halves (tuples of three ``(m, R)`` arrays) and mask ``(m, R)`` of the
     prisms each row is constrained against: ``candidates (m, R)`` prism indices, or None for
     every prism."""

@@ -23,12 +23,15 @@ problem; :func:`seed_guesses` maps it over a batch.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import InvalidProblemError
-from ..problem import Config, Problem
+from ..problem import Config, Leg, Problem
 from .model import pack
 from .numerics import leg_frame
 
@@ -36,13 +39,14 @@ SEEDS_3D = ("line", "left", "right", "over", "slow")
 SEEDS_2D = ("line", "left", "right", "slow")
 
 
-def default_seeds(config: Config) -> tuple:
+def default_seeds(config: Config) -> tuple[str, ...]:
     """The seed kinds used by default: with ``over`` unless ``config.horizontal_only``."""
     return SEEDS_2D if config.horizontal_only else SEEDS_3D
 
 
-def check_seeds(seeds, config: Config) -> tuple:
-    """The seed kinds as a tuple; :class:`InvalidProblemError` for unknown or unusable ones."""
+def check_seeds(seeds: Sequence[str] | None, config: Config) -> tuple[str, ...]:
+    """The seed kinds as a tuple (``None``: :func:`default_seeds`); :class:`InvalidProblemError`
+    for unknown or unusable ones."""
     seeds = default_seeds(config) if seeds is None else tuple(seeds)
     bad = [s for s in seeds if s not in SEEDS_3D]
     if bad:
@@ -53,21 +57,24 @@ def check_seeds(seeds, config: Config) -> tuple:
     return seeds
 
 
-def straight_line(problem: Problem, config: Config):
+def straight_line(problem: Problem, config: Config) -> jax.Array:
     """The scheduled straight leg at ``nstep`` evenly spaced points, ``(nstep, 3)`` metres."""
     leg = problem.leg
     s = jnp.linspace(0.0, 1.0, config.nstep, dtype=leg.start.dtype)[:, None]
     return leg.start[None] + s * (leg.end - leg.start)[None]
 
 
-def _profile_time(length, v0, v1, cruise, a_max):
-    """Duration of accelerate (v0 -> cruise), cruise, decelerate (cruise -> v1) over length."""
+def _profile_time(length: jax.Array, v0: jax.Array, v1: jax.Array, cruise: jax.Array,
+                  a_max: jax.Array) -> jax.Array:
+    """Duration of accelerate (v0 -> cruise), cruise, decelerate (cruise -> v1) over length,
+    seconds (metres, m/s, m/s^2)."""
     d_acc = (cruise * cruise - v0 * v0) / (2.0 * a_max)
     d_dec = (cruise * cruise - v1 * v1) / (2.0 * a_max)
     return ((cruise - v0) + (cruise - v1)) / a_max + (length - d_acc - d_dec) / cruise
 
 
-def speed_profile(problem: Problem, config: Config, duration):
+def speed_profile(problem: Problem, config: Config,
+                  duration: float | jax.Array) -> tuple[jax.Array, jax.Array]:
     """Fraction of the leg covered at each collocation time, ``(nstep,)`` in [0, 1].
 
     A trapezoidal profile along the straight leg: from the start speed (the boundary velocity's
@@ -77,7 +84,7 @@ def speed_profile(problem: Problem, config: Config, duration):
     time the limits allow if that is longer; the returned times are those of that duration.
 
     Returns:
-      ``(fractions (nstep,), tf ())``.
+      ``(fractions (nstep,), tf ())``, tf in seconds.
     """
     leg, lim = problem.leg, problem.limits
     dtype = leg.start.dtype
@@ -125,7 +132,8 @@ def speed_profile(problem: Problem, config: Config, duration):
     return frac.at[0].set(0.0).at[-1].set(1.0), total
 
 
-def _line_hits(start, end, centers, halves):
+def _line_hits(start: jax.Array, end: jax.Array, centers: jax.Array,
+               halves: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Parameter interval ``[t_in, t_out]`` of the line ``start + t (end - start)``, t in [0, 1],
     inside each box, and whether it is non-empty: ``(P,)`` each (slab method)."""
     d = end - start
@@ -142,7 +150,8 @@ def _line_hits(start, end, centers, halves):
     return t_in, t_out, t_in < t_out
 
 
-def clear_of_prisms(positions, problem: Problem, config: Config, margin=0.2, ramp=1.0):
+def clear_of_prisms(positions: jax.Array, problem: Problem, config: Config, margin: float = 0.2,
+                    ramp: float = 1.0) -> jax.Array:
     """Bends a straight-line guess around the inflated prisms it passes through.
 
     For every prism the straight leg enters, the points along the entered stretch (plus
@@ -156,7 +165,7 @@ def clear_of_prisms(positions, problem: Problem, config: Config, margin=0.2, ram
       positions: ``(nstep, 3)`` points along the straight leg (any timing), metres.
 
     Returns:
-      ``(nstep, 3)`` points.
+      ``(nstep, 3)`` points, metres.
     """
     leg, room = problem.leg, problem.room
     start, end = leg.start, leg.end
@@ -196,13 +205,14 @@ def clear_of_prisms(positions, problem: Problem, config: Config, margin=0.2, ram
     return moved.at[:, 2].set(jnp.clip(moved[:, 2], 0.0, room.h_max))
 
 
-def bump(config: Config, dtype):
+def bump(config: Config, dtype: npt.DTypeLike) -> jax.Array:
     """``sin(pi s)`` at the collocation points, ``(nstep, 1)``: zero at both end points."""
     s = jnp.linspace(0.0, 1.0, config.nstep, dtype=dtype)
     return jnp.sin(jnp.pi * s)[:, None]
 
 
-def bent_line(problem: Problem, config: Config, direction, amplitude) -> jax.Array:
+def bent_line(problem: Problem, config: Config, direction: npt.ArrayLike,
+              amplitude: float | jax.Array) -> jax.Array:
     """The scheduled straight line bent by ``amplitude * sin(pi s)`` along ``direction``.
 
     ``direction`` is a ``(3,)`` vector (a unit one makes ``amplitude`` the bump in metres);
@@ -213,8 +223,8 @@ def bent_line(problem: Problem, config: Config, direction, amplitude) -> jax.Arr
     return straight_line(problem, config) + amplitude * bump(config, dtype) * direction[None]
 
 
-def seed(problem: Problem, config: Config, kind: str, *, detour=1.0, slow=1.5,
-         perturbation=1e-2):
+def seed(problem: Problem, config: Config, kind: str, *, detour: float | jax.Array = 1.0,
+         slow: float = 1.5, perturbation: float = 1e-2) -> jax.Array:
     """One seed's decision vector, ``(3 (nstep - 2) + 1,)``.
 
     Args:
@@ -244,22 +254,27 @@ def seed(problem: Problem, config: Config, kind: str, *, detour=1.0, slow=1.5,
     return pack(pos, tf * _length_ratio(pos, leg))
 
 
-def _length_ratio(pos, leg):
+def _length_ratio(pos: jax.Array, leg: Leg) -> jax.Array:
     """Path length of ``pos`` over the leg's straight length, at least 1."""
     length = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1))
     return jnp.maximum(length / jnp.maximum(jnp.linalg.norm(leg.end - leg.start), 1e-9), 1.0)
 
 
-def default_detour(problem: Problem):
+def default_detour(problem: Problem) -> jax.Array:
     """1.5 x the largest active safety distance (1 m without obstacles), metres, ``(...)``."""
     obs = problem.obstacles
     d = jnp.where(obs.mask, obs.d_safety, 0.0)
     return jnp.where(jnp.any(obs.mask, axis=-1), 1.5 * jnp.max(d, axis=-1), 1.0)
 
 
-def seed_guesses(problems: Problem, config: Config, seeds=None, *, detour=None, slow=1.5,
-                 perturbation=1e-2) -> np.ndarray:
-    """``(N, S, nvar)`` seeds for batched ``problems`` (leading axis N) and the named kinds."""
+def seed_guesses(problems: Problem, config: Config, seeds: Sequence[str] | None = None, *,
+                 detour: npt.ArrayLike | None = None, slow: float = 1.5,
+                 perturbation: float = 1e-2) -> np.ndarray:
+    """``(N, S, nvar)`` seeds for batched ``problems`` (leading axis N) and the named kinds.
+
+    ``detour`` (metres, default :func:`default_detour`) is a scalar or one per problem; ``slow``
+    and ``perturbation`` are as in :func:`seed`.
+    """
     seeds = check_seeds(seeds, config)
     if not slow > 0:
         raise InvalidProblemError("slow", slow, "must be > 0")

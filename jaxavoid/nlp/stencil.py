@@ -22,6 +22,7 @@ derivative, so every kind keeps a fixed shape. Values equal those of :mod:`jaxav
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -36,7 +37,7 @@ class Kind(NamedTuple):
     """Static shape of one constraint kind: stencil offsets of row 0, rows R, size m, and
     whether it is a geometric (prism or obstacle) kind."""
 
-    offsets: tuple
+    offsets: tuple[int, ...]
     rows: int
     size: int
     geometric: bool
@@ -53,11 +54,11 @@ class Group(NamedTuple):
     """
 
     c: jnp.ndarray
-    jac: tuple
+    jac: tuple[jnp.ndarray, ...]
     jac_tf: jnp.ndarray
 
 
-def kinds(config: Config, num_prisms: int, num_obstacles: int) -> dict:
+def kinds(config: Config, num_prisms: int, num_obstacles: int) -> dict[str, Kind]:
     """The constraint kinds of a problem with ``num_prisms`` prism slots and K obstacles."""
     n = config.nstep
     kc = broadphase.num_candidates(config, num_prisms)
@@ -78,20 +79,22 @@ def kinds(config: Config, num_prisms: int, num_obstacles: int) -> dict:
     return out
 
 
-def problem_kinds(problem: Problem, config: Config) -> dict:
+def problem_kinds(problem: Problem, config: Config) -> dict[str, Kind]:
     """:func:`kinds` of ``problem``'s shapes."""
     return kinds(config, problem.room.centers.shape[0], problem.obstacles.coeffs.shape[0])
 
 
-def count(spec: dict) -> int:
-    """Total number of constraints."""
+def count(spec: dict[str, Kind]) -> int:
+    """Total number of constraints of the kinds ``spec`` (as from :func:`kinds`)."""
     return sum(k.size * k.rows for k in spec.values())
 
 
 # ----------------------------------------------------------------------------- linearize
 
 
-def _difference_rows(positions, tf, problem: Problem, config: Config):
+def _difference_rows(
+    positions: jnp.ndarray, tf: jnp.ndarray, problem: Problem, config: Config
+) -> dict[str, tuple[jnp.ndarray, tuple[tuple[jnp.ndarray, ...], ...], jnp.ndarray]]:
     """Speed, acceleration and ghost rows: ``{kind: (c, point derivatives per stencil point
     (tuples of three (1, R)), d/dtf)}``."""
     n = config.nstep
@@ -121,7 +124,8 @@ def _difference_rows(positions, tf, problem: Problem, config: Config):
     return out
 
 
-def _group(value, jac, jac_tf, kind: Kind, config: Config) -> Group:
+def _group(value: jnp.ndarray, jac: tuple[tuple[jnp.ndarray, ...], ...],
+           jac_tf: float | jnp.ndarray, kind: Kind, config: Config) -> Group:
     """A :class:`Group` with ``(m, R)`` arrays; derivatives of fixed points and, in
     horizontal-only mode, of z are zeroed."""
     shape = jnp.shape(value) if jnp.ndim(value) == 2 else (kind.size, kind.rows)
@@ -139,8 +143,11 @@ def _group(value, jac, jac_tf, kind: Kind, config: Config) -> Group:
     return Group(value, tuple(out), jac_tf)
 
 
-def linearize(x, problem: Problem, config: Config, smoothing, candidates=None) -> dict:
-    """Values and stencil Jacobians of every constraint at decision vector ``x``.
+def linearize(x: jnp.ndarray, problem: Problem, config: Config,
+              smoothing: float | jnp.ndarray | None,
+              candidates: jnp.ndarray | None = None) -> dict[str, Group]:
+    """Values and stencil Jacobians of every constraint at decision vector ``x``
+    ``(3 (nstep - 2) + 1,)``.
 
     Args:
       smoothing: smoothing length of the prism constraints, metres (> 0), or None for the
@@ -192,14 +199,16 @@ def linearize(x, problem: Problem, config: Config, smoothing, candidates=None) -
     return groups
 
 
-def values(x, problem: Problem, config: Config, smoothing, candidates=None) -> dict:
+def values(x: jnp.ndarray, problem: Problem, config: Config,
+           smoothing: float | jnp.ndarray | None,
+           candidates: jnp.ndarray | None = None) -> dict[str, jnp.ndarray]:
     """Constraint values ``{kind: (m, R)}`` (under ``jit`` no derivative is computed: they are
-    dead code)."""
+    dead code); arguments as in :func:`linearize`."""
     return {name: g.c for name, g in linearize(x, problem, config, smoothing,
                                                candidates).items()}
 
 
-def flatten(tree: dict) -> jnp.ndarray:
+def flatten(tree: dict[str, jnp.ndarray]) -> jnp.ndarray:
     """A row vector as one flat array (kinds in sorted order, each row-major ``(m, R)``)."""
     return jnp.concatenate([jnp.reshape(tree[k], (-1,)) for k in sorted(tree)])
 
@@ -207,13 +216,15 @@ def flatten(tree: dict) -> jnp.ndarray:
 # ----------------------------------------------------------------------------- products
 
 
-def _point_steps(dx, nstep):
+def _point_steps(dx: jnp.ndarray, nstep: int) -> jnp.ndarray:
     """Decision step to per-point components ``(3, nstep)`` with zeros at the fixed ends."""
     return jnp.pad(dx[:-1].reshape(nstep - 2, 3).T, ((0, 0), (1, 1)))
 
 
-def jvp(lin: dict, dx, problem: Problem, config: Config) -> dict:
-    """``J dx`` as a row vector."""
+def jvp(lin: dict[str, Group], dx: jnp.ndarray, problem: Problem,
+        config: Config) -> dict[str, jnp.ndarray]:
+    """``J dx`` for a decision step ``dx (3 (nstep - 2) + 1,)``, as a row vector
+    ``{kind: (m, R)}``."""
     spec = problem_kinds(problem, config)
     dp = _point_steps(dx, config.nstep)
     out = {}
@@ -226,7 +237,8 @@ def jvp(lin: dict, dx, problem: Problem, config: Config) -> dict:
     return out
 
 
-def vjp(lin: dict, w: dict, problem: Problem, config: Config) -> jnp.ndarray:
+def vjp(lin: dict[str, Group], w: dict[str, jnp.ndarray], problem: Problem,
+        config: Config) -> jnp.ndarray:
     """``J^T w`` for a row vector ``w``: ``(3 (nstep - 2) + 1,)``; sums by shifted slices."""
     n = config.nstep
     spec = problem_kinds(problem, config)
@@ -260,7 +272,8 @@ class Band(NamedTuple):
     corner: jnp.ndarray
 
 
-def gauss_newton_band(lin: dict, sigma: dict, problem: Problem, config: Config) -> Band:
+def gauss_newton_band(lin: dict[str, Group], sigma: dict[str, jnp.ndarray], problem: Problem,
+                      config: Config) -> Band:
     """``J^T diag(sigma) J`` as a :class:`Band` over the interior points (shifted slices, no
     scatter-adds; sums over each kind's m constraints run over the major axis)."""
     n = config.nstep
@@ -297,10 +310,12 @@ def gauss_newton_band(lin: dict, sigma: dict, problem: Problem, config: Config) 
                 border[1:-1], corner)
 
 
-def difference_curvature(band: Band, lam: dict, x, problem: Problem, config: Config) -> Band:
+def difference_curvature(band: Band, lam: dict[str, jnp.ndarray], x: jnp.ndarray,
+                         problem: Problem, config: Config) -> Band:
     """Adds the convex curvature of the speed, acceleration and ghost rows, weighted by their
-    multipliers (``2 lambda / scale^2`` times the difference stencil, times the identity in
-    the free axes). The concave curvature of the obstacle and prism rows is left out."""
+    multipliers ``lam`` (a row vector; ``2 lambda / scale^2`` times the difference stencil,
+    times the identity in the free axes), at decision vector ``x``. The concave curvature of
+    the obstacle and prism rows is left out."""
     n = config.nstep
     dt = x[-1] / (n - 1)
     lim = problem.limits
@@ -325,7 +340,7 @@ def difference_curvature(band: Band, lam: dict, x, problem: Problem, config: Con
                          sub2=band.sub2 + s2[:, None, None] * eye)
 
 
-def cost_hessian_band(band: Band, x, problem: Problem, config: Config) -> Band:
+def cost_hessian_band(band: Band, x: jnp.ndarray, problem: Problem, config: Config) -> Band:
     """Adds the Gauss-Newton Hessian of Eq. (5): ``2 b / nstep u u^T`` per interior point (u the
     horizontal normal of the leg; the horizontal identity for a vertical leg) and ``2 a`` in tf."""
     leg = problem.leg
@@ -340,6 +355,7 @@ def cost_hessian_band(band: Band, x, problem: Problem, config: Config) -> Band:
                          corner=band.corner + 2.0 * problem.weights.a)
 
 
-def rows_map(fn, *trees):
+def rows_map(fn: Callable[..., jnp.ndarray],
+             *trees: dict[str, jnp.ndarray]) -> dict[str, jnp.ndarray]:
     """``fn`` applied kind by kind to row vectors."""
     return jax.tree_util.tree_map(fn, *trees)

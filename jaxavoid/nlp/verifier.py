@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy.typing as npt
 
 from ..problem import Problem
 from .numerics import golden_min, polyval, powers
@@ -56,16 +57,22 @@ class VerifyReport(NamedTuple):
     finite: jnp.ndarray
 
 
-def point_box_signed_distance(points, center, half):
-    """Signed Euclidean distance of ``(..., 3)`` points to a box; negative inside (depth)."""
+def point_box_signed_distance(points: jnp.ndarray, center: jnp.ndarray,
+                              half: jnp.ndarray) -> jnp.ndarray:
+    """Signed Euclidean distance of ``(..., 3)`` points to a box (``center``, ``half`` sizes,
+    broadcastable to ``(..., 3)``), ``(...)`` metres; negative inside (depth)."""
     q = jnp.abs(points - center) - half
     outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=-1))
     inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
     return outside + inside
 
 
-def segment_enters_box(p0, p1, center, half):
-    """Slab test: does the segment ``p0 -> p1`` meet the open box ``|p - center| < half``?"""
+def segment_enters_box(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.ndarray,
+                       half: jnp.ndarray) -> jnp.ndarray:
+    """Slab test: does the segment ``p0 -> p1`` meet the open box ``|p - center| < half``?
+
+    All four broadcast to ``(..., 3)`` (metres); returns ``(...)`` bool.
+    """
     d = p1 - p0
     lo = center - half - p0
     hi = center + half - p0
@@ -83,12 +90,14 @@ def segment_enters_box(p0, p1, center, half):
     return ok_parallel & (enter < leave)
 
 
-def segment_box_signed_distance(p0, p1, center, half, iterations=64):
+def segment_box_signed_distance(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.ndarray,
+                                half: jnp.ndarray, iterations: int = 64) -> jnp.ndarray:
     """Minimum over the segment of the signed distance to the box, metres.
 
     The signed distance to a convex set is a convex function of the point, so along a segment it
     is convex in the parameter and golden-section search finds its minimum.
-    Shapes broadcast: ``p0, p1 (..., 3)`` against ``center, half (..., 3)``.
+    Shapes broadcast: ``p0, p1 (..., 3)`` against ``center, half (..., 3)``; the result has the
+    broadcast shape without its last axis.
     """
     p0, p1, center, half = jnp.broadcast_arrays(p0, p1, center, half)
 
@@ -99,7 +108,8 @@ def segment_box_signed_distance(p0, p1, center, half, iterations=64):
     return golden_min(along, zeros, jnp.ones_like(zeros), iterations)
 
 
-def _obstacle_gap(problem: Problem, p0, p1, t0, t1, t):
+def _obstacle_gap(problem: Problem, p0: jnp.ndarray, p1: jnp.ndarray, t0: jnp.ndarray,
+                  t1: jnp.ndarray, t: jnp.ndarray) -> jnp.ndarray:
     """``distance - d(t)`` between the UAV on segment ``p0 -> p1`` (times t0..t1) and obstacles.
 
     Shapes: p0, p1 ``(S, 3)``, t0, t1 ``(S,)``, t ``(S, K, M)`` query times; returns ``(S, K, M)``.
@@ -118,8 +128,10 @@ def _obstacle_gap(problem: Problem, p0, p1, t0, t1, t):
     return dist - safety
 
 
-def obstacle_clearance(problem: Problem, positions, tf, samples=16, iterations=40):
-    """Smallest ``distance(t) - d(t)`` per obstacle over each UAV segment, ``(nstep-1, K)`` m."""
+def obstacle_clearance(problem: Problem, positions: jnp.ndarray, tf: float | jnp.ndarray,
+                       samples: int = 16, iterations: int = 40) -> jnp.ndarray:
+    """Smallest ``distance(t) - d(t)`` per obstacle over each UAV segment, ``(nstep-1, K)`` m,
+    of ``positions (nstep, 3)`` metres flown in ``tf`` seconds (``inf`` for masked obstacles)."""
     nstep = positions.shape[0]
     t = jnp.linspace(0.0, 1.0, nstep, dtype=positions.dtype) * tf
     p0, p1, t0, t1 = positions[:-1], positions[1:], t[:-1], t[1:]
@@ -142,9 +154,11 @@ def obstacle_clearance(problem: Problem, positions, tf, samples=16, iterations=4
     return jnp.where(problem.obstacles.mask[None], jnp.minimum(refined, sampled), jnp.inf)
 
 
-def prism_clearance(problem: Problem, positions, tol=0.0):
-    """Minimum signed distance of each segment to each inflated prism, ``(nstep-1, P)`` metres,
-    and whether each segment enters the prism shrunk by ``tol``, ``(nstep-1, P)`` bool."""
+def prism_clearance(problem: Problem, positions: jnp.ndarray,
+                    tol: float = 0.0) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Minimum signed distance of each segment of ``positions (nstep, 3)`` (metres) to each
+    inflated prism, ``(nstep-1, P)`` metres, and whether each segment enters the prism shrunk by
+    ``tol`` metres, ``(nstep-1, P)`` bool."""
     room = problem.room
     inflated = room.halves + room.clearance
     p0 = positions[:-1, None, :]
@@ -155,7 +169,8 @@ def prism_clearance(problem: Problem, positions, tol=0.0):
     return jnp.where(mask, sd, jnp.inf), hits & mask
 
 
-def verify(problem: Problem, positions, tf, *, tol=1e-6, rel_tol=1e-6) -> VerifyReport:
+def verify(problem: Problem, positions: npt.ArrayLike, tf: npt.ArrayLike, *, tol: float = 1e-6,
+           rel_tol: float = 1e-6) -> VerifyReport:
     """Exact check of a trajectory ``positions (nstep, 3)`` metres flown in ``tf`` seconds.
 
     Args:

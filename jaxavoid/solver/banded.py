@@ -22,6 +22,7 @@ Cost per factorisation O(nb bs^3), per solve O(nb bs^2); no dense matrix is form
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax
@@ -44,31 +45,31 @@ class Factor(NamedTuple):
     schur: jnp.ndarray
 
 
-def _e(a, i, j):
+def _e(a: jnp.ndarray, i: int, j: int) -> jnp.ndarray:
     return a[..., i, j]
 
 
-def _mat(rows):
+def _mat(rows: Sequence[Sequence[jnp.ndarray]]) -> jnp.ndarray:
     return jnp.stack([jnp.stack(r, -1) for r in rows], -2)
 
 
-def _mul_t(a, b, n):
+def _mul_t(a: jnp.ndarray, b: jnp.ndarray, n: int) -> jnp.ndarray:
     """``a b^T`` for ``n x n`` blocks, element by element."""
     return _mat([[sum(_e(a, i, k) * _e(b, j, k) for k in range(n)) for j in range(n)]
                  for i in range(n)])
 
 
-def _matvec(a, v, n):
+def _matvec(a: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
     """``a v``."""
     return jnp.stack([sum(_e(a, i, k) * v[..., k] for k in range(n)) for i in range(n)], -1)
 
 
-def _tmatvec(a, v, n):
+def _tmatvec(a: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
     """``a^T v``."""
     return jnp.stack([sum(_e(a, k, i) * v[..., k] for k in range(n)) for i in range(n)], -1)
 
 
-def _chol(a, n, floor):
+def _chol(a: jnp.ndarray, n: int, floor: float | jnp.ndarray) -> jnp.ndarray:
     """Lower Cholesky factor of an ``n x n`` SPD block; pivots are floored at ``floor``."""
     g = [[None] * n for _ in range(n)]
     zero = jnp.zeros_like(_e(a, 0, 0))
@@ -80,7 +81,7 @@ def _chol(a, n, floor):
     return _mat([[g[i][j] if j <= i else zero for j in range(n)] for i in range(n)])
 
 
-def _lower_solve(g, v, n):
+def _lower_solve(g: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
     """``g^{-1} v`` for lower-triangular ``g`` and a vector ``v (..., n)``."""
     y = []
     for i in range(n):
@@ -88,7 +89,7 @@ def _lower_solve(g, v, n):
     return jnp.stack(y, -1)
 
 
-def _upper_solve(g, v, n):
+def _upper_solve(g: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
     """``g^{-T} v`` for lower-triangular ``g``."""
     x = [None] * n
     for i in reversed(range(n)):
@@ -96,13 +97,15 @@ def _upper_solve(g, v, n):
     return jnp.stack(x, -1)
 
 
-def _right_solve_t(a, g, n):
+def _right_solve_t(a: jnp.ndarray, g: jnp.ndarray, n: int) -> jnp.ndarray:
     """``a g^{-T}``: each row of ``a`` solved against ``g`` (lower triangular)."""
     return jnp.stack([_lower_solve(g, a[..., i, :], n) for i in range(n)], -2)
 
 
-def factor(diag, sub1, sub2, border, corner, floor=None) -> Factor:
-    """Factorises the band matrix (blocks as in :class:`~jaxavoid.nlp.stencil.Band`).
+def factor(diag: jnp.ndarray, sub1: jnp.ndarray, sub2: jnp.ndarray, border: jnp.ndarray,
+           corner: jnp.ndarray, floor: float | jnp.ndarray | None = None) -> Factor:
+    """Factorises the band matrix (blocks as in :class:`~jaxavoid.nlp.stencil.Band`, of size
+    ``bs``: ``diag, sub1, sub2 (nb, bs, bs)``, ``border (nb, bs)``, ``corner ()``).
 
     ``floor`` (default: the dtype's smallest normal number) bounds the pivots from below, so
     round-off cannot take a square root of a negative number.
@@ -128,8 +131,9 @@ def factor(diag, sub1, sub2, border, corner, floor=None) -> Factor:
     return Factor(chol, f1, f2, yc, corner - jnp.sum(yc * yc))
 
 
-def solve(fac: Factor, rhs):
-    """Solves ``K x = rhs`` for ``rhs (nb * bs + 1,)`` (points row-major, then tf)."""
+def solve(fac: Factor, rhs: jnp.ndarray) -> jnp.ndarray:
+    """Solves ``K x = rhs`` for ``rhs (nb * bs + 1,)`` (points row-major, then tf); ``x`` has
+    the same layout."""
     nb, n = fac.border.shape
     r = rhs[:-1].reshape(nb, n)
     zeros_v = jnp.zeros_like(fac.border[0])
@@ -158,8 +162,10 @@ def solve(fac: Factor, rhs):
     return jnp.concatenate([x.reshape(-1), t[None]])
 
 
-def dense(diag, sub1, sub2, border, corner):
-    """The dense matrix of a band (for tests and diagnosis only)."""
+def dense(diag: jnp.ndarray, sub1: jnp.ndarray, sub2: jnp.ndarray, border: jnp.ndarray,
+          corner: jnp.ndarray) -> jnp.ndarray:
+    """The dense ``(nb * bs + 1, nb * bs + 1)`` matrix of a band (blocks as in :func:`factor`;
+    for tests and diagnosis only)."""
     nb, n = border.shape
     k = jnp.zeros((nb * n + 1, nb * n + 1), diag.dtype)
     for j in range(nb):

@@ -28,9 +28,12 @@ when every prism the broad phase left out is clear of the path), NONFINITE, INFE
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy.typing as npt
 
 from ..errors import InvalidProblemError, SolveError
 from ..nlp import broadphase, model, seeds, stencil
@@ -43,52 +46,56 @@ from .state import State, where
 
 _ALPHAS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.02, 0.005, 0.001)
 
+_Rows = dict[str, jax.Array]
+"""A row vector ``{kind: (m, R)}`` (see :mod:`jaxavoid.nlp.stencil`)."""
+
 
 # ----------------------------------------------------------------------------- row vectors
 
 
-def _rmap(fn, *trees):
+def _rmap(fn: Callable[..., Any], *trees: Any) -> Any:
     return jax.tree_util.tree_map(fn, *trees)
 
 
-def _rsum(tree):
+def _rsum(tree: _Rows) -> jax.Array:
     return sum(jnp.sum(v) for v in jax.tree_util.tree_leaves(tree))
 
 
-def _rmax(tree):
+def _rmax(tree: _Rows) -> jax.Array:
     return functools.reduce(jnp.maximum, [jnp.max(v) for v in jax.tree_util.tree_leaves(tree)])
 
 
-def _rmin(tree):
+def _rmin(tree: _Rows) -> jax.Array:
     return functools.reduce(jnp.minimum, [jnp.min(v) for v in jax.tree_util.tree_leaves(tree)])
 
 
-def _rall_finite(tree):
+def _rall_finite(tree: _Rows) -> jax.Array:
     return functools.reduce(jnp.logical_and,
                             [jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(tree)])
 
 
-def elastic_rows(problem: Problem, config: Config, options: SolverOptions) -> dict:
+def elastic_rows(problem: Problem, config: Config, options: SolverOptions) -> dict[str, bool]:
     """``{kind: bool}`` (static): the kinds whose rows carry an elastic variable."""
     on = options.elastic_penalty > 0
     return {name: kind.geometric and on
             for name, kind in stencil.problem_kinds(problem, config).items()}
 
 
-def _smoothing(mu, options: SolverOptions):
+def _smoothing(mu: jax.Array, options: SolverOptions) -> jax.Array:
     """Prism smoothing length at barrier parameter ``mu``, metres."""
     return jnp.maximum(options.smoothing * jnp.minimum(1.0, mu / options.mu_init),
                        options.min_smoothing)
 
 
-def _candidates(x, problem: Problem, config: Config):
+def _candidates(x: jax.Array, problem: Problem, config: Config) -> jax.Array | None:
     if not broadphase.enabled(config, problem.room.centers.shape[0]):
         return None
     positions, _ = model.unpack(x, problem, config)
     return broadphase.select(positions, problem.room, config)
 
 
-def _elastic_start(c, s, lam, mu, elastic: bool, options: SolverOptions):
+def _elastic_start(c: jax.Array, s: jax.Array, lam: jax.Array, mu: jax.Array, elastic: bool,
+                   options: SolverOptions) -> tuple[jax.Array, jax.Array]:
     """Elastic pair of rows with slack ``s`` and multiplier ``lam``: the dual ``w = rho - lam``
     (dual feasible) and ``v`` closing the gap ``s - c`` plus ``mu / w``; ``(0, 1)`` on rows
     without an elastic variable."""
@@ -99,7 +106,8 @@ def _elastic_start(c, s, lam, mu, elastic: bool, options: SolverOptions):
     return jnp.maximum(s - c, 0.0) + mu / w, w
 
 
-def _row_start(c, mu, elastic: bool, options: SolverOptions):
+def _row_start(c: jax.Array, mu: jax.Array, elastic: bool,
+               options: SolverOptions) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Slack, multiplier and elastic pair of rows started from constraint values ``c``:
     ``s = max(c, 0.01)``, ``lambda = mu / s`` and :func:`_elastic_start`."""
     s = jnp.maximum(c, 1e-2)
@@ -110,7 +118,12 @@ def _row_start(c, mu, elastic: bool, options: SolverOptions):
 # ----------------------------------------------------------------------------- init
 
 
-def _initial_x(problem: Problem, config: Config, options: SolverOptions, init):
+def _initial_x(
+    problem: Problem,
+    config: Config,
+    options: SolverOptions,
+    init: Solution | tuple[npt.ArrayLike, npt.ArrayLike] | npt.ArrayLike | None,
+) -> jax.Array:
     dtype = problem.leg.start.dtype
     if init is None:
         return seeds.seed(problem, config, "line", perturbation=options.perturbation)
@@ -121,16 +134,20 @@ def _initial_x(problem: Problem, config: Config, options: SolverOptions, init):
     return jnp.asarray(init, dtype)
 
 
-def init(problem: Problem, config: Config, options: SolverOptions | None = None,
-         init=None) -> State:
+def init(
+    problem: Problem,
+    config: Config,
+    options: SolverOptions | None = None,
+    init: Solution | tuple[npt.ArrayLike, npt.ArrayLike] | npt.ArrayLike | None = None,
+) -> State:
     """The state before the first step.
 
     Args:
       init: ``None`` (the ``line`` seed of :mod:`jaxavoid.nlp.seeds`: the scheduled straight
         line, bent around the prisms it passes through and timed within the limits), a
-        decision vector, a ``(positions (nstep, 3), tf)`` pair, or a previous
-        :class:`Solution` of the same problem shapes (warm start with its slacks and
-        multipliers).
+        decision vector ``(3 (nstep - 2) + 1,)``, a ``(positions (nstep, 3) metres, tf
+        seconds)`` pair, or a previous :class:`Solution` of the same problem shapes (warm
+        start with its slacks and multipliers).
     """
     if options is None:
         options = SolverOptions.for_dtype(problem.leg.start.dtype)
@@ -175,7 +192,7 @@ def init(problem: Problem, config: Config, options: SolverOptions | None = None,
 # ----------------------------------------------------------------------------- linear algebra
 
 
-def _max_step(v, dv, tau):
+def _max_step(v: _Rows, dv: _Rows, tau: float | jax.Array) -> jax.Array:
     """Largest alpha in (0, 1] with ``v + alpha dv >= (1 - tau) v``, over a row vector."""
     def one(a, b):
         ratio = jnp.where(b < 0, -tau * a / jnp.where(b < 0, b, -1.0), jnp.inf)
@@ -184,8 +201,10 @@ def _max_step(v, dv, tau):
     return jnp.minimum(1.0, _rmin(_rmap(one, v, dv)))
 
 
-def newton_factor(lin, sigma, lam, x, problem: Problem, config: Config, options: SolverOptions):
-    """The Newton matrix of a step, scaled and factorised: ``(factor, d, dt)``.
+def newton_factor(lin: dict[str, stencil.Group], sigma: dict[str, jax.Array],
+                  lam: dict[str, jax.Array], x: jax.Array, problem: Problem, config: Config,
+                  options: SolverOptions) -> tuple[banded.Factor, jax.Array, jax.Array]:
+    """The Newton matrix of a step, scaled and factorised: ``(factor, d (nb, bs), dt ())``.
 
     The band (:func:`jaxavoid.nlp.stencil.gauss_newton_band` of ``sigma``, the difference rows'
     curvature weighted by ``lam``, the cost Hessian, ``options.regularization``) is scaled
@@ -214,8 +233,11 @@ def newton_factor(lin, sigma, lam, x, problem: Problem, config: Config, options:
     return fac, d, dt
 
 
-def newton_solve(fac, d, dt, rhs, config: Config):
-    """Solves the Newton system of :func:`newton_factor` for a right-hand side ``(nvar,)``."""
+def newton_solve(fac: banded.Factor, d: jax.Array, dt: jax.Array, rhs: jax.Array,
+                 config: Config) -> jax.Array:
+    """Solves the Newton system of :func:`newton_factor` for a right-hand side ``(nvar,)``;
+    returns the step ``(nvar,)`` in the decision-vector layout (z steps zero in
+    horizontal-only mode)."""
     nb, bs = d.shape
     pts = rhs[:-1].reshape(nb, 3)[:, :bs]
     scaled = jnp.concatenate([(pts * d).reshape(-1), (rhs[-1] * dt)[None]])
@@ -229,7 +251,7 @@ def newton_solve(fac, d, dt, rhs, config: Config):
 # ----------------------------------------------------------------------------- the step
 
 
-def _refresh_candidates(state: State):
+def _refresh_candidates(state: State) -> tuple[State, jax.Array | None]:
     """Broad phase at the current iterate. Rows that keep their prism keep their slack,
     multiplier and elastic pair; returns the moved state and the ``(k, R)`` mask of new rows
     (None without a broad phase)."""
@@ -245,7 +267,8 @@ def _refresh_candidates(state: State):
     return state.replace(candidates=cand, **moved), ~carried
 
 
-def _restart_rows(state: State, c_prism, fresh, elastic: bool):
+def _restart_rows(state: State, c_prism: jax.Array, fresh: jax.Array | None,
+                  elastic: bool) -> State:
     """Slack, multiplier and elastic pair of the prism rows whose prism is new, started from
     their constraint values as in :func:`init`."""
     if fresh is None:
@@ -260,7 +283,8 @@ def _restart_rows(state: State, c_prism, fresh, elastic: bool):
     return state.replace(**out)
 
 
-def _left_out_clear(x, problem, config, cand):
+def _left_out_clear(x: jax.Array, problem: Problem, config: Config,
+                    cand: jax.Array | None) -> jax.Array:
     """Every prism the broad phase left out is clear of the path (always, without it)."""
     if cand is None or (not config.between_nodes and config.prism_form == "closest"):
         return jnp.asarray(True)
@@ -365,7 +389,8 @@ def step(state: State) -> State:
                     ad_max, kkt, mu, violation, ef)
 
 
-def _merit(ct, xt, st, vt, ef, rho, mu_t, problem, config):
+def _merit(ct: _Rows, xt: jax.Array, st: _Rows, vt: _Rows, ef: _Rows, rho: jax.Array,
+           mu_t: jax.Array, problem: Problem, config: Config) -> tuple[jax.Array, jax.Array]:
     """Infeasibility ``theta = sum |c - s + v|`` and the barrier function ``phi``."""
     theta = _rsum(_rmap(lambda a, b, e, vv: jnp.abs(a - b + e * vv), ct, st, ef, vt))
     barrier = _rsum(_rmap(jnp.log, st)) + _rsum(_rmap(
@@ -375,7 +400,10 @@ def _merit(ct, xt, st, vt, ef, rho, mu_t, problem, config):
     return theta, phi
 
 
-def _line_search(state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho, m_total):
+def _line_search(state: State, x: jax.Array, s: _Rows, v: _Rows, c: _Rows, dx: jax.Array,
+                 ds: _Rows, dv: _Rows, ap_max: jax.Array, mu_t: jax.Array, smoothing: jax.Array,
+                 ef: _Rows, rho: jax.Array,
+                 m_total: int) -> tuple[jax.Array, jax.Array, _Rows, jax.Array]:
     """Backtracking over a fixed list of step lengths, one trial at a time (most steps accept
     the first): accept when the infeasibility or the barrier function drops enough, and the
     infeasibility grows by at most ``options.infeasibility_growth``. Returns
@@ -414,7 +442,10 @@ def _line_search(state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho
     return accepted, steps[first], c_new, first + 1
 
 
-def _advance(state0, state, accepted, alpha, trials, c_new, d, ad_max, kkt, mu, violation, ef):
+def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
+             trials: jax.Array, c_new: _Rows, d: tuple[jax.Array, _Rows, _Rows, _Rows, _Rows],
+             ad_max: jax.Array, kkt: jax.Array, mu: jax.Array, violation: jax.Array,
+             ef: _Rows) -> State:
     """The iterate after the step, the stopping counters and the status."""
     problem, config, options = state.problem, state.config, state.options
     dx, ds, dlam, dv, dw = d
@@ -468,7 +499,7 @@ def _advance(state0, state, accepted, alpha, trials, c_new, d, ad_max, kkt, mu, 
     return where(state0.done, state0, new)
 
 
-def terminate(state: State):
+def terminate(state: State) -> tuple[jax.Array, jax.Array]:
     """``(done, status)``: whether the solve has ended, and its status so far (int32)."""
     return state.done, state.status
 
@@ -476,7 +507,7 @@ def terminate(state: State):
 # ----------------------------------------------------------------------------- finish
 
 
-def _exact_violation(x, problem, config):
+def _exact_violation(x: jax.Array, problem: Problem, config: Config) -> jax.Array:
     cons = model.constraints(x, problem, config)
     worst = [jnp.max(jnp.maximum(-v, 0.0)) for v in cons]
     return functools.reduce(jnp.maximum, worst)
@@ -510,7 +541,12 @@ def iterate(state: State) -> State:
     return jax.lax.while_loop(lambda st: ~terminate(st)[0], step, state)
 
 
-def _solve(problem, config, options, init_value):
+def _solve(
+    problem: Problem,
+    config: Config,
+    options: SolverOptions,
+    init_value: Solution | tuple[npt.ArrayLike, npt.ArrayLike] | npt.ArrayLike | None,
+) -> Solution:
     return finish(iterate(init(problem, config, options, init_value)))
 
 
@@ -523,7 +559,8 @@ def cache_size() -> int:
     return _solve_jit._cache_size()
 
 
-def solve(problem: Problem, config: Config, options: SolverOptions | None = None, init=None,
+def solve(problem: Problem, config: Config, options: SolverOptions | None = None,
+          init: Solution | tuple[npt.ArrayLike, npt.ArrayLike] | npt.ArrayLike | None = None,
           *, throw: bool = False) -> Solution:
     """Solves the avoidance NLP; works under ``jit`` and ``vmap`` (``throw=False`` there).
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -59,10 +60,10 @@ class State:
 
     problem: Problem
     x: jnp.ndarray
-    slacks: dict
-    multipliers: dict
-    elastic: dict
-    elastic_duals: dict
+    slacks: dict[str, jnp.ndarray]
+    multipliers: dict[str, jnp.ndarray]
+    elastic: dict[str, jnp.ndarray]
+    elastic_duals: dict[str, jnp.ndarray]
     candidates: jnp.ndarray | None
     mu: jnp.ndarray
     kkt: jnp.ndarray
@@ -78,12 +79,12 @@ class State:
     config: Config
     options: SolverOptions
 
-    def replace(self, **changes) -> State:
-        """A copy with ``changes``."""
+    def replace(self, **changes: Any) -> State:
+        """A copy with ``changes`` (field name -> new value)."""
         return dataclasses.replace(self, **changes)
 
 
-def where(pred, a: State, b: State) -> State:
+def where(pred: bool | jax.Array, a: State, b: State) -> State:
     """``a`` where ``pred`` (a scalar bool, or one per batch member), else ``b``."""
 
     def pick(x, y):
