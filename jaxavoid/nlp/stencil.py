@@ -15,9 +15,9 @@ tf. Constraints of one *kind* share a stencil: row ``r`` of a kind touches the p
 
 A row quantity of a kind is an ``(m, R)`` array (m constraints per row, R rows, rows minor). A
 *row vector* (constraint values, slacks, multipliers) is a dict ``kind -> (m, R)``; a
-:data:`Linearization` a dict ``kind -> Group``. Inactive entries (padding, masked prisms or
-obstacles, inactive ghost rows) are the constant :data:`~jaxavoid.nlp.model.INACTIVE` with zero
-derivative, so every kind keeps a fixed shape. Values equal those of :mod:`jaxavoid.nlp.model`.
+*linearization* (:func:`linearize`) a dict ``kind -> Group``. Inactive entries (padding,
+masked prisms or obstacles, inactive ghost rows) are the constant
+:data:`~jaxavoid.nlp.model.INACTIVE` with zero derivative, so every kind keeps a fixed shape. Values equal those of :mod:`jaxavoid.nlp.model`.
 """
 
 from __future__ import annotations
