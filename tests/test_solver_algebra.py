@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxavoid import Config, solver
+from jaxavoid import Config, paper_scenarios, solver
 from jaxavoid.batch import random_problems
 from jaxavoid.nlp import broadphase, model, stencil
 from jaxavoid.solver import banded
@@ -113,8 +113,9 @@ def test_banded_factor_solves_like_a_dense_solve(block):
 
 
 def test_step_loop_equals_solve():
-    problems, config, _ = random_problems(2, seed=5, nstep=NSTEP, min_boxes=3, max_boxes=8)
-    problem = _member(problems, 1)
+    # The shapes of tests/test_solver.py (its compiled solve is reused).
+    scenario = paper_scenarios()[1]
+    problem, config = scenario.problem(b=1.0), scenario.config(25)
     options = SolverOptions()
     want = solver.solve(problem, config, options)
     step = jax.jit(solver.step)
