@@ -42,6 +42,17 @@ OBSTACLE_COLORS = ("#555555", "#e377c2", "#17becf", "#bcbd22")
 STATIC_M = 0.05  # an obstacle that moves less than this over the maneuver is drawn as a point
 
 
+def _metric_axes(ax: Axes, xlim: tuple, ylim: tuple, ylabel: str) -> None:
+    """Equal-aspect axes in metres over ``xlim`` x ``ylim`` with a light grid; the vertical
+    axis is ``ylabel`` (``"y"`` for a top view, ``"z"`` for a side view)."""
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel(f"{ylabel} (m)")
+    ax.grid(alpha=0.3, lw=0.5)
+
+
 def _run_style(i):
     """Colour, line style, width and z-order of run ``i``: later runs thinner and on top."""
     style, width = LINES[i % len(LINES)]
@@ -202,12 +213,7 @@ def plot_top_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[s
     t_c, _ = _collision_time(ref)
     _obstacles(ax, ref, sc, _obstacle_span(ref), t_c, (0, 1))
     _runs(ax, results, labels, t_c, (0, 1))
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(alpha=0.3, lw=0.5)
+    _metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     ax.set_title(title or f"{sc.name}: top view", fontsize=9)
     _legend_below(ax, ncol=3)
 
@@ -224,12 +230,7 @@ def plot_side_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[
     _obstacles(ax, ref, sc, _obstacle_span(ref), t_c, (0, 2))
     _runs(ax, results, labels, t_c, (0, 2))
     ax.axhline(sc.room.h_max, color="k", lw=0.6, ls="-.", label=f"h_max = {sc.room.h_max:g} m")
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(0.0, sc.room.h_max + 0.3)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.grid(alpha=0.3, lw=0.5)
+    _metric_axes(ax, (lo[0], hi[0]), (0.0, sc.room.h_max + 0.3), "z")
     ax.set_title(title or f"{sc.name}: side view", fontsize=9)
     _legend_below(ax, ncol=3)
 
@@ -350,12 +351,7 @@ def animation_figure(result: MissionResult, *, step: float = 0.25, width: float 
     ax = fig.add_subplot(1, 1, 1)
     lo, hi = _window([result], pad=1.2, min_aspect=0.35)
     _draw_prisms_xy(ax, sc, lo, hi)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(alpha=0.3, lw=0.5)
+    _metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     p_all = result.path.positions
     ax.plot(p_all[:, 0], p_all[:, 1], color="#bbbbbb", lw=1.0, label="whole flown path")
     trail, = ax.plot([], [], color=COLORS[0], lw=2.0, label="flown so far")
