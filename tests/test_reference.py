@@ -195,7 +195,7 @@ def test_matches_nlp_padding_covariance_vertical_leg(vertical, horizontal_only, 
 # ------------------------------------------------------------------------------------------
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _solved(name, nstep, a, b, form="all", between=False):
     """IPOPT on a paper scenario; the paper's node NLP unless ``between``."""
     sc = SCENARIOS[name]

@@ -64,8 +64,8 @@ from ..problem import make_leg
 from ..solver.interior import solve
 from ..solver.solution import SolverOptions
 from ..world.path import Path, hover, straight
-from ..world.route import path_length
 from ..world.preflight import preflight
+from ..world.route import path_length
 from ..world.scenario import Scenario
 from . import tracks as mt
 from .geometry import brake_along, brake_straight, max_acceleration, prism_distances

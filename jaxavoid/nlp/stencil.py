@@ -17,7 +17,8 @@ A row quantity of a kind is an ``(m, R)`` array (m constraints per row, R rows, 
 *row vector* (constraint values, slacks, multipliers) is a dict ``kind -> (m, R)``; a
 *linearization* (:func:`linearize`) a dict ``kind -> Group``. Inactive entries (padding,
 masked prisms or obstacles, inactive ghost rows) are the constant
-:data:`~jaxavoid.nlp.model.INACTIVE` with zero derivative, so every kind keeps a fixed shape. Values equal those of :mod:`jaxavoid.nlp.model`.
+:data:`~jaxavoid.nlp.model.INACTIVE` with zero derivative, so every kind keeps a fixed shape.
+Values equal those of :mod:`jaxavoid.nlp.model`.
 """
 
 from __future__ import annotations

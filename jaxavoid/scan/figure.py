@@ -8,9 +8,8 @@ import os
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .pipeline import ScanResult
-
 from ..output.files import save_figure
+from .pipeline import ScanResult
 
 _EDGES = [(a, b) for a, b in itertools.combinations(range(8), 2)
           if bin(a ^ b).count("1") == 1]

@@ -24,10 +24,10 @@ from .interior import (
     step as step,
     terminate as terminate,
 )
-from .state import State as State
 from .solution import (
     STATUS_MESSAGES as STATUS_MESSAGES,
     Solution as Solution,
     SolverOptions as SolverOptions,
     Status as Status,
 )
+from .state import State as State
