@@ -160,13 +160,6 @@ def markdown(report) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _load():
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return None
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
@@ -183,6 +176,7 @@ def main(argv=None):
     import jaxavoid as ja
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import load_average
     from stages import markdown as profile_markdown, stage_profile
 
     sizes = args.batch or ([1, 64, 256] if args.quick else [1, 64, 256, 1024])
@@ -193,7 +187,7 @@ def main(argv=None):
     meta = dict(command="python bench/batch.py " + " ".join(argv if argv is not None
                                                              else sys.argv[1:]),
                 machine=platform.platform(), cpus=os.cpu_count(), jax=jax.__version__,
-                devices=[str(d) for d in jax.local_devices()], load_start=_load(),
+                devices=[str(d) for d in jax.local_devices()], load_start=load_average(),
                 threads=f"XLA_FLAGS={os.environ.get('XLA_FLAGS')!r}, OPENBLAS/OMP/MKL_NUM_"
                 f"THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}", nstep=args.nstep,
                 seed=args.seed, problems=max(sizes), loop_count=loop_count,
@@ -208,7 +202,7 @@ def main(argv=None):
     prof = stage_profile(problems, config, ja.SolverOptions(), [1, 64, 256])
     report["profile"] = prof
     report["profile_lines"] = profile_markdown(prof)
-    meta["load_end"] = _load()
+    meta["load_end"] = load_average()
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "batch.json").write_text(json.dumps(report, indent=1))
     text = markdown(report)

@@ -196,13 +196,6 @@ def markdown(rows, summ, profile_lines, meta) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _load():
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return None
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--nstep", type=int, nargs="+", default=None)
@@ -212,25 +205,27 @@ def main(argv=None):
     parser.add_argument("--no-compile-probe", action="store_true")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import load_average
+
     nsteps = args.nstep or ([25, 50] if args.quick else [25, 50, 100])
     repeats = args.repeats or (5 if args.quick else 9)
     meta = dict(command="python bench/solve.py " + " ".join(argv if argv is not None
                                                              else sys.argv[1:]),
                 machine=platform.platform(), cpus=os.cpu_count(), jax=jax.__version__,
-                load_start=_load(), threads=f"XLA_FLAGS={os.environ.get('XLA_FLAGS')!r}, "
+                load_start=load_average(), threads=f"XLA_FLAGS={os.environ.get('XLA_FLAGS')!r}, "
                 f"OPENBLAS/OMP/MKL_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     compile_s = {} if args.no_compile_probe else {n: first_solve_seconds(n) for n in nsteps}
     rows = run(nsteps, repeats, 1 if args.quick else 3, args.ipopt_max_iter)
     import jaxavoid as ja
     from jaxavoid import batch
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from stages import markdown as profile_markdown, stage_profile
 
     problems, _, _ = batch.random_problems(1, seed=3, nstep=50, min_boxes=3, max_boxes=15)
     prof = stage_profile(problems, ja.Config(nstep=50), ja.SolverOptions(), [1])
     summ = summary(rows, nsteps, compile_s)
-    meta["load_end"] = _load()
+    meta["load_end"] = load_average()
     args.out.mkdir(parents=True, exist_ok=True)
     report = dict(meta=meta, rows=rows, summary={str(k): v for k, v in summ.items()},
                   profile=prof)
