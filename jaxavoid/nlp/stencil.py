@@ -210,8 +210,20 @@ def values(x: jnp.ndarray, problem: Problem, config: Config,
 
 
 def flatten(tree: dict[str, jnp.ndarray]) -> jnp.ndarray:
-    """A row vector as one flat array (kinds in sorted order, each row-major ``(m, R)``)."""
+    """A row vector ``{kind: (m, R)}`` as one flat array ``(M,)``, M the number of constraints
+    (kinds in sorted order, the order of a dict's pytree leaves; each row-major ``(m, R)``)."""
     return jnp.concatenate([jnp.reshape(tree[k], (-1,)) for k in sorted(tree)])
+
+
+def unflatten(flat: jnp.ndarray, spec: dict[str, Kind]) -> dict[str, jnp.ndarray]:
+    """The inverse of :func:`flatten`: the row vector ``{kind: (m, R)}`` of the kinds ``spec``
+    (as from :func:`kinds`) from a flat array ``(M,)``, by static slices and reshapes."""
+    out, start = {}, 0
+    for name in sorted(spec):
+        size = spec[name].size * spec[name].rows
+        out[name] = jnp.reshape(flat[start : start + size], (spec[name].size, spec[name].rows))
+        start += size
+    return out
 
 
 # ----------------------------------------------------------------------------- products

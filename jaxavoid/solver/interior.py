@@ -28,11 +28,10 @@ when every prism the broad phase left out is clear of the path), NONFINITE, INFE
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
-from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import numpy.typing as npt
 
 from ..errors import InvalidProblemError, SolveError
@@ -46,32 +45,13 @@ from .state import State, where
 
 _ALPHAS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.02, 0.005, 0.001)
 
-_Rows = dict[str, jax.Array]
-"""A row vector ``{kind: (m, R)}`` (see :mod:`jaxavoid.nlp.stencil`)."""
+_Flat = jax.Array
+"""A row vector (:mod:`jaxavoid.nlp.stencil`: ``{kind: (m, R)}``) as one flat array ``(M,)``, M
+the number of constraints (:func:`jaxavoid.nlp.stencil.flatten`): the form of every row vector
+inside :func:`step`; the state and the stencil keep the dicts."""
 
 
 # ----------------------------------------------------------------------------- row vectors
-
-
-def _rmap(fn: Callable[..., Any], *trees: Any) -> Any:
-    return jax.tree_util.tree_map(fn, *trees)
-
-
-def _rsum(tree: _Rows) -> jax.Array:
-    return sum(jnp.sum(v) for v in jax.tree_util.tree_leaves(tree))
-
-
-def _rmax(tree: _Rows) -> jax.Array:
-    return functools.reduce(jnp.maximum, [jnp.max(v) for v in jax.tree_util.tree_leaves(tree)])
-
-
-def _rmin(tree: _Rows) -> jax.Array:
-    return functools.reduce(jnp.minimum, [jnp.min(v) for v in jax.tree_util.tree_leaves(tree)])
-
-
-def _rall_finite(tree: _Rows) -> jax.Array:
-    return functools.reduce(jnp.logical_and,
-                            [jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(tree)])
 
 
 def elastic_rows(problem: Problem, config: Config, options: SolverOptions) -> dict[str, bool]:
@@ -79,6 +59,22 @@ def elastic_rows(problem: Problem, config: Config, options: SolverOptions) -> di
     on = options.elastic_penalty > 0
     return {name: kind.geometric and on
             for name, kind in stencil.problem_kinds(problem, config).items()}
+
+
+def _elastic_mask(problem: Problem, config: Config, options: SolverOptions,
+                  dtype: npt.DTypeLike) -> np.ndarray:
+    """``(M,)`` static (a constant under ``jit``): 1 on the rows of the kinds of
+    :func:`elastic_rows`, 0 elsewhere, in the flat layout (kinds in sorted order)."""
+    spec = stencil.problem_kinds(problem, config)
+    elastic = elastic_rows(problem, config, options)
+    return np.concatenate([np.full(spec[k].size * spec[k].rows, float(elastic[k]), dtype)
+                           for k in sorted(spec)])
+
+
+def _flat_rows(state: State) -> tuple[_Flat, _Flat, _Flat, _Flat]:
+    """The state's slacks, multipliers, elastic variables and elastic duals, flat ``(M,)``."""
+    return tuple(stencil.flatten(tree) for tree in (state.slacks, state.multipliers,
+                                                    state.elastic, state.elastic_duals))
 
 
 def _smoothing(mu: jax.Array, options: SolverOptions) -> jax.Array:
@@ -170,10 +166,10 @@ def init(
                                                       s0["prism"])
             l_old["prism"], _ = broadphase.carry_rows(init.candidates, cand, l_old["prism"],
                                                       l0["prism"])
-        s0 = _rmap(lambda s, c: jnp.maximum(jnp.asarray(s, dtype), jnp.maximum(c, 1e-8)),
-                   s_old, c0)
-        l0 = _rmap(lambda v: jnp.maximum(jnp.asarray(v, dtype), 1e-8), l_old)
-        mu0 = jnp.maximum(_rsum(_rmap(jnp.multiply, s0, l0)) / stencil.count(
+        s0 = stencil.rows_map(
+            lambda s, c: jnp.maximum(jnp.asarray(s, dtype), jnp.maximum(c, 1e-8)), s_old, c0)
+        l0 = stencil.rows_map(lambda v: jnp.maximum(jnp.asarray(v, dtype), 1e-8), l_old)
+        mu0 = jnp.maximum(jnp.sum(stencil.flatten(s0) * stencil.flatten(l0)) / stencil.count(
             stencil.problem_kinds(problem, config)), options.mu_min)
     pairs = {k: _elastic_start(c0[k], s0[k], l0[k], mu0, elastic[k], options) for k in c0}
     v0 = {k: p[0] for k, p in pairs.items()}
@@ -192,13 +188,10 @@ def init(
 # ----------------------------------------------------------------------------- linear algebra
 
 
-def _max_step(v: _Rows, dv: _Rows, tau: float | jax.Array) -> jax.Array:
-    """Largest alpha in (0, 1] with ``v + alpha dv >= (1 - tau) v``, over a row vector."""
-    def one(a, b):
-        ratio = jnp.where(b < 0, -tau * a / jnp.where(b < 0, b, -1.0), jnp.inf)
-        return jnp.min(ratio)
-
-    return jnp.minimum(1.0, _rmin(_rmap(one, v, dv)))
+def _max_step(v: _Flat, dv: _Flat, tau: float | jax.Array) -> jax.Array:
+    """Largest alpha in (0, 1] with ``v + alpha dv >= (1 - tau) v``, over a flat row vector."""
+    ratio = jnp.where(dv < 0, -tau * v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+    return jnp.minimum(1.0, jnp.min(ratio))
 
 
 def newton_factor(lin: dict[str, stencil.Group], sigma: dict[str, jax.Array],
@@ -293,57 +286,54 @@ def _left_out_clear(x: jax.Array, problem: Problem, config: Config,
 
 
 def step(state: State) -> State:
-    """One interior-point iteration (a no-op once ``state.done``)."""
+    """One interior-point iteration (a no-op once ``state.done``). Its row vectors are flat
+    ``(M,)`` arrays, split into kinds only for the stencil's products and the new state."""
     problem, config, options = state.problem, state.config, state.options
     state0 = state
     state, fresh = _refresh_candidates(state)
     cand = state.candidates
-    dtype = state.x.dtype
-    elastic = elastic_rows(problem, config, options)
-    ef = {k: jnp.asarray(float(e), dtype) for k, e in elastic.items()}
-    rho = jnp.asarray(options.elastic_penalty, dtype)
-    m_total = sum(k.rows * k.size * (1 + elastic[name])
-                  for name, k in stencil.problem_kinds(problem, config).items())
+    spec = stencil.problem_kinds(problem, config)
+    ef = _elastic_mask(problem, config, options, state.x.dtype)
+    rho = jnp.asarray(options.elastic_penalty, state.x.dtype)
+    m_total = ef.size + int(np.count_nonzero(ef))
+
+    def unflat(rows):
+        return stencil.unflatten(rows, spec)
 
     def average_complementarity(s, lam, v, w):
-        return (_rsum(_rmap(jnp.multiply, s, lam))
-                + _rsum(_rmap(lambda e, a, b: e * a * b, ef, v, w))) / m_total
+        return jnp.sum(s * lam + ef * v * w) / m_total
 
-    mu_start = jnp.maximum(average_complementarity(state.slacks, state.multipliers,
-                                                   state.elastic, state.elastic_duals),
-                           options.mu_min)
+    mu_start = jnp.maximum(average_complementarity(*_flat_rows(state)), options.mu_min)
     smoothing = _smoothing(mu_start, options)
     lin = stencil.linearize(state.x, problem, config, smoothing, cand)
-    c = {k: g.c for k, g in lin.items()}
-    state = _restart_rows(state.replace(mu=mu_start), c["prism"], fresh, elastic["prism"])
-    x, s, lam, v, w = state.x, state.slacks, state.multipliers, state.elastic, state.elastic_duals
+    state = _restart_rows(state.replace(mu=mu_start), lin["prism"].c, fresh,
+                          elastic_rows(problem, config, options)["prism"])
+    x, c = state.x, stencil.flatten({k: g.c for k, g in lin.items()})
+    s, lam, v, w = _flat_rows(state)
     mu = jnp.maximum(average_complementarity(s, lam, v, w), options.mu_min)
     grad = jax.grad(model.objective)(x, problem, config)
-    rd = grad - stencil.vjp(lin, lam, problem, config)
-    rv = _rmap(lambda e, a, b: e * (rho - a - b), ef, lam, w)
-    rp = _rmap(lambda a, b, e, vv: a - b + e * vv, c, s, ef, v)
-    sd = jnp.maximum(100.0, _rsum(_rmap(jnp.abs, lam)) / stencil.count(
-        stencil.problem_kinds(problem, config))) / 100.0
-    violation = _rmax(_rmap(lambda a: jnp.maximum(-a, 0.0), c))
-    comp = jnp.maximum(_rmax(_rmap(lambda a, b: jnp.maximum(a, 0.0) * b, c, lam)),
-                       _rmax(_rmap(lambda e, a, b: e * a * b, ef, v, w)))
-    kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(rd)), _rmax(_rmap(jnp.abs, rv))) / sd,
+    rd = grad - stencil.vjp(lin, unflat(lam), problem, config)
+    rv = ef * (rho - lam - w)
+    rp = c - s + ef * v
+    sd = jnp.maximum(100.0, jnp.sum(jnp.abs(lam)) / stencil.count(spec)) / 100.0
+    violation = jnp.max(jnp.maximum(-c, 0.0))
+    comp = jnp.max(jnp.maximum(jnp.maximum(c, 0.0) * lam, ef * v * w))
+    kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(rd)), jnp.max(jnp.abs(rv))) / sd,
                       jnp.maximum(violation, comp / sd))
-    w_safe = _rmap(lambda e, a: jnp.where(e > 0, a, 1.0), ef, w)
-    v_safe = _rmap(lambda e, a: jnp.where(e > 0, a, 1.0), ef, v)
-    sigma = _rmap(lambda a, b, e, vv, ww: 1.0 / (a / b + e * vv / ww), s, lam, ef, v, w_safe)
-    fac, dsc, dtsc = newton_factor(lin, sigma, lam, x, problem, config, options)
+    w_safe = jnp.where(ef > 0, w, 1.0)
+    v_safe = jnp.where(ef > 0, v, 1.0)
+    sigma = 1.0 / (s / lam + ef * v / w_safe)
+    fac, dsc, dtsc = newton_factor(lin, unflat(sigma), unflat(lam), x, problem, config, options)
 
     def direction(rc_s, rc_v):
-        q = _rmap(lambda p, r, la, e, r2, vv, r3, ww: p + r / la - e * (r2 + vv * r3) / ww,
-                  rp, rc_s, lam, ef, rc_v, v, rv, w_safe)
+        q = rp + rc_s / lam - ef * (rc_v + v * rv) / w_safe
         dx = newton_solve(fac, dsc, dtsc, -rd - stencil.vjp(
-            lin, _rmap(jnp.multiply, sigma, q), problem, config), config)
-        jdx = stencil.jvp(lin, dx, problem, config)
-        dlam = _rmap(lambda sg, a, b: -sg * (a + b), sigma, q, jdx)
-        ds = _rmap(lambda r, ss, dl, la: -(r + ss * dl) / la, rc_s, s, dlam, lam)
-        dw = _rmap(lambda e, r3, dl: e * (r3 - dl), ef, rv, dlam)
-        dv = _rmap(lambda e, r2, vv, d2, ww: -e * (r2 + vv * d2) / ww, ef, rc_v, v, dw, w_safe)
+            lin, unflat(sigma * q), problem, config), config)
+        jdx = stencil.flatten(stencil.jvp(lin, dx, problem, config))
+        dlam = -sigma * (q + jdx)
+        ds = -(rc_s + s * dlam) / lam
+        dw = ef * (rv - dlam)
+        dv = -ef * (rc_v + v * dw) / w_safe
         return dx, ds, dlam, dv, dw
 
     def step_bounds(d, tau):
@@ -365,49 +355,43 @@ def step(state: State) -> State:
         d = direction(rc_s, rc_v)
         _, ds_a, dl_a, dv_a, dw_a = d
         ap, ad = step_bounds(d, 1.0)
-        mu_aff = average_complementarity(_rmap(lambda a, b: a + ap * b, s, ds_a),
-                                         _rmap(lambda a, b: a + ad * b, lam, dl_a),
-                                         _rmap(lambda a, b: a + ap * b, v, dv_a),
-                                         _rmap(lambda a, b: a + ad * b, w, dw_a))
+        mu_aff = average_complementarity(s + ap * ds_a, lam + ad * dl_a, v + ap * dv_a,
+                                         w + ad * dw_a)
         mu_c = jnp.maximum(jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0) * mu, mu_floor)
         predictor = i == 0
-        next_s = _rmap(lambda a, b, da, db, r: jnp.where(predictor, a * b + da * db - mu_c, r),
-                       s, lam, ds_a, dl_a, rc_s)
-        next_v = _rmap(lambda e, a, b, da, db, r: jnp.where(
-            predictor, e * (a * b + da * db - mu_c), r), ef, v, w, dv_a, dw_a, rc_v)
+        next_s = jnp.where(predictor, s * lam + ds_a * dl_a - mu_c, rc_s)
+        next_v = jnp.where(predictor, ef * (v * w + dv_a * dw_a - mu_c), rc_v)
         return next_s, next_v, jnp.where(predictor, mu_c, mu_t), d
 
-    zeros = (jnp.zeros_like(x),) + tuple(_rmap(jnp.zeros_like, s) for _ in range(4))
-    _, _, mu_t, d = jax.lax.fori_loop(
-        0, 2, predictor_corrector,
-        (_rmap(jnp.multiply, s, lam), _rmap(lambda e, a, b: e * a * b, ef, v, w), mu, zeros))
-    dx, ds, dlam, dv, dw = d
+    zeros = (jnp.zeros_like(x),) + (jnp.zeros_like(s),) * 4
+    _, _, mu_t, d = jax.lax.fori_loop(0, 2, predictor_corrector,
+                                      (s * lam, ef * v * w, mu, zeros))
     ap_max, ad_max = step_bounds(d, jnp.maximum(0.99, 1.0 - mu_t))
+    dx, ds, _, dv, _ = d
     accepted, alpha, c_new, trials = _line_search(
         state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho, m_total)
-    return _advance(state0, state, accepted, alpha, trials, c_new, (dx, ds, dlam, dv, dw),
-                    ad_max, kkt, mu, violation, ef)
+    return _advance(state0, state, accepted, alpha, trials, c_new, (s, lam, v, w), d, ad_max,
+                    kkt, mu, violation, ef)
 
 
-def _merit(ct: _Rows, xt: jax.Array, st: _Rows, vt: _Rows, ef: _Rows, rho: jax.Array,
+def _merit(ct: _Flat, xt: jax.Array, st: _Flat, vt: _Flat, ef: np.ndarray, rho: jax.Array,
            mu_t: jax.Array, problem: Problem, config: Config) -> tuple[jax.Array, jax.Array]:
-    """Infeasibility ``theta = sum |c - s + v|`` and the barrier function ``phi``."""
-    theta = _rsum(_rmap(lambda a, b, e, vv: jnp.abs(a - b + e * vv), ct, st, ef, vt))
-    barrier = _rsum(_rmap(jnp.log, st)) + _rsum(_rmap(
-        lambda e, vv: e * jnp.log(jnp.where(e > 0, vv, 1.0)), ef, vt))
-    phi = (model.objective(xt, problem, config) + rho * _rsum(_rmap(jnp.multiply, ef, vt))
-           - mu_t * barrier)
+    """Infeasibility ``theta = sum |c - s + v|`` and the barrier function ``phi``, of flat row
+    vectors ``(M,)`` (``ef`` the elastic mask)."""
+    theta = jnp.sum(jnp.abs(ct - st + ef * vt))
+    barrier = jnp.sum(jnp.log(st) + ef * jnp.log(jnp.where(ef > 0, vt, 1.0)))
+    phi = model.objective(xt, problem, config) + rho * jnp.sum(ef * vt) - mu_t * barrier
     return theta, phi
 
 
-def _line_search(state: State, x: jax.Array, s: _Rows, v: _Rows, c: _Rows, dx: jax.Array,
-                 ds: _Rows, dv: _Rows, ap_max: jax.Array, mu_t: jax.Array, smoothing: jax.Array,
-                 ef: _Rows, rho: jax.Array,
-                 m_total: int) -> tuple[jax.Array, jax.Array, _Rows, jax.Array]:
+def _line_search(state: State, x: jax.Array, s: _Flat, v: _Flat, c: _Flat, dx: jax.Array,
+                 ds: _Flat, dv: _Flat, ap_max: jax.Array, mu_t: jax.Array, smoothing: jax.Array,
+                 ef: np.ndarray, rho: jax.Array,
+                 m_total: int) -> tuple[jax.Array, jax.Array, _Flat, jax.Array]:
     """Backtracking over a fixed list of step lengths, one trial at a time (most steps accept
     the first): accept when the infeasibility or the barrier function drops enough, and the
     infeasibility grows by at most ``options.infeasibility_growth``. Returns
-    ``(accepted, alpha, constraint values at the trial, trials)``."""
+    ``(accepted, alpha, flat constraint values at the trial (M,), trials)``."""
     problem, config, options = state.problem, state.config, state.options
     theta0, phi0 = _merit(c, x, s, v, ef, rho, mu_t, problem, config)
     steps = jnp.asarray(_ALPHAS, x.dtype) * ap_max
@@ -432,10 +416,9 @@ def _line_search(state: State, x: jax.Array, s: _Rows, v: _Rows, c: _Rows, dx: j
         k, _, _ = carry
         a = steps[k + 1]
         xt = x + a * dx
-        st = _rmap(lambda p, q: p + a * q, s, ds)
-        vt = _rmap(lambda p, q: p + a * q, v, dv)
-        ct = stencil.values(xt, problem, config, smoothing, state.candidates)
-        return k + 1, acceptable(*_merit(ct, xt, st, vt, ef, rho, mu_t, problem, config)), ct
+        ct = stencil.flatten(stencil.values(xt, problem, config, smoothing, state.candidates))
+        theta, phi = _merit(ct, xt, s + a * ds, v + a * dv, ef, rho, mu_t, problem, config)
+        return k + 1, acceptable(theta, phi), ct
 
     first, accepted, c_new = jax.lax.while_loop(cond, body, (jnp.asarray(-1),
                                                              jnp.asarray(False), c))
@@ -443,25 +426,26 @@ def _line_search(state: State, x: jax.Array, s: _Rows, v: _Rows, c: _Rows, dx: j
 
 
 def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
-             trials: jax.Array, c_new: _Rows, d: tuple[jax.Array, _Rows, _Rows, _Rows, _Rows],
-             ad_max: jax.Array, kkt: jax.Array, mu: jax.Array, violation: jax.Array,
-             ef: _Rows) -> State:
-    """The iterate after the step, the stopping counters and the status."""
+             trials: jax.Array, c_new: _Flat, rows: tuple[_Flat, _Flat, _Flat, _Flat],
+             d: tuple[jax.Array, _Flat, _Flat, _Flat, _Flat], ad_max: jax.Array,
+             kkt: jax.Array, mu: jax.Array, violation: jax.Array, ef: np.ndarray) -> State:
+    """The iterate after the step, the stopping counters and the status; ``rows`` are the
+    flat slacks, multipliers and elastic pair of ``state``, split into kinds for the result."""
     problem, config, options = state.problem, state.config, state.options
     dx, ds, dlam, dv, dw = d
+    s, lam, v, w = rows
     tiny = jnp.finfo(state.x.dtype).tiny
-    x, s, lam, v, w = state.x, state.slacks, state.multipliers, state.elastic, state.elastic_duals
+    x = state.x
     x_new = x + alpha * dx
-    v_new = _rmap(lambda e, a, b: e * (a + alpha * b), ef, v, dv)
-    lam_new = _rmap(lambda a, b: jnp.maximum(a + ad_max * b, tiny), lam, dlam)
-    w_new = _rmap(lambda e, a, b: jnp.where(e > 0, jnp.maximum(a + ad_max * b, tiny), 1.0),
-                  ef, w, dw)
+    v_new = ef * (v + alpha * dv)
+    lam_new = jnp.maximum(lam + ad_max * dlam, tiny)
+    w_new = jnp.where(ef > 0, jnp.maximum(w + ad_max * dw, tiny), 1.0)
     # Safeguard: a slack never lags far behind its constraint value.
-    s_new = _rmap(lambda a, b, cn, e, vn: jnp.maximum(a + alpha * b, jnp.minimum(
-        cn + e * vn, a + alpha * b + 10.0 * jnp.abs(b) + 1.0)), s, ds, c_new, ef, v_new)
-    good = (jnp.all(jnp.isfinite(x_new)) & _rall_finite(s_new) & _rall_finite(lam_new)
-            & _rall_finite(v_new) & _rall_finite(w_new))
-    violation_new = _rmax(_rmap(lambda a: jnp.maximum(-a, 0.0), c_new))
+    s_new = jnp.maximum(s + alpha * ds, jnp.minimum(c_new + ef * v_new,
+                                                    s + alpha * ds + 10.0 * jnp.abs(ds) + 1.0))
+    good = jnp.all(jnp.isfinite(x_new)) & jnp.all(
+        jnp.isfinite(s_new) & jnp.isfinite(lam_new) & jnp.isfinite(v_new) & jnp.isfinite(w_new))
+    violation_new = jnp.max(jnp.maximum(-c_new, 0.0))
     progress = violation_new < 0.99 * state.best_violation
     stuck = ~progress & (violation_new > options.infeasible_violation)
     stall = jnp.where(stuck, state.stall + 1, 0)
@@ -484,12 +468,13 @@ def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
                             Status.INFEASIBLE, Status.ITERATION_LIMIT))).astype(jnp.int32)
     done = converged | limit | nonfinite | stalled
     take = good & ~converged & ~limit
+    spec = stencil.problem_kinds(problem, config)
 
     def pick(new, old):
-        return _rmap(lambda a, b: jnp.where(take, a, b), new, old)
+        return stencil.unflatten(jnp.where(take, new, old), spec)
 
     new = state.replace(
-        x=pick(x_new, x), slacks=pick(s_new, s), multipliers=pick(lam_new, lam),
+        x=jnp.where(take, x_new, x), slacks=pick(s_new, s), multipliers=pick(lam_new, lam),
         elastic=pick(v_new, v), elastic_duals=pick(w_new, w), mu=mu, kkt=kkt,
         violation=jnp.where(take, violation_new, violation),
         best_violation=jnp.minimum(state.best_violation, violation_new), stall=stall,
