@@ -88,9 +88,9 @@ def test_stencil_products_match_autodiff(name, smoothing):
 
 
 @pytest.mark.parametrize("block", [2, 3])
-def test_banded_factor_solves_like_a_dense_solve(block):
-    rng = np.random.default_rng(block)
-    nb = 12
+@pytest.mark.parametrize("nb", [1, 2, 5, 12, 23])
+def test_banded_factor_solves_like_a_dense_solve(block, nb):
+    rng = np.random.default_rng(block + 10 * nb)
     a = rng.normal(size=(nb * block + 1, nb * block + 1))
     # A random symmetric positive definite matrix with block bandwidth 2 and a dense border.
     j = np.arange(nb * block) // block

@@ -80,8 +80,17 @@ def _closest_by_ratio(points: jax.Array, room: Room, horizontal_only: bool) -> j
 def select(positions: jax.Array, room: Room, config: Config) -> jax.Array:
     """Candidate prism indices per row of the ``(nstep, 3)`` path ``positions`` (metres),
     ``(num_candidates, R)`` int32 (see the module doc)."""
+    return select_with_clearance(positions, room, config)[0]
+
+
+def select_with_clearance(positions: jax.Array, room: Room,
+                          config: Config) -> tuple[jax.Array, jax.Array]:
+    """:func:`select` and the :func:`left_out_clearance` of its selection, ``()`` metres, from
+    one evaluation of the distance bounds (``inf`` for the paper's ``closest`` form, whose
+    left-out prisms are not bounded)."""
     if not config.between_nodes and config.prism_form == "closest":
-        return _closest_by_ratio(positions[1:-1], room, config.horizontal_only)
+        picked = _closest_by_ratio(positions[1:-1], room, config.horizontal_only)
+        return picked, jnp.asarray(jnp.inf, positions.dtype)
     k = num_candidates(config, room.centers.shape[0])
     bounds = distance_bounds(positions, room, config)
     # k rounds of argmin (cheaper than a sort for the few candidates kept).
@@ -90,7 +99,7 @@ def select(positions: jax.Array, room: Room, config: Config) -> jax.Array:
         best = jnp.argmin(bounds, axis=-1)
         picked.append(best)
         bounds = jnp.where(jnp.arange(bounds.shape[-1])[None] == best[:, None], jnp.inf, bounds)
-    return jnp.stack(picked).astype(jnp.int32)
+    return jnp.stack(picked).astype(jnp.int32), jnp.min(bounds)
 
 
 def carry_rows(old: jax.Array, new: jax.Array, values: jax.Array,
@@ -98,15 +107,16 @@ def carry_rows(old: jax.Array, new: jax.Array, values: jax.Array,
     """Per-row values that follow their prism from the ``old`` to the ``new`` selection.
 
     Args:
-      old, new: ``(k, R)`` prism indices. values: ``(k, R)`` values aligned with ``old``.
-      fresh: ``(k, R)`` values for rows whose prism is new.
+      old, new: ``(k, R)`` prism indices. values: ``(..., k, R)`` values aligned with ``old``
+        (leading axes: several row quantities at once).
+      fresh: ``(..., k, R)`` values for rows whose prism is new.
 
     Returns:
-      ``(k, R)`` values aligned with ``new``, and the ``(k, R)`` bool mask of carried rows.
+      ``(..., k, R)`` values aligned with ``new``, and the ``(k, R)`` bool mask of carried rows.
     """
     same = new[:, None, :] == old[None, :, :]  # (k_new, k_old, R)
     carried = jnp.any(same, axis=1)
-    moved = jnp.sum(jnp.where(same, values[None, :, :], 0.0), axis=1)
+    moved = jnp.sum(jnp.where(same, values[..., None, :, :], 0.0), axis=-2)
     return jnp.where(carried, moved, fresh), carried
 
 

@@ -150,7 +150,7 @@ def solve(fac: Factor, rhs: jnp.ndarray) -> jnp.ndarray:
     zeros_m = jnp.zeros_like(fac.chol[0])
     # Row j of the back substitution needs L[j+1, j] and L[j+2, j].
     next1 = jnp.concatenate([fac.sub1[1:], zeros_m[None]], 0)
-    next2 = jnp.concatenate([fac.sub2[2:], zeros_m[None], zeros_m[None]], 0)
+    next2 = jnp.concatenate([fac.sub2[2:], zeros_m[None], zeros_m[None]], 0)[:nb]
 
     def backward(carry, row):
         x1, x2 = carry  # x_{j+1}, x_{j+2}

@@ -244,20 +244,21 @@ def newton_solve(fac: banded.Factor, d: jax.Array, dt: jax.Array, rhs: jax.Array
 # ----------------------------------------------------------------------------- the step
 
 
-def _refresh_candidates(state: State) -> tuple[State, jax.Array | None]:
+def _refresh_candidates(state: State) -> tuple[State, jax.Array | None, jax.Array]:
     """Broad phase at the current iterate. Rows that keep their prism keep their slack,
-    multiplier and elastic pair; returns the moved state and the ``(k, R)`` mask of new rows
-    (None without a broad phase)."""
-    cand = _candidates(state.x, state.problem, state.config)
-    if cand is None:
-        return state, None
-    moved, carried = {}, None
-    for field in ("slacks", "multipliers", "elastic", "elastic_duals"):
-        tree = dict(getattr(state, field))
-        tree["prism"], carried = broadphase.carry_rows(state.candidates, cand, tree["prism"],
-                                                       tree["prism"])
-        moved[field] = tree
-    return state.replace(candidates=cand, **moved), ~carried
+    multiplier and elastic pair; returns the moved state, the ``(k, R)`` mask of new rows
+    (None without a broad phase) and whether every left-out prism is clear of the path."""
+    problem, config = state.problem, state.config
+    if not broadphase.enabled(config, problem.room.centers.shape[0]):
+        return state, None, jnp.asarray(True)
+    positions, _ = model.unpack(state.x, problem, config)
+    cand, clearance = broadphase.select_with_clearance(positions, problem.room, config)
+    fields = ("slacks", "multipliers", "elastic", "elastic_duals")
+    prism = jnp.stack([getattr(state, field)["prism"] for field in fields])
+    prism, carried = broadphase.carry_rows(state.candidates, cand, prism, prism)
+    moved = {field: {**getattr(state, field), "prism": rows}
+             for field, rows in zip(fields, prism, strict=True)}
+    return state.replace(candidates=cand, **moved), ~carried, clearance > 0.0
 
 
 def _restart_rows(state: State, c_prism: jax.Array, fresh: jax.Array | None,
@@ -276,21 +277,12 @@ def _restart_rows(state: State, c_prism: jax.Array, fresh: jax.Array | None,
     return state.replace(**out)
 
 
-def _left_out_clear(x: jax.Array, problem: Problem, config: Config,
-                    cand: jax.Array | None) -> jax.Array:
-    """Every prism the broad phase left out is clear of the path (always, without it)."""
-    if cand is None or (not config.between_nodes and config.prism_form == "closest"):
-        return jnp.asarray(True)
-    positions, _ = model.unpack(x, problem, config)
-    return broadphase.left_out_clearance(positions, problem.room, config, cand) > 0.0
-
-
 def step(state: State) -> State:
     """One interior-point iteration (a no-op once ``state.done``). Its row vectors are flat
     ``(M,)`` arrays, split into kinds only for the stencil's products and the new state."""
     problem, config, options = state.problem, state.config, state.options
     state0 = state
-    state, fresh = _refresh_candidates(state)
+    state, fresh, clear = _refresh_candidates(state)
     cand = state.candidates
     spec = stencil.problem_kinds(problem, config)
     ef = _elastic_mask(problem, config, options, state.x.dtype)
@@ -371,7 +363,7 @@ def step(state: State) -> State:
     accepted, alpha, c_new, trials = _line_search(
         state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho, m_total)
     return _advance(state0, state, accepted, alpha, trials, c_new, (s, lam, v, w), d, ad_max,
-                    kkt, mu, violation, ef)
+                    (kkt, mu, violation, clear), ef)
 
 
 def _merit(ct: _Flat, xt: jax.Array, st: _Flat, vt: _Flat, ef: np.ndarray, rho: jax.Array,
@@ -428,12 +420,16 @@ def _line_search(state: State, x: jax.Array, s: _Flat, v: _Flat, c: _Flat, dx: j
 def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
              trials: jax.Array, c_new: _Flat, rows: tuple[_Flat, _Flat, _Flat, _Flat],
              d: tuple[jax.Array, _Flat, _Flat, _Flat, _Flat], ad_max: jax.Array,
-             kkt: jax.Array, mu: jax.Array, violation: jax.Array, ef: np.ndarray) -> State:
+             measures: tuple[jax.Array, jax.Array, jax.Array, jax.Array],
+             ef: np.ndarray) -> State:
     """The iterate after the step, the stopping counters and the status; ``rows`` are the
-    flat slacks, multipliers and elastic pair of ``state``, split into kinds for the result."""
+    flat slacks, multipliers and elastic pair of ``state``, split into kinds for the result;
+    ``measures`` the KKT error, barrier parameter and violation at ``state.x`` and whether every
+    prism the broad phase left out is clear of it."""
     problem, config, options = state.problem, state.config, state.options
     dx, ds, dlam, dv, dw = d
     s, lam, v, w = rows
+    kkt, mu, violation, clear = measures
     tiny = jnp.finfo(state.x.dtype).tiny
     x = state.x
     x_new = x + alpha * dx
@@ -449,7 +445,6 @@ def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
     progress = violation_new < 0.99 * state.best_violation
     stuck = ~progress & (violation_new > options.infeasible_violation)
     stall = jnp.where(stuck, state.stall + 1, 0)
-    clear = _left_out_clear(x, problem, config, state.candidates)
     strict = (kkt < options.tol) & (mu <= 10 * options.tol) & clear
     near = (kkt < options.acceptable_tol) & (violation < options.tol) & clear
     acceptable = jnp.where(near, state.acceptable + 1, 0)
