@@ -18,6 +18,10 @@ The border is eliminated by a Schur complement: with ``y_c = L^{-1} c``, ``K [x;
 gives ``t = (r_t - y_c . L^{-1} r) / (k_tt - |y_c|^2)`` and ``x = L^{-T} (L^{-1} r - y_c t)``.
 
 Cost per factorisation O(nb bs^3), per solve O(nb bs^2); no dense matrix is formed.
+
+A block cyclic reduction (pairs of points as 2 bs blocks, log2(nb) levels) was measured in its
+place at nstep 50: 13 % faster per step at batch 1, 12 % slower per lane at batch 256 (8 times
+the flops in its 2 bs blocks) and half again the compile time, so the scan stays.
 """
 
 from __future__ import annotations
