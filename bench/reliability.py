@@ -18,11 +18,13 @@ Without ``--label`` the labelled set is solved in one ``solve_batch`` call and c
 
     python bench/reliability.py            # compare; writes bench/results/reliability.md
     python bench/reliability.py --label    # relabel with IPOPT (about an hour)
+    python bench/reliability.py --candidate-prisms 4   # another broad phase; prints only
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from collections import Counter
@@ -83,8 +85,9 @@ def label(count: int, seed: int) -> None:
     LABELS.write_text(json.dumps(dict(meta=meta, rows=rows), indent=1) + "\n")
 
 
-def compare() -> dict:
-    """Solves the labelled set in one batch and compares with the labels."""
+def compare(candidate_prisms: int | None = None) -> dict:
+    """Solves the labelled set in one batch and compares with the labels (with
+    ``candidate_prisms`` broad-phase candidates per segment instead of the default)."""
     from jaxavoid import batch, verify
 
     jax = _jax()
@@ -95,6 +98,8 @@ def compare() -> dict:
         if fingerprint(problems, row["i"]) != row["fingerprint"]:
             raise SystemExit(f"problem {row['i']} differs from its label: the generator changed;"
                              " relabel with --label")
+    if candidate_prisms is not None:
+        config = dataclasses.replace(config, candidate_prisms=candidate_prisms)
     t0 = time.perf_counter()
     res = batch.solve_batch(problems, config)
     wall = time.perf_counter() - t0
@@ -157,12 +162,17 @@ def main() -> None:
     parser.add_argument("--label", action="store_true", help="relabel with IPOPT")
     parser.add_argument("--count", type=int, default=120)
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--candidate-prisms", type=int, default=None,
+                        help="broad-phase candidates per segment (prints only; the results "
+                             "files keep the default configuration)")
     args = parser.parse_args()
     if args.label:
         label(args.count, args.seed)
         return
-    out = compare()
+    out = compare(args.candidate_prisms)
     print(json.dumps(out, indent=1))
+    if args.candidate_prisms is not None:
+        return
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "reliability.json").write_text(json.dumps(out, indent=1) + "\n")
     (RESULTS / "reliability.md").write_text(markdown(out, "python bench/reliability.py"))

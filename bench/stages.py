@@ -8,6 +8,7 @@ under ``vmap`` a ``while_loop`` runs until its slowest lane is done, so every la
 maximum.
 
     python bench/stages.py --batch 1 64 256        # prints the table
+    python bench/stages.py --batch 256 --candidate-prisms 4 --dtype float32
 """
 
 from __future__ import annotations
@@ -110,14 +111,18 @@ def main(argv=None):
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 64, 256])
     parser.add_argument("--nstep", type=int, default=50)
     parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--candidate-prisms", type=int, default=6)
+    parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     args = parser.parse_args(argv)
     import jaxavoid as ja
     from jaxavoid import batch
 
     problems, _, _ = batch.random_problems(max(args.batch), seed=args.seed, nstep=args.nstep,
-                                           min_boxes=3, max_boxes=15)
-    config = ja.Config(nstep=args.nstep)
-    rows = stage_profile(problems, config, ja.SolverOptions(), args.batch)
+                                           min_boxes=3, max_boxes=15, dtype=args.dtype)
+    config = ja.Config(nstep=args.nstep, dtype=args.dtype,
+                       candidate_prisms=args.candidate_prisms)
+    options = ja.SolverOptions.for_dtype(jnp.dtype(args.dtype))
+    rows = stage_profile(problems, config, options, args.batch)
     print("\n".join(markdown(rows)))
 
 
