@@ -59,3 +59,9 @@ def test_left_out_prisms_are_seen():
     wide = Config(nstep=4, candidate_prisms=2)
     cand2 = broadphase.select(positions, room, wide)
     assert float(broadphase.left_out_clearance(positions, room, wide, cand2)) > 0.0
+    # The solver's clearance, taken from the selection's own bounds, equals the independent one.
+    for cfg, chosen in ((config, cand), (wide, cand2)):
+        picked, clearance = broadphase.select_with_clearance(positions, room, cfg)
+        np.testing.assert_array_equal(picked, chosen)
+        np.testing.assert_allclose(
+            clearance, broadphase.left_out_clearance(positions, room, cfg, chosen), rtol=1e-12)
