@@ -19,6 +19,10 @@ Without ``--label`` the labelled set is solved in one ``solve_batch`` call and c
     python bench/reliability.py            # compare; writes bench/results/reliability.md
     python bench/reliability.py --label    # relabel with IPOPT (about an hour)
     python bench/reliability.py --candidate-prisms 4   # another broad phase; prints only
+    python bench/reliability.py --no-restarts          # one start per problem; prints only
+
+The straight-line start is ``solve``'s default: a start that ends INFEASIBLE restarts from the
+detour seeds (``SolverOptions.restart_seeds``); the table counts the members that needed it.
 """
 
 from __future__ import annotations
@@ -85,10 +89,11 @@ def label(count: int, seed: int) -> None:
     LABELS.write_text(json.dumps(dict(meta=meta, rows=rows), indent=1) + "\n")
 
 
-def compare(candidate_prisms: int | None = None) -> dict:
+def compare(candidate_prisms: int | None = None, restarts: bool = True) -> dict:
     """Solves the labelled set in one batch and compares with the labels (with
-    ``candidate_prisms`` broad-phase candidates per segment instead of the default)."""
-    from jaxavoid import batch, verify
+    ``candidate_prisms`` broad-phase candidates per segment instead of the default, and without
+    restarts unless ``restarts``)."""
+    from jaxavoid import SolverOptions, batch, verify
 
     jax = _jax()
     data = json.loads(LABELS.read_text())
@@ -101,7 +106,8 @@ def compare(candidate_prisms: int | None = None) -> dict:
     if candidate_prisms is not None:
         config = dataclasses.replace(config, candidate_prisms=candidate_prisms)
     t0 = time.perf_counter()
-    res = batch.solve_batch(problems, config)
+    options = None if restarts else SolverOptions(restart_seeds=())
+    res = batch.solve_batch(problems, config, options)
     wall = time.perf_counter() - t0
     sol = res.solution
     status = np.asarray(sol.status)
@@ -124,6 +130,7 @@ def compare(candidate_prisms: int | None = None) -> dict:
         ours_on_blocked=int((converged & verified & blocked).sum()),
         false_successes=int((converged & ~passed).sum()),
         ours_where_ipopt_failed=int((converged & ~verified).sum()),
+        converged_after_restart=int((converged & (np.asarray(sol.starts) > 1)).sum()),
         failures=[dict(i=int(i), status=Status(int(status[i])).name, blocked=bool(blocked[i]))
                   for i in np.flatnonzero(verified & ~converged)],
         statuses=dict(Counter(Status(int(s)).name for s in status)),
@@ -150,6 +157,7 @@ def markdown(out: dict, command: str) -> str:
         f"{out['blocked_verified']} | |",
         f"| false successes (CONVERGED, exact verifier fails) | {out['false_successes']} | 0 |",
         f"| ours CONVERGED where IPOPT's plan failed | {out['ours_where_ipopt_failed']} | |",
+        f"| CONVERGED after a restart from a detour seed | {out['converged_after_restart']} | |",
         f"| objective within 0.1 % of IPOPT / better / worse | "
         f"{out['objective_within_0p1_percent']} / {out['objective_better_than_ipopt']} / "
         f"{out['objective_worse_than_ipopt']} | |",
@@ -160,6 +168,8 @@ def markdown(out: dict, command: str) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--label", action="store_true", help="relabel with IPOPT")
+    parser.add_argument("--no-restarts", action="store_true",
+                        help="one start per problem (prints only)")
     parser.add_argument("--count", type=int, default=120)
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--candidate-prisms", type=int, default=None,
@@ -169,9 +179,9 @@ def main() -> None:
     if args.label:
         label(args.count, args.seed)
         return
-    out = compare(args.candidate_prisms)
+    out = compare(args.candidate_prisms, restarts=not args.no_restarts)
     print(json.dumps(out, indent=1))
-    if args.candidate_prisms is not None:
+    if args.candidate_prisms is not None or args.no_restarts:
         return
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "reliability.json").write_text(json.dumps(out, indent=1) + "\n")

@@ -7,7 +7,9 @@ import pytest
 
 from jaxavoid import (
     Config,
+    InvalidProblemError,
     SolveError,
+    batch,
     make_leg,
     make_obstacles,
     make_problem,
@@ -15,6 +17,7 @@ from jaxavoid import (
     nlp,
     paper_scenarios,
 )
+from jaxavoid.nlp import seeds
 from jaxavoid.solver import cache_size, solve
 from jaxavoid.solver.solution import SolverOptions, Status
 
@@ -93,6 +96,46 @@ def test_closed_passage_is_locally_infeasible_not_a_collision():
         solve(_closed_door_problem(), Config(nstep=25), throw=True)
 
 
+def test_closed_passage_uses_every_restart_and_stays_infeasible():
+    sol = solve(_closed_door_problem(), Config(nstep=25))
+    assert int(sol.starts) == 1 + len(SolverOptions().restart_seeds)  # left, right, over
+
+
+def _stalling_leg():
+    """Two random rooms: member 1's straight start stalls against a box (it ends INFEASIBLE
+    without restarts) and its left detour converges; member 0 converges from the line."""
+    problems, config, _ = batch.random_problems(2, seed=11, nstep=25, min_boxes=3, max_boxes=15,
+                                                blocked=0.3)
+    return problems, config
+
+
+def test_a_stalled_start_restarts_exactly_as_a_solve_from_the_next_seed():
+    problems, config = _stalling_leg()
+    problem = batch.take(problems, 1)
+    once = SolverOptions(restart_seeds=())
+    first = solve(problem, config, once)
+    assert Status(int(first.status)) == Status.INFEASIBLE and int(first.starts) == 1
+    sol = solve(problem, config)
+    assert Status(int(sol.status)) == Status.CONVERGED and int(sol.starts) == 2
+    left = seeds.seed(problem, config, "left", detour=seeds.default_detour(problem))
+    fresh = solve(problem, config, once, init=left)
+    assert Status(int(fresh.status)) == Status.CONVERGED
+    assert int(sol.iterations) == int(first.iterations) + int(fresh.iterations)
+    np.testing.assert_allclose(sol.positions, fresh.positions, atol=1e-9)
+    out = jax.jit(jax.vmap(lambda p: solve(p, config)))(problems)
+    for i in range(2):
+        single = solve(batch.take(problems, i), config)
+        assert int(out.starts[i]) == int(single.starts) == 1 + i
+        assert int(out.iterations[i]) == int(single.iterations)
+        np.testing.assert_allclose(out.positions[i], single.positions, atol=1e-5)
+
+
+def test_unknown_restart_seed_is_a_typed_error():
+    with pytest.raises(InvalidProblemError, match="restart_seeds"):
+        solve(_closed_door_problem(), Config(nstep=25),
+              SolverOptions(restart_seeds=("sideways",)))
+
+
 def _mixed_batch():
     scenario = paper_scenarios()[1]  # hall_perpendicular
     problems = []
@@ -116,7 +159,11 @@ def test_vmap_equals_python_loop_and_no_recompile():
     for i, p in enumerate(problems):
         single = solve(p, config, options)
         assert int(out.status[i]) == int(single.status)
-        np.testing.assert_allclose(out.positions[i], single.positions, atol=1e-6)
+        assert int(out.iterations[i]) == int(single.iterations)
+        # Summation order differs between the vmapped and the single program (XLA:CPU
+        # vectorises them differently, and by CPU generation): converged to a KKT error of
+        # 1e-7, positions agree to micrometres along the directions the cost leaves flat.
+        np.testing.assert_allclose(out.positions[i], single.positions, atol=1e-5)
         np.testing.assert_allclose(float(out.objective[i]), float(single.objective), rtol=1e-6)
     assert np.all(np.asarray(out.status) == Status.CONVERGED)
     before = cache_size()

@@ -7,7 +7,8 @@ Seeds are those of :mod:`jaxavoid.nlp.seeds` (``line``, ``left``, ``right``, ``o
 without obstacles). All seeds of all problems run through one batch
 (:func:`jaxavoid.batch.solve_batch`); per problem the CONVERGED seed of least objective
 wins. Because the ``line`` seed is the single-start solve, a multi-start result is never worse
-than it.
+than it. A member restarts (``SolverOptions.restart_seeds``) only from the seeds that are not
+members already: with the default seeds, no member restarts.
 
 :func:`random_problems` generates seeded random rooms, legs and crossing obstacles (all of one
 static shape, so they batch together) for benchmarks such as ``bench/batch.py``.
@@ -15,6 +16,7 @@ static shape, so they batch together) for benchmarks such as ``bench/batch.py``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -29,7 +31,7 @@ from ..problem import Config, Problem, make_leg, make_obstacles, make_problem, m
 from ..solver.solution import SolverOptions, Status
 from ..validate import check_problem
 from .devices import Devices
-from .lanes import BatchResult, Progress, solve_batch
+from .lanes import BatchResult, Progress, default_options, solve_batch
 from .policy import IterationPolicy
 from .trees import batch_size, broadcast, to_host
 
@@ -90,7 +92,10 @@ def multistart(
     n = batch_size(problems)
     check_problem(problems, config)
     seeds = check_seeds(seeds, config)
-    perturbation = (options or SolverOptions()).perturbation
+    options = options or default_options(problems)
+    options = dataclasses.replace(options, restart_seeds=tuple(
+        k for k in options.restart_seeds if k not in seeds))
+    perturbation = options.perturbation
     guesses = seed_guesses(problems, config, seeds, detour=detour, slow=slow,
                            perturbation=perturbation)
     s = len(seeds)

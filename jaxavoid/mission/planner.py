@@ -203,7 +203,8 @@ class Planner:
             vert = vertical_deviation(pos, leg.origin, leg.target)
             rec.update(
                 objective=float(sol.objective), tf=float(sol.tf),
-                iterations=int(sol.iterations), kkt_error=float(sol.kkt_error),
+                iterations=int(sol.iterations), solver_starts=int(sol.starts),
+                kkt_error=float(sol.kkt_error),
                 violation=float(sol.violation),
                 min_obstacle_clearance=float(sol.min_obstacle_clearance),
                 min_prism_clearance=float(sol.min_prism_clearance),

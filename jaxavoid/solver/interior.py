@@ -22,6 +22,9 @@ Method, per :func:`step`:
 Stopping (:func:`terminate`): CONVERGED at the strict or the acceptable KKT level (and only
 when every prism the broad phase left out is clear of the path), NONFINITE, INFEASIBLE after
 ``options.stall_iters`` steps without progress on a violation that matters, ITERATION_LIMIT.
+A start that ends INFEASIBLE or NONFINITE restarts from the next of ``options.restart_seeds``
+(:mod:`jaxavoid.solver.starts`: detours left, right and over), exactly as a solve from that
+seed would, with its own iteration budget.
 :func:`finish` checks the plan with the exact verifier: only a verified plan stays CONVERGED.
 """
 
@@ -39,17 +42,12 @@ from ..nlp import broadphase, model, seeds, stencil
 from ..nlp.verifier import verify
 from ..problem import Config, Problem
 from ..validate import check_problem
-from . import banded
+from . import banded, starts
 from .solution import Solution, SolverOptions, Status
+from .starts import Flat
 from .state import State, where
 
 _ALPHAS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.02, 0.005, 0.001)
-
-_Flat = jax.Array
-"""A row vector (:mod:`jaxavoid.nlp.stencil`: ``{kind: (m, R)}``) as one flat array ``(M,)``, M
-the number of constraints (:func:`jaxavoid.nlp.stencil.flatten`): the form of every row vector
-inside :func:`step`; the state and the stencil keep the dicts."""
-
 
 # ----------------------------------------------------------------------------- row vectors
 
@@ -71,12 +69,6 @@ def _elastic_mask(problem: Problem, config: Config, options: SolverOptions,
                            for k in sorted(spec)])
 
 
-def _flat_rows(state: State) -> tuple[_Flat, _Flat, _Flat, _Flat]:
-    """The state's slacks, multipliers, elastic variables and elastic duals, flat ``(M,)``."""
-    return tuple(stencil.flatten(tree) for tree in (state.slacks, state.multipliers,
-                                                    state.elastic, state.elastic_duals))
-
-
 def _smoothing(mu: jax.Array, options: SolverOptions) -> jax.Array:
     """Prism smoothing length at barrier parameter ``mu``, metres."""
     return jnp.maximum(options.smoothing * jnp.minimum(1.0, mu / options.mu_init),
@@ -88,27 +80,6 @@ def _candidates(x: jax.Array, problem: Problem, config: Config) -> jax.Array | N
         return None
     positions, _ = model.unpack(x, problem, config)
     return broadphase.select(positions, problem.room, config)
-
-
-def _elastic_start(c: jax.Array, s: jax.Array, lam: jax.Array, mu: jax.Array, elastic: bool,
-                   options: SolverOptions) -> tuple[jax.Array, jax.Array]:
-    """Elastic pair of rows with slack ``s`` and multiplier ``lam``: the dual ``w = rho - lam``
-    (dual feasible) and ``v`` closing the gap ``s - c`` plus ``mu / w``; ``(0, 1)`` on rows
-    without an elastic variable."""
-    if not elastic:
-        return jnp.zeros_like(s), jnp.ones_like(s)
-    rho = options.elastic_penalty
-    w = jnp.maximum(rho - lam, 0.5 * rho)
-    return jnp.maximum(s - c, 0.0) + mu / w, w
-
-
-def _row_start(c: jax.Array, mu: jax.Array, elastic: bool,
-               options: SolverOptions) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-    """Slack, multiplier and elastic pair of rows started from constraint values ``c``:
-    ``s = max(c, 0.01)``, ``lambda = mu / s`` and :func:`_elastic_start`."""
-    s = jnp.maximum(c, 1e-2)
-    lam = mu / s
-    return (s, lam) + _elastic_start(c, s, lam, mu, elastic, options)
 
 
 # ----------------------------------------------------------------------------- init
@@ -151,9 +122,9 @@ def init(
     dtype = x0.dtype
     cand = _candidates(x0, problem, config)
     c0 = stencil.values(x0, problem, config, options.smoothing, cand)
-    elastic = elastic_rows(problem, config, options)
+    elastic = {k: float(on) for k, on in elastic_rows(problem, config, options).items()}
     mu0 = jnp.asarray(options.mu_init, dtype)
-    start = {k: _row_start(c0[k], mu0, elastic[k], options) for k in c0}
+    start = {k: starts.row_start(c0[k], mu0, elastic[k], options) for k in c0}
     s0 = {k: v[0] for k, v in start.items()}
     l0 = {k: v[1] for k, v in start.items()}
     if isinstance(init, Solution):
@@ -171,15 +142,17 @@ def init(
         l0 = stencil.rows_map(lambda v: jnp.maximum(jnp.asarray(v, dtype), 1e-8), l_old)
         mu0 = jnp.maximum(jnp.sum(stencil.flatten(s0) * stencil.flatten(l0)) / stencil.count(
             stencil.problem_kinds(problem, config)), options.mu_min)
-    pairs = {k: _elastic_start(c0[k], s0[k], l0[k], mu0, elastic[k], options) for k in c0}
+    pairs = {k: starts.elastic_start(c0[k], s0[k], l0[k], mu0, elastic[k], options) for k in c0}
     v0 = {k: p[0] for k, p in pairs.items()}
     w0 = {k: p[1] for k, p in pairs.items()}
     f = functools.partial(jnp.asarray, dtype=dtype)
     return State(
         problem=problem, x=x0, slacks=s0, multipliers=l0, elastic=v0, elastic_duals=w0,
-        candidates=cand, mu=f(mu0), kkt=f(jnp.inf), violation=f(jnp.inf),
-        best_violation=f(jnp.inf), stall=jnp.asarray(0, jnp.int32),
-        acceptable=jnp.asarray(0, jnp.int32), iteration=jnp.asarray(0, jnp.int32),
+        candidates=cand, restarts=starts.restart_seeds(problem, config, options), mu=f(mu0),
+        kkt=f(jnp.inf), violation=f(jnp.inf), best_violation=f(jnp.inf),
+        stall=jnp.asarray(0, jnp.int32), acceptable=jnp.asarray(0, jnp.int32),
+        iteration=jnp.asarray(0, jnp.int32), start=jnp.asarray(0, jnp.int32),
+        start_iteration=jnp.asarray(0, jnp.int32), fresh=jnp.asarray(False),
         step_size=f(0.0), trials=jnp.asarray(0, jnp.int32),
         status=jnp.asarray(Status.ITERATION_LIMIT, jnp.int32), done=jnp.asarray(False),
         config=config, options=options)
@@ -188,7 +161,7 @@ def init(
 # ----------------------------------------------------------------------------- linear algebra
 
 
-def _max_step(v: _Flat, dv: _Flat, tau: float | jax.Array) -> jax.Array:
+def _max_step(v: Flat, dv: Flat, tau: float | jax.Array) -> jax.Array:
     """Largest alpha in (0, 1] with ``v + alpha dv >= (1 - tau) v``, over a flat row vector."""
     ratio = jnp.where(dv < 0, -tau * v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
     return jnp.minimum(1.0, jnp.min(ratio))
@@ -261,22 +234,6 @@ def _refresh_candidates(state: State) -> tuple[State, jax.Array | None, jax.Arra
     return state.replace(candidates=cand, **moved), ~carried, clearance > 0.0
 
 
-def _restart_rows(state: State, c_prism: jax.Array, fresh: jax.Array | None,
-                  elastic: bool) -> State:
-    """Slack, multiplier and elastic pair of the prism rows whose prism is new, started from
-    their constraint values as in :func:`init`."""
-    if fresh is None:
-        return state
-    new = _row_start(c_prism, state.mu, elastic, state.options)
-    out = {}
-    for field, value in zip(("slacks", "multipliers", "elastic", "elastic_duals"), new,
-                            strict=True):
-        tree = dict(getattr(state, field))
-        tree["prism"] = jnp.where(fresh, value, tree["prism"])
-        out[field] = tree
-    return state.replace(**out)
-
-
 def step(state: State) -> State:
     """One interior-point iteration (a no-op once ``state.done``). Its row vectors are flat
     ``(M,)`` arrays, split into kinds only for the stencil's products and the new state."""
@@ -295,13 +252,13 @@ def step(state: State) -> State:
     def average_complementarity(s, lam, v, w):
         return jnp.sum(s * lam + ef * v * w) / m_total
 
-    mu_start = jnp.maximum(average_complementarity(*_flat_rows(state)), options.mu_min)
+    mu_start = jnp.where(state.fresh, options.mu_init,
+                         jnp.maximum(average_complementarity(*starts.flat_rows(state)),
+                                     options.mu_min))
     smoothing = _smoothing(mu_start, options)
     lin = stencil.linearize(state.x, problem, config, smoothing, cand)
-    state = _restart_rows(state.replace(mu=mu_start), lin["prism"].c, fresh,
-                          elastic_rows(problem, config, options)["prism"])
     x, c = state.x, stencil.flatten({k: g.c for k, g in lin.items()})
-    s, lam, v, w = _flat_rows(state)
+    s, lam, v, w = starts.start_rows(state, lin, fresh, mu_start, ef)
     mu = jnp.maximum(average_complementarity(s, lam, v, w), options.mu_min)
     grad = jax.grad(model.objective)(x, problem, config)
     rd = grad - stencil.vjp(lin, unflat(lam), problem, config)
@@ -336,7 +293,8 @@ def step(state: State) -> State:
 
     # After a poor step at an infeasible iterate, the barrier is not allowed to collapse below
     # a fraction of the infeasibility (iterates that hug the bounds stall there otherwise).
-    poor = (jnp.abs(state.step_size) < 0.05) & (violation > options.tol) & (state.iteration > 0)
+    poor = ((jnp.abs(state.step_size) < 0.05) & (violation > options.tol)
+            & (state.iteration > state.start_iteration))
     mu_floor = jnp.where(poor, jnp.maximum(jnp.minimum(violation, 1.0), options.mu_min),
                          options.mu_min)
 
@@ -366,7 +324,7 @@ def step(state: State) -> State:
                     (kkt, mu, violation, clear), ef)
 
 
-def _merit(ct: _Flat, xt: jax.Array, st: _Flat, vt: _Flat, ef: np.ndarray, rho: jax.Array,
+def _merit(ct: Flat, xt: jax.Array, st: Flat, vt: Flat, ef: np.ndarray, rho: jax.Array,
            mu_t: jax.Array, problem: Problem, config: Config) -> tuple[jax.Array, jax.Array]:
     """Infeasibility ``theta = sum |c - s + v|`` and the barrier function ``phi``, of flat row
     vectors ``(M,)`` (``ef`` the elastic mask)."""
@@ -376,10 +334,10 @@ def _merit(ct: _Flat, xt: jax.Array, st: _Flat, vt: _Flat, ef: np.ndarray, rho: 
     return theta, phi
 
 
-def _line_search(state: State, x: jax.Array, s: _Flat, v: _Flat, c: _Flat, dx: jax.Array,
-                 ds: _Flat, dv: _Flat, ap_max: jax.Array, mu_t: jax.Array, smoothing: jax.Array,
+def _line_search(state: State, x: jax.Array, s: Flat, v: Flat, c: Flat, dx: jax.Array,
+                 ds: Flat, dv: Flat, ap_max: jax.Array, mu_t: jax.Array, smoothing: jax.Array,
                  ef: np.ndarray, rho: jax.Array,
-                 m_total: int) -> tuple[jax.Array, jax.Array, _Flat, jax.Array]:
+                 m_total: int) -> tuple[jax.Array, jax.Array, Flat, jax.Array]:
     """Backtracking over a fixed list of step lengths, one trial at a time (most steps accept
     the first): accept when the infeasibility or the barrier function drops enough, and the
     infeasibility grows by at most ``options.infeasibility_growth``. Returns
@@ -418,8 +376,8 @@ def _line_search(state: State, x: jax.Array, s: _Flat, v: _Flat, c: _Flat, dx: j
 
 
 def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
-             trials: jax.Array, c_new: _Flat, rows: tuple[_Flat, _Flat, _Flat, _Flat],
-             d: tuple[jax.Array, _Flat, _Flat, _Flat, _Flat], ad_max: jax.Array,
+             trials: jax.Array, c_new: Flat, rows: tuple[Flat, Flat, Flat, Flat],
+             d: tuple[jax.Array, Flat, Flat, Flat, Flat], ad_max: jax.Array,
              measures: tuple[jax.Array, jax.Array, jax.Array, jax.Array],
              ef: np.ndarray) -> State:
     """The iterate after the step, the stopping counters and the status; ``rows`` are the
@@ -451,17 +409,17 @@ def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
     converged = strict | (acceptable >= options.acceptable_iter)
     # The budget counts Newton steps: an iterate reached by the last allowed step is still
     # tested for convergence (by this call, which then takes no step).
-    limit = ~converged & (state.iteration >= options.max_iter)
+    limit = ~converged & (state.iteration - state.start_iteration >= options.max_iter)
     iteration = jnp.where(converged | limit, state.iteration, state.iteration + 1)
     nonfinite = ~limit & (~good | ~jnp.isfinite(kkt))
     stalled = ~limit & (stall >= options.stall_iters)
     final_violation = jnp.where(limit, violation, violation_new)
+    failed = nonfinite | stalled | (final_violation > options.infeasible_violation)
     status = jnp.where(
         converged, Status.CONVERGED,
         jnp.where(nonfinite, Status.NONFINITE,
-                  jnp.where(stalled | (final_violation > options.infeasible_violation),
-                            Status.INFEASIBLE, Status.ITERATION_LIMIT))).astype(jnp.int32)
-    done = converged | limit | nonfinite | stalled
+                  jnp.where(failed, Status.INFEASIBLE, Status.ITERATION_LIMIT))).astype(jnp.int32)
+    ended = converged | limit | nonfinite | stalled
     take = good & ~converged & ~limit
     spec = stencil.problem_kinds(problem, config)
 
@@ -473,9 +431,11 @@ def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
         elastic=pick(v_new, v), elastic_duals=pick(w_new, w), mu=mu, kkt=kkt,
         violation=jnp.where(take, violation_new, violation),
         best_violation=jnp.minimum(state.best_violation, violation_new), stall=stall,
-        acceptable=acceptable, iteration=iteration,
+        acceptable=acceptable, iteration=iteration, fresh=jnp.asarray(False),
         step_size=jnp.where(accepted, alpha, -alpha), trials=trials.astype(jnp.int32),
-        status=status, done=done)
+        status=status, done=ended)
+    if state.restarts is not None:
+        new = starts.restart(new, ended & failed & ~converged)
     return where(state0.done, state0, new)
 
 
@@ -510,7 +470,8 @@ def finish(state: State) -> Solution:
         min_prism_clearance=report.min_prism_clearance,
         min_obstacle_clearance=report.min_obstacle_clearance, iterations=state.iteration,
         status=status, kkt_error=state.kkt, x=state.x, slacks=state.slacks,
-        multipliers=state.multipliers, candidates=state.candidates, report=report)
+        multipliers=state.multipliers, candidates=state.candidates, report=report,
+        starts=state.start + 1)
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -561,6 +522,7 @@ def solve(problem: Problem, config: Config, options: SolverOptions | None = None
     if options is None:
         options = SolverOptions.for_dtype(problem.leg.start.dtype)
     check_problem(problem, config)
+    starts.restart_kinds(config, options)
     sol = _solve_jit(problem, config, options, init)
     if throw:
         status = Status(int(sol.status))

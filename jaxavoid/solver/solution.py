@@ -79,6 +79,14 @@ class SolverOptions:
         metre of violation): a start inside a prism or a safety sphere moves out, and an
         infeasible problem keeps a violation (INFEASIBLE). It must exceed the multipliers of the
         solution; 0 turns the elastic mode off.
+      restart_seeds: seeds (:mod:`jaxavoid.nlp.seeds`: ``left``, ``right``, ``over``,
+        ``slow``) the solve restarts from, in order, when a start ends INFEASIBLE or
+        NONFINITE: the usual failure of a start whose straight line passes through a prism is
+        a stall on the wrong side of it. The detour is
+        :func:`jaxavoid.nlp.seeds.default_detour`; ``over`` is skipped in horizontal-only
+        mode. Each start has its own ``max_iter`` budget; a problem that every start fails
+        keeps the last start's status (an infeasible problem still ends INFEASIBLE). ``()``
+        turns restarts off.
     """
 
     max_iter: int = 150
@@ -96,6 +104,7 @@ class SolverOptions:
     infeasible_violation: float = 1e-3
     perturbation: float = 1e-2
     elastic_penalty: float = 1e3
+    restart_seeds: tuple[str, ...] = ("left", "right", "over")
 
     @classmethod
     def for_dtype(cls, dtype: npt.DTypeLike, **kw: Any) -> SolverOptions:
@@ -129,12 +138,14 @@ class Solution(NamedTuple):
         whole path, metres.
       min_obstacle_clearance: ``()`` exact minimum of distance minus safety distance over
         continuous time, metres.
-      iterations: ``()`` interior-point iterations.
+      iterations: ``()`` interior-point iterations, over all starts.
       status: ``()`` int32 :class:`Status`.
       kkt_error: ``()`` final scaled KKT error.
       x: decision vector (for warm starts). slacks, multipliers: ``(m,)`` interior-point state.
       candidates: ``(R, k)`` prisms the broad phase kept per row (None without it).
       report: the exact :class:`~jaxavoid.nlp.VerifyReport`.
+      starts: ``()`` int32 starts the solve used: 1 for the given start, more after restarts
+        from ``SolverOptions.restart_seeds``.
     """
 
     positions: jnp.ndarray
@@ -152,6 +163,7 @@ class Solution(NamedTuple):
     multipliers: jnp.ndarray
     candidates: jnp.ndarray | None
     report: VerifyReport
+    starts: jnp.ndarray
 
     @property
     def success(self) -> jax.Array:

@@ -20,8 +20,9 @@ from ..problem import Config, Problem
 from .solution import SolverOptions
 
 _DATA = ("problem", "x", "slacks", "multipliers", "elastic", "elastic_duals", "candidates",
-         "mu", "kkt", "violation", "best_violation", "stall", "acceptable", "iteration",
-         "step_size", "trials", "status", "done")
+         "restarts", "mu", "kkt", "violation", "best_violation", "stall", "acceptable",
+         "iteration", "start", "start_iteration", "fresh", "step_size", "trials", "status",
+         "done")
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=list(_DATA),
@@ -41,6 +42,8 @@ class State:
       elastic_duals: row vector of their duals ``w > 0``.
       candidates: ``(k, R)`` int32 prisms each prism row is constrained against (see
         :mod:`jaxavoid.nlp.broadphase`), or None where every prism is.
+      restarts: ``(K, nvar)`` decision vectors of the restart seeds
+        (``options.restart_seeds``), or None without restarts.
       mu: ``()`` barrier parameter of the last step.
       kkt: ``()`` scaled KKT error at ``x`` (inf before the first step).
       violation: ``()`` worst violation of the (smoothed) constraints at ``x``, in their units.
@@ -48,7 +51,12 @@ class State:
       stall: ``()`` int32 consecutive steps without a 1 % drop of ``best_violation`` while the
         violation matters (``> options.infeasible_violation``).
       acceptable: ``()`` int32 consecutive steps at the acceptable level.
-      iteration: ``()`` int32 steps taken.
+      iteration: ``()`` int32 steps taken, over all starts.
+      start: ``()`` int32 restarts so far (0 while on the given start).
+      start_iteration: ``()`` int32 ``iteration`` at which the current start began (its
+        ``options.max_iter`` budget counts from there).
+      fresh: ``()`` bool, the iterate is a new start: the next step starts every row's slack,
+        multiplier and elastic pair from its constraint value, as :func:`init` does.
       step_size: ``()`` primal step length of the last step (negative when the line search
         failed and the shortest trial was taken).
       trials: ``()`` int32 line-search trials of the last step.
@@ -65,6 +73,7 @@ class State:
     elastic: dict[str, jnp.ndarray]
     elastic_duals: dict[str, jnp.ndarray]
     candidates: jnp.ndarray | None
+    restarts: jnp.ndarray | None
     mu: jnp.ndarray
     kkt: jnp.ndarray
     violation: jnp.ndarray
@@ -72,6 +81,9 @@ class State:
     stall: jnp.ndarray
     acceptable: jnp.ndarray
     iteration: jnp.ndarray
+    start: jnp.ndarray
+    start_iteration: jnp.ndarray
+    fresh: jnp.ndarray
     step_size: jnp.ndarray
     trials: jnp.ndarray
     status: jnp.ndarray
