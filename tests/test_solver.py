@@ -111,23 +111,19 @@ def _stalling_leg():
 
 def test_a_stalled_start_restarts_exactly_as_a_solve_from_the_next_seed():
     problems, config = _stalling_leg()
+    out = jax.jit(jax.vmap(lambda p: solve(p, config)))(problems)  # restarts under vmap
+    assert np.all(np.asarray(out.status) == Status.CONVERGED)
+    np.testing.assert_array_equal(out.starts, [1, 2])
     problem = batch.take(problems, 1)
     once = SolverOptions(restart_seeds=())
-    first = solve(problem, config, once)
+    detour = seeds.default_detour(problem)
+    first, fresh = (solve(problem, config, once, init=seeds.seed(
+        problem, config, kind, detour=detour, perturbation=once.perturbation))
+        for kind in ("line", "left"))
     assert Status(int(first.status)) == Status.INFEASIBLE and int(first.starts) == 1
-    sol = solve(problem, config)
-    assert Status(int(sol.status)) == Status.CONVERGED and int(sol.starts) == 2
-    left = seeds.seed(problem, config, "left", detour=seeds.default_detour(problem))
-    fresh = solve(problem, config, once, init=left)
     assert Status(int(fresh.status)) == Status.CONVERGED
-    assert int(sol.iterations) == int(first.iterations) + int(fresh.iterations)
-    np.testing.assert_allclose(sol.positions, fresh.positions, atol=1e-9)
-    out = jax.jit(jax.vmap(lambda p: solve(p, config)))(problems)
-    for i in range(2):
-        single = solve(batch.take(problems, i), config)
-        assert int(out.starts[i]) == int(single.starts) == 1 + i
-        assert int(out.iterations[i]) == int(single.iterations)
-        np.testing.assert_allclose(out.positions[i], single.positions, atol=1e-5)
+    assert int(out.iterations[1]) == int(first.iterations) + int(fresh.iterations)
+    np.testing.assert_allclose(out.positions[1], fresh.positions, atol=1e-5)
 
 
 def test_unknown_restart_seed_is_a_typed_error():

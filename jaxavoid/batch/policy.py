@@ -19,7 +19,9 @@ class IterationPolicy:
         one call. Rounded up to a multiple of the number of devices.
       slice_iters: steps per compiled call; after each call finished lanes are refilled. Short
         slices keep lanes busy, long ones save host round trips.
-      max_iter: iteration budget of a member (default: ``options.max_iter``, as a single solve).
+      max_iter: iteration budget of each start of a member (default: ``options.max_iter``,
+        as a single solve; a member that restarts from ``options.restart_seeds`` has one
+        budget per start).
       compact_below: when no member waits and at most this fraction of the lanes is busy, the
         busy lanes move to a pool ``1 / compact_below`` times smaller (0 disables compaction).
       min_lanes: smallest pool compaction goes down to.
