@@ -19,6 +19,7 @@ Threads: XLA's CPU client without its multi-threaded Eigen path, OpenBLAS/OpenMP
 
     python bench/batch.py --quick      # batches 1, 64, 256; a few minutes
     python bench/batch.py              # batches 1, 64, 256, 1024
+    python bench/batch.py --quick --batch 256 --no-restarts   # the solver without restarts
 """
 
 from __future__ import annotations
@@ -84,21 +85,21 @@ def ipopt_rate(problems, config, count):
     return count / total, verified / count
 
 
-def loop_rate(problems, config, count):
+def loop_rate(problems, config, count, options=None):
     """Solves per second of a Python loop of single ``jaxavoid.solve`` calls (compiled first)."""
     import jaxavoid as ja
     from jaxavoid import batch
 
-    ja.solve(batch.take(problems, 0), config).status.block_until_ready()
+    ja.solve(batch.take(problems, 0), config, options).status.block_until_ready()
     t0 = time.perf_counter()
     converged = 0
     for i in range(count):
-        sol = ja.solve(batch.take(problems, i), config)
+        sol = ja.solve(batch.take(problems, i), config, options)
         converged += int(sol.status) == 0
     return count / (time.perf_counter() - t0), converged / count
 
 
-def throughput(problems, config, sizes, slice_iters, devices):
+def throughput(problems, config, sizes, slice_iters, devices, options=None):
     from jaxavoid import batch
 
     rows = []
@@ -106,10 +107,10 @@ def throughput(problems, config, sizes, slice_iters, devices):
         sub = batch.take(problems, np.arange(size))
         policy = batch.IterationPolicy(chunk_size=size, slice_iters=slice_iters, min_lanes=1)
         t0 = time.perf_counter()
-        batch.solve_batch(sub, config, policy=policy, devices=devices)
+        batch.solve_batch(sub, config, options, policy=policy, devices=devices)
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = batch.solve_batch(sub, config, policy=policy, devices=devices)
+        res = batch.solve_batch(sub, config, options, policy=policy, devices=devices)
         wall = time.perf_counter() - t0
         st = res.stats
         rows.append(dict(
@@ -171,6 +172,9 @@ def main(argv=None):
     parser.add_argument("--ipopt-count", type=int, default=None)
     parser.add_argument("--host-devices", type=int, default=1)
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--no-restarts", action="store_true",
+                        help="solver without restarts (SolverOptions(restart_seeds=())): "
+                             "throughput of the loop and the batches only, printed, no files")
     args = parser.parse_args(argv)
     jax = _jax()
     import jaxavoid as ja
@@ -184,6 +188,13 @@ def main(argv=None):
     ipopt_count = args.ipopt_count or (8 if args.quick else 24)
     problems, _, _ = _problems(max(sizes + [loop_count, ipopt_count]), args.seed, args.nstep)
     config = ja.Config(nstep=args.nstep)
+    if args.no_restarts:
+        options = ja.SolverOptions(restart_seeds=())
+        rate, _ = loop_rate(problems, config, loop_count, options)
+        print(f"loop of single solves without restarts: {rate:.1f}/s", flush=True)
+        throughput(problems, config, sizes, args.slice, 1 if args.host_devices <= 1 else None,
+                   options)
+        return
     meta = dict(command="python bench/batch.py " + " ".join(argv if argv is not None
                                                              else sys.argv[1:]),
                 machine=platform.platform(), cpus=os.cpu_count(), jax=jax.__version__,
