@@ -42,6 +42,93 @@ def _pcd_header(path: Path) -> dict:
     return fields
 
 
+_PLY_SIZES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2,
+              "ushort": 2, "uint16": 2, "int": 4, "int32": 4, "uint": 4, "uint32": 4,
+              "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _header_end(f, end: bytes, limit: int = 4096) -> list[str] | None:
+    """Header lines up to and including the line starting with ``end`` (None: not found);
+    the file is left at the start of the body."""
+    lines = []
+    for _ in range(limit):
+        line = f.readline()
+        if not line:
+            return None
+        text = line.decode("ascii", errors="replace").strip()
+        lines.append(text)
+        if text.upper().startswith(end.decode().upper()):
+            return lines
+    return None
+
+
+def _body_lines(f) -> int:
+    return sum(1 for line in f if line.strip())
+
+
+def _declared_vs_body(path: Path, suffix: str) -> tuple[int, int] | None:
+    """``(points the header declares, points the body can hold)`` of a PLY or PCD file, or
+    None when the body's size cannot be told (list properties, compressed data)."""
+    with open(path, "rb") as f:
+        if suffix == ".ply":
+            lines = _header_end(f, b"end_header")
+            if lines is None:
+                raise ScanError(f"{path}: corrupt PLY file (no end_header line)")
+            fmt, count, record, sized = "ascii", 0, 0, True
+            current = None
+            for text in lines:
+                words = text.split()
+                if words[:1] == ["format"] and len(words) > 1:
+                    fmt = words[1]
+                elif words[:1] == ["element"] and len(words) == 3:
+                    current = words[1]
+                    if current == "vertex":
+                        count = int(words[2])
+                elif words[:1] == ["property"] and current == "vertex":
+                    if words[1] == "list" or words[1] not in _PLY_SIZES:
+                        sized = False
+                    else:
+                        record += _PLY_SIZES[words[1]]
+            if fmt == "ascii":
+                return count, _body_lines(f)
+            if not sized or record == 0:
+                return None
+            body = path.stat().st_size - f.tell()
+            return count, body // record
+        fields = {}
+        lines = _header_end(f, b"DATA")
+        if lines is None:
+            return None
+        for text in lines:
+            key, _, value = text.partition(" ")
+            fields[key.upper()] = value.split()
+        count = int(fields.get("POINTS", ["0"])[0])
+        data = fields.get("DATA", ["ascii"])[0].lower()
+        if data == "ascii":
+            return count, _body_lines(f)
+        if data != "binary":
+            return None
+        sizes = [int(v) for v in fields.get("SIZE", [])]
+        counts = [int(v) for v in fields.get("COUNT", ["1"] * len(sizes))]
+        record = sum(a * b for a, b in zip(sizes, counts, strict=False))
+        if record == 0:
+            return None
+        return count, (path.stat().st_size - f.tell()) // record
+
+
+def _check_body(path: Path, suffix: str) -> None:
+    """Raises :class:`ScanError` for a PLY or PCD file whose body holds fewer points than its
+    header declares (a truncated file: open3d would fill the rest with whatever memory held)."""
+    try:
+        sizes = _declared_vs_body(path, suffix)
+    except (OSError, ValueError, IndexError):
+        raise ScanError(f"{path}: corrupt {suffix[1:].upper()} file (unreadable header)") \
+            from None
+    if sizes is not None and sizes[1] < sizes[0]:
+        raise ScanError(f"{path}: truncated {suffix[1:].upper()} file (the header declares "
+                        f"{sizes[0]} points, the data holds {sizes[1]})")
+
+
 def is_organized(path: str | os.PathLike) -> bool:
     """True when ``path`` is a PCD file with ``HEIGHT > 1`` (a depth-camera frame)."""
     path = Path(path)
@@ -77,6 +164,8 @@ def read_cloud(path: str | os.PathLike, *, min_points: int = 10) -> np.ndarray:
         header = _pcd_header(path)
         if "DATA" not in header or "FIELDS" not in header:
             raise ScanError(f"{path}: not a valid PCD file (no FIELDS/DATA header)")
+    if suffix in (".ply", ".pcd"):
+        _check_body(path, suffix)
     o3d = _o3d()
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path))
