@@ -271,6 +271,25 @@ def _load_toml(path):
         raise ScenarioFileError(path, None, None, f"cannot be read ({e})") from None
 
 
+MAX_MAGNITUDE = 1e6
+"""Largest magnitude a number in a room or scenario file may have (metres, seconds, m/s):
+anything larger is a typo, not a building."""
+
+
+def _text(path, table, key, field, default):
+    value = table.get(key, default)
+    if not isinstance(value, str):
+        raise ScenarioFileError(path, field, value, "must be a string")
+    return value
+
+
+def _plausible(path, field, value):
+    if abs(value) > MAX_MAGNITUDE:
+        raise ScenarioFileError(path, field, value,
+                                f"is implausibly large (more than {MAX_MAGNITUDE:g} in "
+                                "metres, seconds or m/s)")
+
+
 def _number(path, table, key, field, *, default=None, positive=False, nonneg=False):
     if key not in table:
         if default is None:
@@ -282,6 +301,7 @@ def _number(path, table, key, field, *, default=None, positive=False, nonneg=Fal
     value = float(value)
     if not math.isfinite(value):
         raise ScenarioFileError(path, field, value, "must be finite")
+    _plausible(path, field, value)
     if positive and value <= 0:
         raise ScenarioFileError(path, field, value, "must be > 0")
     if nonneg and value < 0:
@@ -302,6 +322,8 @@ def _vector(path, table, key, field, *, default=None, size=3, nonneg=False):
     value = tuple(float(v) for v in value)
     if not all(math.isfinite(v) for v in value):
         raise ScenarioFileError(path, field, list(value), "must be finite")
+    for v in value:
+        _plausible(path, field, v)
     if nonneg and any(v < 0 for v in value):
         raise ScenarioFileError(path, field, list(value), "must be >= 0 (half sizes)")
     return value
@@ -331,7 +353,7 @@ def parse_room(data: dict, path: str | Path = "<room>") -> RoomSpec:
         if not isinstance(p, dict):
             raise ScenarioFileError(path, f"prism[{i}]", p, "must be a table")
         check_keys(path, p, PRISM_KEYS, f"prism[{i}]")
-        name = str(p.get("name", f"prism {i}"))
+        name = _text(path, p, "name", f"prism[{i}].name", f"prism {i}")
         center = _vector(path, p, "center", f"prism[{i}].center")
         half = _vector(path, p, "half", f"prism[{i}].half", nonneg=True)
         out.append(Prism(name=name, center=center, half=half))
@@ -374,7 +396,7 @@ def _obstacle(path, i, data) -> ObstacleSpec:
     if not isinstance(data, dict):
         raise ScenarioFileError(path, field, data, "must be a table")
     check_keys(path, data, OBSTACLE_KEYS, field)
-    name = str(data.get("name", f"obstacle {i}"))
+    name = _text(path, data, "name", f"{field}.name", f"obstacle {i}")
     if "coeffs" in data:
         coeffs = data["coeffs"]
         ok = isinstance(coeffs, list) and len(coeffs) == 3
@@ -386,6 +408,8 @@ def _obstacle(path, i, data) -> ObstacleSpec:
         arr = np.asarray(coeffs, dtype=float)
         if not np.all(np.isfinite(arr)):
             raise ScenarioFileError(path, f"{field}.coeffs", coeffs, "must be finite")
+        for v in arr.ravel():
+            _plausible(path, f"{field}.coeffs", float(v))
     else:
         p = _vector(path, data, "position", f"{field}.position")
         v = _vector(path, data, "velocity", f"{field}.velocity", default=(0.0, 0.0, 0.0))
@@ -471,8 +495,8 @@ def parse_scenario(data: dict, path: str | Path = "<scenario>",
     if detect is not None:
         detect = _number(path, sensing, "detect_time", "sensing.detect_time", nonneg=True)
     return Scenario(
-        name=str(data.get("name", path.stem)),
-        description=str(data.get("description", "")),
+        name=_text(path, data, "name", "name", path.stem),
+        description=_text(path, data, "description", "description", ""),
         room=room,
         start=_vector(path, leg, "start", "leg.start"),
         end=_vector(path, leg, "end", "leg.end"),
