@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..nlp.numerics import golden_min, golden_section
-from ..world.path import Path, hover
+from ..world.path import Path, concat, hover
 
 
 def lateral_deviation(positions: ArrayLike, start: ArrayLike, end: ArrayLike) -> np.ndarray:
@@ -167,6 +167,24 @@ def brake_straight(point: ArrayLike, velocity: ArrayLike, t0: float, decel: floa
     tau = np.linspace(0.0, duration, n)
     s = speed * tau - 0.5 * decel * tau * tau
     return Path(t0 + tau, np.asarray(point, float)[None] + s[:, None] * (v / speed)[None])
+
+
+def evade(point: ArrayLike, velocity: ArrayLike, t0: float, accel: ArrayLike, push: float,
+          decel: float, v_max: float, dt: float = 0.05) -> Path:
+    """An evasive stop: from ``point`` ``(3,)`` m at ``velocity`` ``(3,)`` m/s and time ``t0`` s,
+    accelerate with ``accel`` ``(3,)`` m/s^2 for ``push`` s (less when the speed would exceed
+    ``v_max`` m/s), then brake straight to rest at ``decel`` m/s^2."""
+    p0, v0, a = (np.asarray(x, float) for x in (point, velocity, accel))
+    aa, av, vv = float(a @ a), float(a @ v0), float(v0 @ v0)
+    tau = float(push)
+    if aa > 0.0:  # largest t with |v0 + a t| <= v_max: the root of aa t^2 + 2 av t + vv = v_max^2
+        disc = av * av - aa * (vv - v_max * v_max)
+        tau = min(tau, max((-av + np.sqrt(max(disc, 0.0))) / aa, 0.0))
+    n = max(int(np.ceil(tau / dt)), 1) + 1
+    t = np.linspace(0.0, tau, n)
+    first = Path(t0 + t, p0[None] + t[:, None] * v0[None] + 0.5 * t[:, None] ** 2 * a[None])
+    rest = brake_straight(first.positions[-1], v0 + tau * a, t0 + tau, decel, dt)
+    return concat([first, rest])
 
 
 def max_acceleration(path: Path) -> float:

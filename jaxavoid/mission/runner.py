@@ -24,9 +24,12 @@ conflict, the leg is re-planned from the current position and velocity to the le
 (``tf_sched`` = remaining scheduled time), warm-started from the remaining current plan. An
 obstacle first seen in flight is decided on once it has been sampled for a window.
 
-Fallback. When no verified plan exists, the UAV brakes within ``a_max`` (along its current
-path, or straight when that is predicted safer) and hovers, waits one sensing window, re-senses
-and retries, at most ``max_retries`` times; then it aborts (hovers in place) and says so.
+Fallback. When no verified plan exists, the UAV brakes within ``a_max`` and hovers, waits one
+sensing window, re-senses and retries, at most ``max_retries`` times; then it aborts (hovers in
+place) and says so. It brakes along its current path when that is predicted safe; otherwise it
+flies whichever is predicted safest of a straight brake and evasive stops (an acceleration of
+``a_max`` sideways, up or down for up to 1.5 s within ``v_max``, then a straight brake), among
+those clear of the inflated prisms and inside the height band.
 
 Time. Mission time ``T`` is 0 at the departure from the first waypoint (the UAV sensed there,
 hovering, during ``[-window_s, 0]``). The scenario's obstacle motions are in maneuver time
@@ -63,12 +66,18 @@ from ..perception.safety import SafetyParams
 from ..problem import make_leg
 from ..solver.interior import solve
 from ..solver.solution import SolverOptions
-from ..world.path import Path, hover, straight
+from ..world.path import Path, concat, hover, straight
 from ..world.preflight import preflight
 from ..world.route import path_length
 from ..world.scenario import Scenario
 from . import tracks as mt
-from .geometry import brake_along, brake_straight, max_acceleration, prism_distances
+from .geometry import (
+    brake_along,
+    brake_straight,
+    evade,
+    max_acceleration,
+    prism_distances,
+)
 from .log import MissionLog, json_ready
 from .plan import PlanKind, PlanState
 from .planner import Leg, Planner
@@ -360,15 +369,27 @@ class ClosedLoop:
             rest = np.linalg.norm(end - start)
             tf_sched = max(self.leg_sched_end - T, rest * tf_nom / max(length, 1e-9))
         sched = straight(start, end, T, tf_sched)
+        # A retry starts where the fallback stopped, off the checked route: its straight line
+        # to the waypoint may cut an inflated prism, and then needs a plan even without a
+        # predicted conflict.
+        blocked = retry and not self._prism_clear(sched)
+        if blocked:
+            self.log.event(T, "leg_blocked", leg=self.leg, start=start.tolist())
         est = self.tracks.fit(T, start, tf_sched, at_waypoint=True)
         if est is None:
-            self.log.event(T, "no_obstacle", leg=self.leg)
-            return self._fly_scheduled(T, sched, tf_sched)
-        c = path_conflict(sched, est.prediction)
-        self._log_check(T, c, est.prediction, path="scheduled leg")
-        if not c.conflict:
-            return self._fly_scheduled(T, sched, tf_sched)
-        self._record_conflict(T, c, est.prediction)
+            if not blocked:
+                self.log.event(T, "no_obstacle", leg=self.leg)
+                return self._fly_scheduled(T, sched, tf_sched)
+            empty = mt.empty_obstacles(s.slots)
+            est = mt.Estimate(empty, Prediction.from_obstacles(empty, T), [])
+            c = None
+        else:
+            c = path_conflict(sched, est.prediction)
+            self._log_check(T, c, est.prediction, path="scheduled leg")
+            if not (c.conflict or blocked):
+                return self._fly_scheduled(T, sched, tf_sched)
+            if c.conflict:
+                self._record_conflict(T, c, est.prediction)
         path = self.planner.solve_leg(T, self._leg(T, tf_sched), est.obstacles, est.prediction,
                                       c, None, "retry" if retry else "avoid")
         if path is not None:
@@ -455,23 +476,48 @@ class ClosedLoop:
                pred: Prediction | None) -> tuple[str, Path, float]:
         """The braking path: ``(mode, path, predicted margin m)``.
 
-        The path-following brake stays where the plan was cleared of prisms; the straight one
-        is taken only when it is prism-clear and predicted safer.
+        The path-following brake stays where the plan was cleared of prisms and is kept when it
+        is predicted safe. Otherwise the straight brake and the evasive stops of
+        :func:`_evasions` compete, each scored over the same time span (braking, then the
+        fallback's hold), and the one with the largest predicted margin that keeps clear of
+        the inflated prisms and inside the height band is flown.
         """
         s = self.setup
-        options = [("along path", brake_along(self.plan.plan, T, speed, s.decel)),
-                   ("straight", brake_straight(self.plan.position(T), v, T, s.decel))]
-        scored = []
-        for name, p in options:
-            m = path_conflict(p, pred).margin if pred is not None else np.inf
-            raw = np.min(prism_distances(p, s.prism_centers, s.prism_halves,
-                                         s.scenario.room.clearance)[1]) \
-                if len(s.prism_centers) else np.inf
-            scored.append((name, p, m, raw))
-        choice = scored[0]
-        if scored[0][2] < 0 and scored[1][3] >= 0 and scored[1][2] > scored[0][2]:
-            choice = scored[1]
-        return choice[:3]
+        along = brake_along(self.plan.plan, T, speed, s.decel)
+        point = self.plan.position(T)
+        candidates = [("along path", along), ("straight", brake_straight(point, v, T, s.decel))]
+        if pred is not None:
+            candidates += [(f"evade {name}", evade(point, v, T, accel, push, s.decel,
+                                                   s.scenario.v_max))
+                           for name, accel, push in _evasions(s.decel,
+                                                              s.scenario.horizontal_only)]
+        until = max(p.end for _, p in candidates) + s.hold_s
+
+        def margin(p: Path) -> float:
+            if pred is None:
+                return np.inf
+            return float(path_conflict(concat([p, hover(p.positions[-1], p.end, until - p.end)]),
+                                       pred).margin)
+
+        def allowed(p: Path) -> bool:
+            z = p.positions[:, 2]
+            return bool(np.all(z >= 0.0) and np.all(z <= s.scenario.room.h_max)
+                        and self._prism_clear(p))
+
+        best = ("along path", along, margin(along))
+        if best[2] >= 0.0:
+            return best
+        for name, p in candidates[1:]:
+            m = margin(p)
+            if m > best[2] and allowed(p):
+                best = (name, p, m)
+        return best
+
+    def _prism_clear(self, path: Path) -> bool:
+        """``path`` keeps clear of every prism inflated by the room's clearance."""
+        s = self.setup
+        return not len(s.prism_centers) or float(np.min(prism_distances(
+            path, s.prism_centers, s.prism_halves, s.scenario.room.clearance)[1])) >= 0.0
 
     def _hold(self, at: np.ndarray, T: float, why: str) -> None:
         s = self.setup
@@ -493,6 +539,23 @@ class ClosedLoop:
             conflicts=json_ready(log.conflicts), plans=log.plans, wall_time=wall,
             config=s.config,
         )
+
+
+def _evasions(decel: float, horizontal_only: bool) -> list[tuple[str, np.ndarray, float]]:
+    """Evasive stops of the fallback: ``(name, acceleration (3,) m/s^2, push s)``, an
+    acceleration of ``decel`` towards 12 horizontal headings (and, in 3D, 45 degrees up and
+    down from them, and straight up and down) for 0.5, 1 or 1.5 s."""
+    dirs = []
+    for k in range(12):
+        h = np.array([np.cos(k * np.pi / 6), np.sin(k * np.pi / 6), 0.0])
+        dirs.append((f"{30 * k} deg", h))
+        if not horizontal_only:
+            dirs += [(f"{30 * k} deg up", (h + [0, 0, 1]) / np.sqrt(2.0)),
+                     (f"{30 * k} deg down", (h - [0, 0, 1]) / np.sqrt(2.0))]
+    if not horizontal_only:
+        dirs += [("up", np.array([0.0, 0.0, 1.0])), ("down", np.array([0.0, 0.0, -1.0]))]
+    return [(f"{name}, {push:g} s", decel * u, push) for name, u in dirs
+            for push in (0.5, 1.0, 1.5)]
 
 
 def run_mission(scenario: Scenario, options: MissionOptions | None = None) -> MissionResult:

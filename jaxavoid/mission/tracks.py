@@ -47,6 +47,10 @@ MAX_SEGMENTS = 4  # motion segments per obstacle (1 + changes), padded
 NUM_COEFFS = 3  # quadratic motions (D = 3): the sensing and the NLP share it
 CHUNK = 512  # sensor samples generated per call
 MIN_DOF = 3  # tracking.fit_track default: order 0 needs 1 + MIN_DOF samples
+CHANGE_SAMPLES = 2 + MIN_DOF
+"""Samples since a corridor exit before the track is re-fitted: enough for a velocity (order 1)
+after a change of motion; with fewer, the fit after a change could only be order 0 and would
+predict a walker that turned as standing still."""
 
 _sense_chunk = jax.jit(sense_all)
 
@@ -385,7 +389,7 @@ class TrackSet:
                 self._exceeded(tr, T, z - mean, dev, tol)
             else:
                 tr.exceed = 0
-            if tr.pending_refit and tr.samples_since(tr.onset) >= 1 + MIN_DOF:
+            if tr.pending_refit and tr.samples_since(tr.onset) >= CHANGE_SAMPLES:
                 due.append(k)
         return due
 
