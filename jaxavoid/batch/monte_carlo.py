@@ -341,7 +341,7 @@ def _as_scenario(scenario) -> Scenario:
 def collision_curve(
     scenario: Scenario | str | Path,
     sigmas: npt.ArrayLike,
-    inflations: npt.ArrayLike = (0.0,),
+    inflations: npt.ArrayLike = (1.0,),
     draws: int = 1000,
     settings: MonteCarloSettings = MonteCarloSettings(),
     *,
@@ -361,7 +361,8 @@ def collision_curve(
     Args:
       scenario: a :class:`~jaxavoid.world.Scenario` or a scenario name/path.
       sigmas: sensor noise standard deviations per axis, metres (>= 0).
-      inflations: multipliers k of the prediction's standard deviation (>= 0).
+      inflations: multipliers k of the prediction's standard deviation (>= 0); the default 1
+        is the mission's (``MissionOptions.inflation``), 0 plans on the fitted mean alone.
       draws: draws per setting.
       settings: seed, size, weights, perturbation, sensor faults and scoring.
       options, policy, devices, progress: the solver options and the lane scheduling.

@@ -24,7 +24,9 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument("scenario", help="scenario file (TOML) or the name of a shipped one")
     p.add_argument("--draws", type=int, default=1000, help="draws per setting (1000)")
     p.add_argument("--sigma", default="0.05", help="sensor noise per axis, m (0.05)")
-    p.add_argument("--inflation", default="0", help="multiplier k of the prediction std (0)")
+    p.add_argument("--inflation", default="1",
+                   help="multiplier k of the prediction std (1, as the mission flies; 0 plans "
+                        "on the fitted mean alone)")
     p.add_argument("--seed", type=int, default=0, help="random seed (0)")
     p.add_argument("--size-sd", type=float, default=0.0, help="relative radius perturbation")
     p.add_argument("--speed-sd", type=float, default=0.0, help="relative speed perturbation")
