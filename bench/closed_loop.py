@@ -1,0 +1,175 @@
+"""Closed-loop reliability: the paper's six cases flown many times through the mission runner.
+
+Two parts, every mission scored from the obstacles' true motion over continuous time
+(:mod:`jaxavoid.campaign`):
+
+1. **nominal**: each case at sensor noise sigma in {0.02, 0.05, 0.1} m, ``--missions`` seeds
+   each; the obstacles move as the scenario says. Collision and safety-violation probabilities
+   with 95 % Wilson intervals per case and sigma (issue 13: collision probability <= 1 % at
+   sigma <= 0.1 m).
+2. **deviating**: ``--deviating`` missions per case, each with a seeded
+   :class:`~jaxavoid.campaign.Deviation` after the decision (a walker stops, turns, speeds up
+   or slows down, a static obstacle starts walking, a late crosser), sigma drawn from the same
+   levels. Target: 0 collisions; every safety-distance violation with its cause.
+
+Writes ``bench/results/closed_loop.md``, ``closed_loop.json`` (every mission) and
+``closed_loop_margins.png`` (histogram of the closest approach against d_safety and contact).
+
+    python bench/closed_loop.py            # 6 x 3 x 40 nominal + 6 x 60 deviating (~25 min)
+    python bench/closed_loop.py --quick    # 6 x 3 x 2 + 6 x 4 (~3 min; prints only)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "results"
+sys.path.insert(0, str(ROOT / "bench"))
+CASES = ("hall_colinear", "hall_oblique", "hall_perpendicular", "hall_static", "mti_curved",
+         "mti_vertical")
+SIGMAS = (0.02, 0.05, 0.1)
+TARGET_P = 0.01
+
+
+def _ci(p: tuple) -> str:
+    return f"{p[0]:.3f} [{p[1]:.3f}, {p[2]:.3f}]"
+
+
+def run(missions: int, deviating: int, seed: int) -> dict:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxavoid import campaign
+    from jaxavoid.world.scenario import load_scenario
+
+    nominal, deviated = [], []
+    t0 = time.perf_counter()
+    for ci, name in enumerate(CASES):
+        scenario = load_scenario(name)
+        for si, sigma in enumerate(SIGMAS):
+            for k in range(missions):
+                nominal.append(campaign.fly(scenario, sigma, seed + 1000 * si + k))
+        for k in range(deviating):
+            rng = np.random.default_rng([seed, ci, k])
+            sigma = float(rng.choice(SIGMAS))
+            deviation = campaign.draw_deviation(scenario, rng)
+            deviated.append(campaign.fly(scenario, sigma, seed + 100_000 + k, deviation))
+        print(f"{name}: {len(nominal)} nominal, {len(deviated)} deviating missions, "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+    groups = {f"{o.scenario} sigma {o.sigma:g}" for o in nominal}
+    per_group = {g: campaign.summarize([o for o in nominal
+                                        if f"{o.scenario} sigma {o.sigma:g}" == g])
+                 for g in sorted(groups)}
+    return dict(
+        nominal=per_group, nominal_all=campaign.summarize(nominal),
+        deviating=campaign.summarize(deviated),
+        deviating_by_kind={kind: campaign.summarize([o for o in deviated if o.kind == kind])
+                           for kind in campaign.KINDS},
+        missions=[dataclasses.asdict(o) for o in nominal + deviated],
+        wall_s=time.perf_counter() - t0)
+
+
+def figure(out: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for part, colour in (("nominal", "tab:blue"), ("deviating", "tab:orange")):
+        margins = [m["min_margin"] for m in out["missions"]
+                   if math.isfinite(m["min_margin"])
+                   and (m["kind"] == "none") == (part == "nominal")]
+        ax.hist(margins, bins=40, alpha=0.6, color=colour, label=part)
+    ax.axvline(0.0, color="k", lw=1, label="d_safety")
+    ax.axvline(-(1.0 - 0.55), color="r", lw=1, ls="--", label="contact (d_safety 1 m)")
+    ax.set_xlabel("closest true approach minus d_safety (m)")
+    ax.set_ylabel("missions")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def markdown(out: dict, command: str, missions: int, deviating: int) -> str:
+    rows = ["| case | sigma (m) | missions | collisions | P(collision) [95 % CI] | "
+            "violations | P(violation) [95 % CI] | near misses | completed | fallbacks | "
+            "replans / mission | min margin (m) |", "|---|---:|---:|---:|---|---:|---|---:|"
+            "---:|---:|---:|---:|"]
+    for g, s in out["nominal"].items():
+        case, sigma = g.split(" sigma ")
+        rows.append(f"| {case} | {sigma} | {s['missions']} | {s['collisions']} | "
+                    f"{_ci(s['p_collision'])} | {s['violations']} | {_ci(s['p_violation'])} | "
+                    f"{s['near_misses']} | {s['completed']} | {s['fallbacks']} | "
+                    f"{s['replans_per_mission']:.2f} | {s['min_margin']:.3f} |")
+    d = out["deviating"]
+    kinds = ["| deviation | missions | collisions | violations | near misses | completed | "
+             "aborted |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for kind, s in out["deviating_by_kind"].items():
+        if s["missions"]:
+            kinds.append(f"| {kind} | {s['missions']} | {s['collisions']} | {s['violations']}"
+                         f" | {s['near_misses']} | {s['completed']} | {s['aborted']} |")
+    bad = [m for m in out["missions"] if m["violation"] or m["collision"]
+           or m["status"] == "error"]
+    listing = [f"- {m['scenario']} sigma {m['sigma']:g} seed {m['seed']}: "
+               f"{'COLLISION, ' if m['collision'] else ''}"
+               f"{'violation, ' if m['violation'] else ''}{m['status']}, margin "
+               f"{m['min_margin']:.3f} m, deviation: {m['deviation']}. "
+               f"{m['cause'] or m['error']}" for m in bad] or ["- none"]
+    n = out["nominal_all"]
+    worst_hi = max(s["p_collision"][2] for s in out["nominal"].values())
+    return "\n".join([
+        "# Closed-loop reliability (`bench/closed_loop.py`)", "",
+        f"`{command}` on {platform.platform()}, {out['wall_s']:.0f} s. The paper's six cases "
+        "through the mission runner (default `MissionOptions`: nstep 40, inflation 1, refits "
+        "every 0.5 s, corridor re-checks at the sensing rate), scored from the true motion over "
+        "continuous time: a collision is a true distance below the UAV's radius (0.25 m) plus "
+        "the obstacle's, a violation one below the scenario's d_safety (1 m), a near miss one "
+        "within 0.25 m above it.", "",
+        f"## 1. Nominal: {missions} missions per case and sigma", "",
+        f"All: {n['missions']} missions, **{n['collisions']} collisions**, "
+        f"{n['violations']} violations, {n['errors']} errors; the largest upper 95 % bound of "
+        f"P(collision) over the groups is {worst_hi:.3f} (target <= {TARGET_P:.2f} "
+        f"{'met' if worst_hi <= TARGET_P else 'not shown: more missions narrow the bound'}).",
+        "", *rows, "",
+        f"## 2. Deviating obstacles: {deviating} missions per case", "",
+        f"{d['missions']} missions: **{d['collisions']} collisions** (target 0), "
+        f"{d['violations']} violations, {d['near_misses']} near misses, {d['completed']} "
+        f"completed, {d['aborted']} aborted, {d['errors']} errors, "
+        f"{d['replans_per_mission']:.2f} replans per mission.", "", *kinds, "",
+        "## Missions with a collision, a violation or an error", "", *listing, "",
+        "![closest approach](closed_loop_margins.png)", ""])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--missions", type=int, default=40, help="nominal seeds per case/sigma")
+    parser.add_argument("--deviating", type=int, default=60, help="deviating missions per case")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="2 + 4 missions (prints only)")
+    args = parser.parse_args()
+    missions, deviating = (2, 4) if args.quick else (args.missions, args.deviating)
+    out = run(missions, deviating, args.seed)
+    command = "python bench/closed_loop.py" + (" --quick" if args.quick else "")
+    text = markdown(out, command, missions, deviating)
+    print(text)
+    if args.quick:
+        return
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "closed_loop.json").write_text(json.dumps(out, indent=1) + "\n")
+    figure(out, RESULTS / "closed_loop_margins.png")
+    (RESULTS / "closed_loop.md").write_text(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+"""Evaluation campaigns: many missions flown and counted, with obstacles that break their
+prediction.
+
+In: :class:`~jaxavoid.world.Scenario` values, noise levels, seeds. Out: per-mission
+:class:`Outcome` scores and group summaries with confidence intervals. Parts: ``deviations``
+(seeded changes of the ground truth after the decision), ``closed_loop`` (fly, score,
+summarize).
+"""
+
+from .closed_loop import (
+    Outcome as Outcome,
+    cause as cause,
+    fly as fly,
+    score as score,
+    summarize as summarize,
+    with_sigma as with_sigma,
+)
+from .deviations import (
+    KINDS as KINDS,
+    Deviation as Deviation,
+    deviate as deviate,
+    draw_deviation as draw_deviation,
+)

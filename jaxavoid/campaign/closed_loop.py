@@ -1,0 +1,178 @@
+"""Closed-loop campaign: many missions flown through the mission runner, scored from the truth.
+
+:func:`fly` flies one mission (a scenario at a sensor noise level and seed, its ground truth
+changed by a :class:`~jaxavoid.campaign.deviations.Deviation`) and scores it into an
+:class:`Outcome`. :func:`summarize` counts outcomes per group with binomial confidence
+intervals. The counts, per mission, from the obstacles' true motion over continuous time (the
+flown path against every obstacle, :func:`jaxavoid.mission.geometry.true_min_distance`):
+
+* **collision**: a true centre distance below the contact distance, the UAV's radius
+  (``MissionOptions.safety.uav_radius``) plus the obstacle's; or a prism penetrated;
+* **violation**: a true distance below the scenario's safety distance ``d_safety`` (the
+  mission's :attr:`~jaxavoid.mission.MissionResult.safe`);
+* **near miss**: no violation, but within :data:`NEAR_MISS` m of ``d_safety``.
+
+A violation gets a cause (:func:`cause`): an obstacle change later than the time the UAV needs
+to notice it and brake is ``"deviation inside the reaction time"`` (nobody could avoid it); a
+violation without such a change is ``"unexplained"`` and is a defect to be fixed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import traceback
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..mission import MissionOptions, MissionResult, run_mission
+from ..mission.setup import maneuver_origin
+from ..world.scenario import Scenario
+from .deviations import Deviation, deviate
+
+NEAR_MISS = 0.25
+"""Margin above ``d_safety`` within which a closest approach counts as a near miss, m."""
+DETECTION_SAMPLES = 3
+"""Sensor samples the runner needs to notice a change (corridor hits plus one), for
+:func:`cause`."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """One mission's score (distances in metres, times in seconds of mission time).
+
+    Attributes:
+      scenario, sigma, seed: what was flown. kind: the deviation's kind, deviation: it in words.
+      status: the mission's status (``completed``, ``aborted``, ``timeout``) or ``error``.
+      collision, violation, near_miss: see the module docstring.
+      min_margin: smallest true distance minus ``d_safety`` over the obstacles (inf without).
+      min_contact_margin: smallest true distance minus the contact distance.
+      closest_time: mission time of the smallest margin.
+      prism_clearance: smallest clearance to a counted prism (negative: penetrated).
+      fallbacks, replans, solves: fallback brakes, plans flown after the first one, solves.
+      fallback_modes: the mode of every fallback brake (``along path``, ``straight``,
+        ``evade ...``).
+      cause: why a violation happened (:func:`cause`), empty otherwise.
+      wall_s: seconds the simulation took. error: the message of an ``error`` status.
+    """
+
+    scenario: str
+    sigma: float
+    seed: int
+    kind: str
+    deviation: str
+    status: str
+    collision: bool
+    violation: bool
+    near_miss: bool
+    min_margin: float
+    min_contact_margin: float
+    closest_time: float
+    prism_clearance: float
+    fallbacks: int
+    replans: int
+    solves: int
+    fallback_modes: tuple
+    cause: str
+    wall_s: float
+    error: str = ""
+
+
+def with_sigma(scenario: Scenario, sigma: float) -> Scenario:
+    """``scenario`` with sensor noise ``sigma`` m per axis."""
+    return dataclasses.replace(scenario, sensing=dataclasses.replace(scenario.sensing,
+                                                                     sigma=float(sigma)))
+
+
+def cause(scenario: Scenario, deviation: Deviation, closest_time: float,
+          options: MissionOptions) -> str:
+    """The cause of a safety-distance violation at mission time ``closest_time``.
+
+    ``"deviation inside the reaction time"`` when the obstacle's change came less than the
+    reaction time before the closest approach: :data:`DETECTION_SAMPLES` sensor periods to
+    notice it plus the time to brake from ``v_max`` at ``a_max``. ``"unexplained"`` otherwise.
+    """
+    if deviation.kind == "none":
+        return "unexplained"
+    period = options.sense_period or 1.0 / scenario.sensing.rate_hz
+    reaction = DETECTION_SAMPLES * period + scenario.v_max / scenario.a_max
+    lead = closest_time - (maneuver_origin(scenario) + deviation.time)
+    if lead < reaction:
+        return (f"deviation inside the reaction time ({deviation.describe()}, {lead:.2f} s "
+                f"before the closest approach, reaction {reaction:.2f} s)")
+    return f"unexplained ({deviation.describe()}, {lead:.2f} s before the closest approach)"
+
+
+def score(result: MissionResult, options: MissionOptions) -> dict:
+    """Collision, violation and near-miss flags and margins of a flown mission."""
+    uav = options.safety.uav_radius
+    margin, contact, when = math.inf, math.inf, math.nan
+    for d, spec in zip(result.obstacle_distances, result.scenario.obstacles, strict=True):
+        m = d["min_distance"] - d["d_safety_spec"]
+        contact = min(contact, d["min_distance"] - (uav + spec.radius))
+        if m < margin:
+            margin, when = m, d["time"]
+    prisms = [p["min_clearance_distance"] for p in result.prism_distances if p["counts"]]
+    prism = min(prisms, default=math.inf)
+    violation = not result.safe
+    return dict(collision=contact < 0.0 or prism < -1e-6, violation=violation,
+                near_miss=not violation and margin < NEAR_MISS, min_margin=margin,
+                min_contact_margin=contact, closest_time=when, prism_clearance=prism)
+
+
+def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Deviation(),
+        options: MissionOptions | None = None) -> Outcome:
+    """Flies ``scenario`` at noise ``sigma`` with sensor seed ``seed`` and its truth changed by
+    ``deviation``, and scores it. A mission that raises is an ``error`` outcome (counted, not
+    hidden), with the exception's type, message and innermost frame."""
+    options = dataclasses.replace(options or MissionOptions(), seed=int(seed))
+    flown = deviate(with_sigma(scenario, sigma), deviation)
+    base = dict(scenario=scenario.name, sigma=float(sigma), seed=int(seed),
+                kind=deviation.kind, deviation=deviation.describe())
+    try:
+        result = run_mission(flown, options)
+    except Exception as e:  # noqa: BLE001 - a campaign counts every failure class
+        return Outcome(**base, status="error", collision=False, violation=False,
+                       near_miss=False, min_margin=math.nan, min_contact_margin=math.nan,
+                       closest_time=math.nan, prism_clearance=math.nan, fallbacks=0,
+                       replans=0, solves=0, fallback_modes=(), cause="", wall_s=0.0,
+                       error=f"{type(e).__name__}: {e} "
+                             f"(in {traceback.extract_tb(e.__traceback__)[-1].name})")
+    s = score(result, options)
+    events = [e["event"] for e in result.events]
+    why = cause(flown, deviation, s["closest_time"], options) if s["violation"] else ""
+    return Outcome(**base, status=result.status, **s, fallbacks=events.count("fallback_brake"),
+                   replans=max(events.count("fly_plan") - 1, 0), solves=len(result.solves),
+                   fallback_modes=tuple(e["mode"] for e in result.events
+                                        if e["event"] == "fallback_brake"),
+                   cause=why, wall_s=float(result.wall_time))
+
+
+def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
+    """Counts of a group of outcomes, with Wilson intervals on the collision and violation
+    probabilities: ``{missions, collisions, violations, near_misses, completed, aborted,
+    errors, fallbacks, replans_per_mission, p_collision: (p, lo, hi), p_violation: ...,
+    min_margin}``."""
+    from ..batch.monte_carlo import binomial_ci
+
+    n = len(outcomes)
+    collisions = sum(o.collision for o in outcomes)
+    violations = sum(o.violation for o in outcomes)
+
+    def interval(k):
+        lo, hi = binomial_ci(np.asarray([k]), np.asarray([max(n, 1)]), level)
+        return (k / max(n, 1), float(lo[0]), float(hi[0]))
+
+    margins = [o.min_margin for o in outcomes if math.isfinite(o.min_margin)]
+    return dict(
+        missions=n, collisions=collisions, violations=violations,
+        near_misses=sum(o.near_miss for o in outcomes),
+        completed=sum(o.status == "completed" for o in outcomes),
+        aborted=sum(o.status == "aborted" for o in outcomes),
+        timeouts=sum(o.status == "timeout" for o in outcomes),
+        errors=sum(o.status == "error" for o in outcomes),
+        fallbacks=sum(o.fallbacks for o in outcomes),
+        replans_per_mission=sum(o.replans for o in outcomes) / max(n, 1),
+        p_collision=interval(collisions), p_violation=interval(violations),
+        min_margin=min(margins, default=math.inf))

@@ -1,0 +1,105 @@
+"""The closed-loop campaign: deviations of the ground truth, evasive stops, scored missions."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from jaxavoid import campaign
+from jaxavoid.errors import InvalidProblemError
+from jaxavoid.mission.geometry import evade, max_acceleration
+from jaxavoid.world.scenario import PAPER_CASES, load_scenario
+
+SCENARIOS = {name: load_scenario(name) for name in PAPER_CASES}
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(PAPER_CASES), st.integers(0, 2**31 - 1))
+def test_a_deviation_changes_the_truth_only_after_its_time(name, seed):
+    scenario = SCENARIOS[name]
+    deviation = campaign.draw_deviation(scenario, np.random.default_rng(seed))
+    changed = campaign.deviate(scenario, deviation)
+    before = np.linspace(-3.0, deviation.time - 1e-3, 20)
+    for old, new in zip(scenario.obstacles, changed.obstacles, strict=False):
+        np.testing.assert_allclose(new.position(before), old.position(before), atol=1e-9)
+    if deviation.kind == "late_crosser":
+        assert len(changed.obstacles) == len(scenario.obstacles) + 1
+        crosser = changed.obstacles[-1]
+        t_cross = deviation.time + campaign.deviations.CROSSER_OFFSET / \
+            campaign.deviations.WALK_SPEED
+        on_leg = campaign.deviations.leg_point(scenario, t_cross)
+        np.testing.assert_allclose(crosser.position(t_cross)[0, :2], on_leg[:2], atol=1e-9)
+        assert np.linalg.norm(crosser.position(before)[:, :2] - on_leg[:2], axis=-1) == \
+            pytest.approx(campaign.deviations.CROSSER_OFFSET)
+    elif deviation.kind != "none":
+        k = deviation.obstacle
+        after = np.array([deviation.time + 1.0])
+        moved = np.linalg.norm(changed.obstacles[k].position(after)
+                               - scenario.obstacles[k].position(after))
+        assert moved > 0.1, deviation
+
+
+@pytest.mark.parametrize("field, deviation", [
+    ("deviation.kind", campaign.Deviation(kind="teleport")),
+    ("deviation.time", campaign.Deviation(kind="stop", time=0.0)),
+    ("deviation.obstacle", campaign.Deviation(kind="stop", obstacle=3)),
+])
+def test_a_bad_deviation_names_the_field(field, deviation):
+    with pytest.raises(InvalidProblemError, match=field):
+        campaign.deviate(SCENARIOS["hall_perpendicular"], deviation)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 2.0), st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi),
+       st.floats(0.0, 2.0))
+def test_an_evasive_stop_keeps_the_limits_and_ends_at_rest(speed, heading, push_dir, push):
+    v = speed * np.array([np.cos(heading), np.sin(heading), 0.0])
+    a = np.array([np.cos(push_dir), np.sin(push_dir), 0.0])
+    p = evade([1.0, 2.0, 1.5], v, 3.0, a, push, decel=1.0, v_max=2.0)
+    assert p.start == 3.0 and p.positions[0] == pytest.approx([1.0, 2.0, 1.5])
+    _, speeds = p.speed_profile()
+    assert np.max(speeds, initial=0.0) <= 2.0 + 1e-9
+    assert max_acceleration(p) <= 1.0 + 1e-6
+    assert np.concatenate([[0.0], speeds])[-1] <= 0.05 + 1e-9  # the brake's last 0.05 s
+
+
+@pytest.fixture(scope="module")
+def outcomes():
+    jax.config.update("jax_enable_x64", True)
+    scenario = SCENARIOS["hall_perpendicular"]
+    # The walker speeds up 2.1 s before it meets the UAV: the replan is infeasible and the
+    # fallback must evade (braking along the plan runs into the walker).
+    late = campaign.Deviation(kind="faster", time=1.735, factor=1.5)
+    # Head-on, the walker speeds up: the UAV evades sideways next to a column, and its retry
+    # from there must not fly the straight line to the waypoint through the column.
+    beside = campaign.Deviation(kind="faster", time=1.869, factor=1.5)
+    return ([campaign.fly(scenario, 0.1, seed) for seed in range(2)],
+            campaign.fly(scenario, 0.02, 100003, late),
+            campaign.fly(SCENARIOS["hall_colinear"], 0.1, 100001, beside))
+
+
+def test_nominal_missions_are_safe_and_counted(outcomes):
+    nominal, _, _ = outcomes
+    summary = campaign.summarize(nominal)
+    assert summary["missions"] == 2 and summary["errors"] == 0
+    assert summary["collisions"] == 0 and summary["violations"] == 0
+    assert summary["completed"] == 2
+    p, lo, hi = summary["p_collision"]
+    assert p == 0.0 and lo == 0.0 and 0.0 < hi < 1.0
+
+
+def test_a_late_deviation_is_evaded_and_explained(outcomes):
+    _, late, _ = outcomes
+    assert late.status == "completed" and late.fallbacks == 1
+    assert late.fallback_modes[0].startswith("evade"), late.fallback_modes
+    assert late.kind == "faster" and "speeds up x1.5" in late.deviation
+    if late.violation:
+        assert late.cause.startswith("deviation inside the reaction time"), late.cause
+
+
+def test_a_retry_from_off_the_route_keeps_clear_of_the_prisms(outcomes):
+    _, _, beside = outcomes
+    assert beside.status == "completed" and beside.fallbacks >= 1
+    assert beside.prism_clearance >= 0.0 and not beside.collision, beside
