@@ -166,6 +166,13 @@ def _check_resolution(room: Room, leg: Leg, obs: Obstacles, config: Config) -> N
     resolution = np.minimum(full, np.where(omask, np.asarray(obs.d_safety), np.inf).min(axis=-1))
     spacing = length / (config.nstep - 1)
     bad = _first_bad(spacing > resolution)
+    if bad is not None and not resolution[bad] > 0:
+        dsafe = np.where(omask, np.asarray(obs.d_safety), np.inf)
+        field, value = ("obstacles.d_safety", dsafe[bad].tolist()) if np.min(dsafe[bad]) <= 0 \
+            else ("room.halves", np.asarray(room.halves)[bad].tolist())
+        _fail(field, bad, value,
+              "an obstacle scale of 0 m cannot be resolved by any nstep: every active "
+              "obstacle needs d_safety > 0 and every prism a positive inflated thickness")
     if bad is not None:
         need = int(np.ceil(float(length[bad]) / float(resolution[bad]))) + 1
         _fail(

@@ -128,6 +128,39 @@ def test_scenario_file_errors(tmp_path):
         load_scenario(path)
 
 
+@pytest.mark.parametrize("edit, field", [
+    ("v_max = 1e12", "limits.v_max"),
+    ('name = 3.0', "name"),
+    ('description = ["a"]', "description"),
+])
+def test_implausible_numbers_and_non_string_names_are_refused(tmp_path, edit, field):
+    (tmp_path / "room.toml").write_text("h_max = 3.0\n")
+    path = tmp_path / "s.toml"
+    key = edit.split(" = ")[0]
+    top = edit if key in ("name", "description") else ""
+    limits = edit if key == "v_max" else "v_max = 2"
+    path.write_text(f'{top}\nroom = "room.toml"\n[leg]\nstart = [0, 0, 1]\nend = [1, 0, 1]\n'
+                    f"tf_sched = 2\n[limits]\n{limits}\na_max = 1\n")
+    with pytest.raises(ScenarioFileError) as err:
+        load_scenario(path)
+    assert err.value.field == field
+
+
+def test_fuzz_findings_get_typed_errors(tmp_path):
+    (tmp_path / "room.toml").write_text("h_max = 3.0\n")
+    path = tmp_path / "s.toml"
+    head = ('room = "room.toml"\n[leg]\nstart = [0, 0, 1]\nend = [6, 0, 1]\ntf_sched = 4\n'
+            "[limits]\nv_max = 2\na_max = 1\n[[obstacle]]\nposition = [3, 2, 1]\n")
+    path.write_text(head + "change = true\n")
+    with pytest.raises(ScenarioFileError) as err:
+        load_scenario(path)
+    assert err.value.field == "obstacle[0].change"
+    path.write_text(head + "d_safety = 0.0\n")
+    scenario = load_scenario(path)
+    with pytest.raises(InvalidProblemError, match="obstacles.d_safety"):
+        check_problem(scenario.problem(dtype="float32"), scenario.config(25))
+
+
 def test_vertical_leg_has_finite_cost_and_gradient():
     import jax
 

@@ -117,6 +117,34 @@ def test_read_truncated_pcd(tmp_path):
         read_cloud(path)
 
 
+_PLY_HEAD = ("ply\nformat {fmt} 1.0\nelement vertex 50\nproperty float x\nproperty float y\n"
+             "property float z\nend_header\n")
+
+
+@pytest.mark.parametrize("fmt", ["ascii", "binary_little_endian"])
+@pytest.mark.parametrize("keep", [0, 20, 49])
+def test_a_truncated_ply_is_refused_not_filled(tmp_path, fmt, keep):
+    pts = np.random.default_rng(0).uniform(0, 5, (50, 3)).astype(np.float32)
+    body = ("\n".join(" ".join(f"{v:.4f}" for v in p) for p in pts[:keep]) + "\n").encode() \
+        if fmt == "ascii" else pts[:keep].tobytes()
+    path = tmp_path / "cut.ply"
+    path.write_bytes(_PLY_HEAD.format(fmt=fmt).encode() + (body if keep else b""))
+    with pytest.raises(ScanError, match="truncated PLY file .*declares 50 points"):
+        read_cloud(path)
+    full = pts.tobytes() if fmt != "ascii" else ("\n".join(
+        " ".join(f"{v:.4f}" for v in p) for p in pts) + "\n").encode()
+    path.write_bytes(_PLY_HEAD.format(fmt=fmt).encode() + full)
+    np.testing.assert_allclose(read_cloud(path), pts, atol=1e-4)
+
+
+def test_a_pcd_header_without_points_is_refused(tmp_path):
+    path = tmp_path / "head.pcd"
+    path.write_text("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+                    "WIDTH 30\nHEIGHT 1\nPOINTS 30\nDATA ascii\n")
+    with pytest.raises(ScanError, match="truncated PCD file .*declares 30 points, .* holds 0"):
+        read_cloud(path)
+
+
 def test_read_missing_file(tmp_path):
     with pytest.raises(ScanError, match="not found"):
         read_cloud(tmp_path / "none.ply")

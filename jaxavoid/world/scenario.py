@@ -416,6 +416,9 @@ def _obstacle(path, i, data) -> ObstacleSpec:
         a = _vector(path, data, "acceleration", f"{field}.acceleration", default=(0.0, 0.0, 0.0))
         arr = np.stack([np.asarray(p), np.asarray(v), 0.5 * np.asarray(a)], axis=1)
     changes = []
+    if not isinstance(data.get("change", []), list):
+        raise ScenarioFileError(path, f"{field}.change", data["change"],
+                                "must be an array of tables [[obstacle.change]]")
     for j, c in enumerate(data.get("change", [])):
         cf = f"{field}.change[{j}]"
         if not isinstance(c, dict):
