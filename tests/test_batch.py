@@ -272,6 +272,7 @@ def test_random_problems_are_valid_and_seeded():
 # ----------------------------------------------------------------------------- sharding
 
 
+@pytest.mark.slow
 def test_sharded_run_equals_single_device(swept, tmp_path):
     script = textwrap.dedent(
         f"""
@@ -363,6 +364,7 @@ def test_failed_cells_name_their_weights_and_statuses():
         {"index": 3, "a": 1.0, "b": 1.0, "status": "ITERATION_LIMIT"}]
 
 
+@pytest.mark.slow
 def test_cli_sweep_names_the_failed_cells(tmp_path, capsys):
     from jaxavoid.cli import main
 

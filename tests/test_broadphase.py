@@ -29,7 +29,7 @@ def _pillar_hall(seed: int):
     return make_problem(room, leg, v_max=2.0, a_max=1.0, a=1.0, b=1.0)
 
 
-@pytest.mark.parametrize("candidates", [1, 6])
+@pytest.mark.parametrize("candidates", [pytest.param(1, marks=pytest.mark.slow), 6])
 def test_pillar_hall_converges_only_when_every_prism_is_clear(candidates):
     config = Config(nstep=NSTEP, candidate_prisms=candidates)
     for seed in range(3):

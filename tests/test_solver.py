@@ -44,7 +44,7 @@ def test_free_leg_gives_analytic_answer(tf_sched, tf_expected):
         assert abs(float(sol.objective) - (tf_expected - tf_sched) ** 2) < 1e-4
 
 
-@pytest.mark.parametrize("nstep", [25, 50])
+@pytest.mark.parametrize("nstep", [pytest.param(25, marks=pytest.mark.slow), 50])
 def test_paper_cases_converge_and_verify(nstep):
     for scenario in paper_scenarios():
         for a, b in WEIGHTS:
@@ -109,6 +109,7 @@ def _stalling_leg():
     return problems, config
 
 
+@pytest.mark.slow
 def test_a_stalled_start_restarts_exactly_as_a_solve_from_the_next_seed():
     problems, config = _stalling_leg()
     out = jax.jit(jax.vmap(lambda p: solve(p, config)))(problems)  # restarts under vmap

@@ -72,8 +72,12 @@ def _products(problem, config, x, cand, dx, w, sigma, smoothing):
 _PRODUCTS = jax.jit(_products, static_argnums=(1, 7))
 
 
-@pytest.mark.parametrize("name", sorted(CONFIGS))
-@pytest.mark.parametrize("smoothing", [0.05, None])
+# The exact (unsmoothed) form of the point and horizontal layouts is slow-only: the segment
+# layout (the default) keeps its exact form in the default run.
+@pytest.mark.parametrize("name, smoothing", [
+    pytest.param(name, smoothing, marks=[pytest.mark.slow] if smoothing is None
+                 and name != "segments" else [], id=f"{smoothing}-{name}")
+    for smoothing in (0.05, None) for name in sorted(CONFIGS)])
 def test_stencil_products_match_autodiff(name, smoothing):
     for seed in (0, 1):
         problem, config, x, cand = _case(name, seed)
