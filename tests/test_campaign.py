@@ -103,3 +103,68 @@ def test_a_retry_from_off_the_route_keeps_clear_of_the_prisms(outcomes):
     _, _, beside = outcomes
     assert beside.status == "completed" and beside.fallbacks >= 1
     assert beside.prism_clearance >= 0.0 and not beside.collision, beside
+
+
+# ----------------------------------------------------------------------------- generated cases
+
+
+@pytest.fixture(scope="module", params=[True, False], ids=["horizontal", "3d"])
+def generated(request):
+    jax.config.update("jax_enable_x64", True)
+    return campaign.generate(40, seed=5, horizontal_only=request.param)
+
+
+def _member(tree, i):
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], tree)
+
+
+def test_generated_cases_cover_the_features(generated):
+    problems, config, infos = generated
+    assert np.asarray(problems.leg.start).shape == (40, 3) and config.nstep == 50
+    assert all(3 <= len(i.boxes) <= campaign.generator.MAX_BOXES for i in infos)
+    assert all(4.0 - 1e-9 <= i.leg_length for i in infos if i.expectation != "infeasible")
+    assert any(i.line_blocked for i in infos) and any(i.starts_beside for i in infos)
+    assert any(i.expectation == "infeasible" for i in infos)
+    assert {o.split()[0] for i in infos for o in i.obstacles} >= {"static", "velocity"}
+
+
+def test_a_case_infeasible_by_construction_has_no_passage(generated):
+    problems, config, infos = generated
+    for info in infos:
+        if info.expectation != "infeasible":
+            continue
+        problem = _member(problems, info.index)
+        w, d = info.room
+        ys, zs = np.linspace(0.0, d, 301), np.linspace(0.0, info.h_max, 41)
+        if config.horizontal_only:
+            zs = np.asarray(problem.leg.start)[2:3]
+        grid = np.stack(np.meshgrid([w / 2], ys, zs, indexing="ij"), -1).reshape(-1, 3)
+        mask = np.asarray(problem.room.mask)
+        c = np.asarray(problem.room.centers)[mask]
+        h = np.asarray(problem.room.halves)[mask] + float(problem.room.clearance)
+        in_prism = np.any(np.all(np.abs(grid[:, None] - c[None]) < h[None], axis=-1), axis=1)
+        static = np.asarray(problem.obstacles.coeffs)[0, :, 0]
+        near = np.linalg.norm(grid - static, axis=-1) < float(problem.obstacles.d_safety[0])
+        closed = in_prism | near
+        assert closed.all(), (info, grid[~closed][:3])
+
+
+def test_the_dense_check_agrees_with_the_verifier(generated):
+    from jaxavoid import verify
+
+    problems, config, infos = generated
+    rng = np.random.default_rng(0)
+    for info in infos[:10]:
+        problem = _member(problems, info.index)
+        start, end = np.asarray(problem.leg.start), np.asarray(problem.leg.end)
+        s = np.linspace(0.0, 1.0, config.nstep)[:, None]
+        plan = start + s * (end - start) + rng.normal(0.0, 0.3, (config.nstep, 3)) * [1, 1, 0]
+        plan[[0, -1]] = start, end
+        tf = float(problem.leg.tf_sched)
+        report = campaign.dense_check(problem, plan, tf)
+        exact = jax.jit(verify)(problem, plan, tf)
+        for mine, theirs in ((report.prism, exact.min_prism_clearance),
+                             (report.obstacle, exact.min_obstacle_clearance)):
+            theirs = float(theirs)
+            assert mine >= theirs - 1e-9  # sampling never finds less than the exact minimum
+            assert mine <= theirs + 0.05  # ... and misses little at 32 samples per segment

@@ -4,7 +4,8 @@ prediction.
 In: :class:`~jaxavoid.world.Scenario` values, noise levels, seeds. Out: per-mission
 :class:`Outcome` scores and group summaries with confidence intervals. Parts: ``deviations``
 (seeded changes of the ground truth after the decision), ``closed_loop`` (fly, score,
-summarize).
+summarize), ``generator`` (seeded solver cases, some infeasible by construction), ``dense``
+(a plan checked by dense sampling, independent of the solver), ``inputs`` (fuzzed files).
 """
 
 from .closed_loop import (
@@ -15,9 +16,11 @@ from .closed_loop import (
     summarize as summarize,
     with_sigma as with_sigma,
 )
+from .dense import DenseReport as DenseReport, dense_check as dense_check
 from .deviations import (
     KINDS as KINDS,
     Deviation as Deviation,
     deviate as deviate,
     draw_deviation as draw_deviation,
 )
+from .generator import CaseInfo as CaseInfo, generate as generate
