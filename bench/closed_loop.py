@@ -15,7 +15,7 @@ Two parts, every mission scored from the obstacles' true motion over continuous 
 Writes ``bench/results/closed_loop.md``, ``closed_loop.json`` (every mission) and
 ``closed_loop_margins.png`` (histogram of the closest approach against d_safety and contact).
 
-    python bench/closed_loop.py            # 6 x 3 x 40 nominal + 6 x 60 deviating (~25 min)
+    python bench/closed_loop.py            # 6 x 3 x 130 nominal + 6 x 60 deviating (~25 min)
     python bench/closed_loop.py --quick    # 6 x 3 x 2 + 6 x 4 (~3 min; prints only)
 """
 
@@ -70,8 +70,10 @@ def run(missions: int, deviating: int, seed: int) -> dict:
     per_group = {g: campaign.summarize([o for o in nominal
                                         if f"{o.scenario} sigma {o.sigma:g}" == g])
                  for g in sorted(groups)}
+    per_case = {name: campaign.summarize([o for o in nominal if o.scenario == name])
+                for name in CASES}
     return dict(
-        nominal=per_group, nominal_all=campaign.summarize(nominal),
+        nominal=per_group, nominal_case=per_case, nominal_all=campaign.summarize(nominal),
         deviating=campaign.summarize(deviated),
         deviating_by_kind={kind: campaign.summarize([o for o in deviated if o.kind == kind])
                            for kind in campaign.KINDS},
@@ -113,21 +115,30 @@ def markdown(out: dict, command: str, missions: int, deviating: int) -> str:
                     f"{s['near_misses']} | {s['completed']} | {s['fallbacks']} | "
                     f"{s['replans_per_mission']:.2f} | {s['min_margin']:.3f} |")
     d = out["deviating"]
-    kinds = ["| deviation | missions | collisions | violations | near misses | completed | "
-             "aborted |", "|---|---:|---:|---:|---:|---:|---:|"]
+    kinds = ["| deviation | missions | collisions | violations | of which inside the reaction "
+             "time / late detection / unexplained | near misses | completed | aborted |",
+             "|---|---:|---:|---:|---|---:|---:|---:|"]
     for kind, s in out["deviating_by_kind"].items():
         if s["missions"]:
+            c = s["causes"]
             kinds.append(f"| {kind} | {s['missions']} | {s['collisions']} | {s['violations']}"
-                         f" | {s['near_misses']} | {s['completed']} | {s['aborted']} |")
+                         f" | {c['inside the reaction time']} / {c['late detection']} / "
+                         f"{c['unexplained']} | {s['near_misses']} | {s['completed']} | "
+                         f"{s['aborted']} |")
     bad = [m for m in out["missions"] if m["violation"] or m["collision"]
            or m["status"] == "error"]
     listing = [f"- {m['scenario']} sigma {m['sigma']:g} seed {m['seed']}: "
                f"{'COLLISION, ' if m['collision'] else ''}"
                f"{'violation, ' if m['violation'] else ''}{m['status']}, margin "
-               f"{m['min_margin']:.3f} m, deviation: {m['deviation']}. "
-               f"{m['cause'] or m['error']}" for m in bad] or ["- none"]
+               f"{m['min_margin']:.3f} m: **{m['cause_class'] or 'error'}** "
+               f"({m['cause'] or m['error']})" for m in bad] or ["- none"]
     n = out["nominal_all"]
-    worst_hi = max(s["p_collision"][2] for s in out["nominal"].values())
+    worst_hi = max(s["p_collision"][2] for s in out["nominal_case"].values())
+    pooled = ["| case | missions (sigma <= 0.1) | collisions | P(collision) [95 % CI] | "
+              "violations | P(violation) [95 % CI] |", "|---|---:|---:|---|---:|---|"]
+    for case, s in out["nominal_case"].items():
+        pooled.append(f"| {case} | {s['missions']} | {s['collisions']} | "
+                      f"{_ci(s['p_collision'])} | {s['violations']} | {_ci(s['p_violation'])} |")
     return "\n".join([
         "# Closed-loop reliability (`bench/closed_loop.py`)", "",
         f"`{command}` on {platform.platform()}, {out['wall_s']:.0f} s. The paper's six cases "
@@ -138,22 +149,30 @@ def markdown(out: dict, command: str, missions: int, deviating: int) -> str:
         "within 0.25 m above it.", "",
         f"## 1. Nominal: {missions} missions per case and sigma", "",
         f"All: {n['missions']} missions, **{n['collisions']} collisions**, "
-        f"{n['violations']} violations, {n['errors']} errors; the largest upper 95 % bound of "
-        f"P(collision) over the groups is {worst_hi:.3f} (target <= {TARGET_P:.2f} "
-        f"{'met' if worst_hi <= TARGET_P else 'not shown: more missions narrow the bound'}).",
-        "", *rows, "",
+        f"{n['violations']} violations, {n['errors']} errors. Per case, over the three noise "
+        f"levels (sigma <= 0.1 m), the largest upper 95 % bound of P(collision) is "
+        f"{worst_hi:.4f} (target: P(collision) <= {TARGET_P:.2f}, "
+        f"{'shown by the bound' if worst_hi <= TARGET_P else 'not shown by the bound'}).",
+        "", *pooled, "", "Per noise level:", "", *rows, "",
         f"## 2. Deviating obstacles: {deviating} missions per case", "",
         f"{d['missions']} missions: **{d['collisions']} collisions** (target 0), "
         f"{d['violations']} violations, {d['near_misses']} near misses, {d['completed']} "
         f"completed, {d['aborted']} aborted, {d['errors']} errors, "
-        f"{d['replans_per_mission']:.2f} replans per mission.", "", *kinds, "",
+        f"{d['replans_per_mission']:.2f} replans per mission. Causes of the violations "
+        f"(`jaxavoid.campaign.cause`): {d['causes']}: *inside the reaction time* means the "
+        "change came too late for any planner (3 sensor periods to notice plus braking from "
+        "v_max); *late detection* that a prompt detection would have left time to brake but "
+        "the runner noticed the change too late; *unexplained* that it noticed in time.", "",
+        *kinds, "",
         "## Missions with a collision, a violation or an error", "", *listing, "",
         "![closest approach](closed_loop_margins.png)", ""])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--missions", type=int, default=40, help="nominal seeds per case/sigma")
+    parser.add_argument("--missions", type=int, default=130,
+                        help="nominal seeds per case and sigma (130: 390 per case, enough for "
+                             "a 95 %% upper bound under 1 %% with no collision)")
     parser.add_argument("--deviating", type=int, default=60, help="deviating missions per case")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="2 + 4 missions (prints only)")

@@ -96,7 +96,8 @@ def test_a_late_deviation_is_evaded_and_explained(outcomes):
     assert late.fallback_modes[0].startswith("evade"), late.fallback_modes
     assert late.kind == "faster" and "speeds up x1.5" in late.deviation
     if late.violation:
-        assert late.cause.startswith("deviation inside the reaction time"), late.cause
+        assert late.cause_class in ("inside the reaction time", "late detection"), late.cause
+        assert "speeds up x1.5" in late.cause and "noticed" in late.cause
 
 
 def test_a_retry_from_off_the_route_keeps_clear_of_the_prisms(outcomes):

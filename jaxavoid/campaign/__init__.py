@@ -9,6 +9,7 @@ summarize), ``generator`` (seeded solver cases, some infeasible by construction)
 """
 
 from .closed_loop import (
+    CAUSES as CAUSES,
     Outcome as Outcome,
     cause as cause,
     fly as fly,

@@ -12,9 +12,9 @@ flown path against every obstacle, :func:`jaxavoid.mission.geometry.true_min_dis
   mission's :attr:`~jaxavoid.mission.MissionResult.safe`);
 * **near miss**: no violation, but within :data:`NEAR_MISS` m of ``d_safety``.
 
-A violation gets a cause (:func:`cause`): an obstacle change later than the time the UAV needs
-to notice it and brake is ``"deviation inside the reaction time"`` (nobody could avoid it); a
-violation without such a change is ``"unexplained"`` and is a defect to be fixed.
+A violation gets a cause (:func:`cause`): a change of the obstacle's motion too late for any
+planner (``"inside the reaction time"``), one the runner noticed too late (``"late
+detection"``), or ``"unexplained"``: a defect to be fixed.
 """
 
 from __future__ import annotations
@@ -53,7 +53,8 @@ class Outcome:
       fallbacks, replans, solves: fallback brakes, plans flown after the first one, solves.
       fallback_modes: the mode of every fallback brake (``along path``, ``straight``,
         ``evade ...``).
-      cause: why a violation happened (:func:`cause`), empty otherwise.
+      cause_class, cause: why a violation happened (:func:`cause`: one of :data:`CAUSES` and
+        an explanation), empty otherwise.
       wall_s: seconds the simulation took. error: the message of an ``error`` status.
     """
 
@@ -74,6 +75,7 @@ class Outcome:
     replans: int
     solves: int
     fallback_modes: tuple
+    cause_class: str
     cause: str
     wall_s: float
     error: str = ""
@@ -85,23 +87,51 @@ def with_sigma(scenario: Scenario, sigma: float) -> Scenario:
                                                                      sigma=float(sigma)))
 
 
-def cause(scenario: Scenario, deviation: Deviation, closest_time: float,
-          options: MissionOptions) -> str:
-    """The cause of a safety-distance violation at mission time ``closest_time``.
+CAUSES = ("inside the reaction time", "late detection", "unexplained")
+"""Classes of a safety-distance violation (see :func:`cause`)."""
 
-    ``"deviation inside the reaction time"`` when the obstacle's change came less than the
-    reaction time before the closest approach: :data:`DETECTION_SAMPLES` sensor periods to
-    notice it plus the time to brake from ``v_max`` at ``a_max``. ``"unexplained"`` otherwise.
+
+def _noticed(events: Sequence[dict], after: float) -> float | None:
+    """Mission time of the runner's first reaction to a change at ``after`` s: a corridor exit,
+    a predicted conflict or a new obstacle (None: none)."""
+    for e in events:
+        if e["time"] < after - 1e-9:
+            continue
+        if e["event"] in ("corridor_exit", "new_obstacle") or (
+                e["event"] == "conflict_check" and e.get("conflict")):
+            return float(e["time"])
+    return None
+
+
+def cause(scenario: Scenario, deviation: Deviation, closest_time: float,
+          options: MissionOptions, events: Sequence[dict] = ()) -> tuple[str, str]:
+    """``(class, explanation)`` of a safety-distance violation at mission time
+    ``closest_time``, one of :data:`CAUSES`:
+
+    * ``"inside the reaction time"``: from the obstacle's change to the closest approach there
+      was less than the reaction time: :data:`DETECTION_SAMPLES` sensor periods to notice it
+      plus the time to brake from ``v_max`` at ``a_max``. No planner can avoid it;
+    * ``"late detection"``: a prompt detection would have left enough time, but the runner
+      noticed the change (its first corridor exit, conflict or new track in ``events``) less
+      than the braking time before the closest approach;
+    * ``"unexplained"``: no change, or one noticed with time to brake: a defect to fix.
     """
     if deviation.kind == "none":
-        return "unexplained"
+        return "unexplained", "no deviation: the prediction failed at this noise level"
     period = options.sense_period or 1.0 / scenario.sensing.rate_hz
-    reaction = DETECTION_SAMPLES * period + scenario.v_max / scenario.a_max
-    lead = closest_time - (maneuver_origin(scenario) + deviation.time)
+    brake = scenario.v_max / scenario.a_max
+    reaction = DETECTION_SAMPLES * period + brake
+    changed = maneuver_origin(scenario) + deviation.time
+    lead = closest_time - changed
+    noticed = _noticed(events, changed)
+    seen = "never noticed" if noticed is None else f"noticed {noticed - changed:.2f} s after it"
+    text = (f"{deviation.describe()}, {lead:.2f} s before the closest approach, {seen}; "
+            f"reaction time {reaction:.2f} s, braking {brake:.2f} s")
     if lead < reaction:
-        return (f"deviation inside the reaction time ({deviation.describe()}, {lead:.2f} s "
-                f"before the closest approach, reaction {reaction:.2f} s)")
-    return f"unexplained ({deviation.describe()}, {lead:.2f} s before the closest approach)"
+        return "inside the reaction time", text
+    if noticed is None or closest_time - noticed < brake:
+        return "late detection", text
+    return "unexplained", text
 
 
 def score(result: MissionResult, options: MissionOptions) -> dict:
@@ -136,23 +166,26 @@ def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Devi
         return Outcome(**base, status="error", collision=False, violation=False,
                        near_miss=False, min_margin=math.nan, min_contact_margin=math.nan,
                        closest_time=math.nan, prism_clearance=math.nan, fallbacks=0,
-                       replans=0, solves=0, fallback_modes=(), cause="", wall_s=0.0,
+                       replans=0, solves=0, fallback_modes=(), cause_class="", cause="",
+                       wall_s=0.0,
                        error=f"{type(e).__name__}: {e} "
                              f"(in {traceback.extract_tb(e.__traceback__)[-1].name})")
     s = score(result, options)
     events = [e["event"] for e in result.events]
-    why = cause(flown, deviation, s["closest_time"], options) if s["violation"] else ""
+    why = cause(flown, deviation, s["closest_time"], options, result.events) \
+        if s["violation"] else ("", "")
     return Outcome(**base, status=result.status, **s, fallbacks=events.count("fallback_brake"),
                    replans=max(events.count("fly_plan") - 1, 0), solves=len(result.solves),
                    fallback_modes=tuple(e["mode"] for e in result.events
                                         if e["event"] == "fallback_brake"),
-                   cause=why, wall_s=float(result.wall_time))
+                   cause_class=why[0], cause=why[1], wall_s=float(result.wall_time))
 
 
 def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
     """Counts of a group of outcomes, with Wilson intervals on the collision and violation
     probabilities: ``{missions, collisions, violations, near_misses, completed, aborted,
-    errors, fallbacks, replans_per_mission, p_collision: (p, lo, hi), p_violation: ...,
+    errors, fallbacks, replans_per_mission, causes: {cause class: violations},
+    p_collision: (p, lo, hi), p_violation: ...,
     min_margin}``."""
     from ..batch.monte_carlo import binomial_ci
 
@@ -174,5 +207,6 @@ def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
         errors=sum(o.status == "error" for o in outcomes),
         fallbacks=sum(o.fallbacks for o in outcomes),
         replans_per_mission=sum(o.replans for o in outcomes) / max(n, 1),
+        causes={c: sum(o.violation and o.cause_class == c for o in outcomes) for c in CAUSES},
         p_collision=interval(collisions), p_violation=interval(violations),
         min_margin=min(margins, default=math.inf))
