@@ -148,40 +148,37 @@ def _closing_wall(rng: np.random.Generator, w: float, d: float, h_max: float, to
     return parts, np.array([x, y_open, z]), d_safety
 
 
-def _case(rng: np.random.Generator, index: int, nstep: int, horizontal_only: bool,
-          dtype: str) -> tuple[Problem, CaseInfo]:
-    w, d = rng.uniform(8.0, 30.0), rng.uniform(8.0, 30.0)
-    h_max = rng.uniform(2.5, 3.0) if horizontal_only else rng.uniform(4.0, 8.0)
-    top = h_max + 0.5
-    infeasible = index % INFEASIBLE_EVERY == INFEASIBLE_EVERY - 1
-    z = 1.2 if horizontal_only else rng.uniform(1.0, min(2.5, h_max - 1.0))
+def _leg_ends(rng: np.random.Generator, w: float, d: float, z: float, h_max: float,
+              infeasible: bool, horizontal_only: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end ``(3,)`` of the leg: across the room's middle (infeasible cases, where the
+    closing wall stands at ``x = w / 2``), else 4-20 m long in a random direction."""
     if infeasible:
         start = np.array([rng.uniform(1.5, w / 2 - 1.5), rng.uniform(1.5, d - 1.5), z])
         end = np.array([rng.uniform(w / 2 + 1.5, w - 1.5), rng.uniform(1.5, d - 1.5), z])
+        return start, end
+    for _ in range(100):
+        length = rng.uniform(4.0, 20.0)
+        angle = rng.uniform(0, 2 * np.pi)
+        start = np.array([rng.uniform(1.5, w - 1.5), rng.uniform(1.5, d - 1.5), z])
+        end = start + length * np.array([np.cos(angle), np.sin(angle), 0.0])
+        if 1.5 <= end[0] <= w - 1.5 and 1.5 <= end[1] <= d - 1.5:
+            break
     else:
-        for _ in range(100):
-            length = rng.uniform(4.0, 20.0)
-            angle = rng.uniform(0, 2 * np.pi)
-            start = np.array([rng.uniform(1.5, w - 1.5), rng.uniform(1.5, d - 1.5), z])
-            end = start + length * np.array([np.cos(angle), np.sin(angle), 0.0])
-            if 1.5 <= end[0] <= w - 1.5 and 1.5 <= end[1] <= d - 1.5:
-                break
-        else:
-            end = np.array([w - start[0], d - start[1], z])
-        if not horizontal_only:
-            end[2] = np.clip(z + rng.uniform(-0.5, 0.5), 1.0, h_max - 1.0)
-    prisms = _walls(w, d, top)
-    coeffs, d_safety, described = [], [], []
-    if infeasible:
-        parts, centre, d_close = _closing_wall(rng, w, d, h_max, top, z, horizontal_only)
-        prisms += parts
-        coeffs.append(np.stack([centre, np.zeros(3), np.zeros(3)], axis=1))
-        d_safety.append(d_close)
-        described.append("static in the opening")
+        end = np.array([w - start[0], d - start[1], z])
+    if not horizontal_only:
+        end[2] = np.clip(z + rng.uniform(-0.5, 0.5), 1.0, h_max - 1.0)
+    return start, end
+
+
+def _place_boxes(rng: np.random.Generator, prisms: list, start: np.ndarray, end: np.ndarray,
+                 room: tuple[float, float, float, float], infeasible: bool,
+                 horizontal_only: bool, blocked: bool, beside: bool) -> list[str]:
+    """Appends 3-20 boxes (3-8 beside a closing wall) to ``prisms``, clear of the leg's ends;
+    the first on the straight line when ``blocked``, one 0.1 m beside the start when
+    ``beside``. Returns their kinds."""
+    w, d, h_max, top = room
     direction = (end - start) / np.linalg.norm(end - start)
     normal = np.array([-direction[1], direction[0], 0.0])
-    blocked = not infeasible and rng.random() < 0.3
-    beside = not infeasible and rng.random() < 0.15
     kinds = ["pillar", "rack", "table", "partition"] + ([] if horizontal_only else ["beam"])
     count = int(rng.integers(3, 9 if infeasible else MAX_BOXES + 1))
     boxes = []
@@ -209,6 +206,29 @@ def _case(rng: np.random.Generator, index: int, nstep: int, horizontal_only: boo
                 prisms.append((c, h))
                 boxes.append(kind)
                 break
+    return boxes
+
+
+def _case(rng: np.random.Generator, index: int, horizontal_only: bool,
+          dtype: str) -> tuple[Problem, CaseInfo]:
+    w, d = rng.uniform(8.0, 30.0), rng.uniform(8.0, 30.0)
+    h_max = rng.uniform(2.5, 3.0) if horizontal_only else rng.uniform(4.0, 8.0)
+    top = h_max + 0.5
+    infeasible = index % INFEASIBLE_EVERY == INFEASIBLE_EVERY - 1
+    z = 1.2 if horizontal_only else rng.uniform(1.0, min(2.5, h_max - 1.0))
+    start, end = _leg_ends(rng, w, d, z, h_max, infeasible, horizontal_only)
+    prisms = _walls(w, d, top)
+    coeffs, d_safety, described = [], [], []
+    if infeasible:
+        parts, centre, d_close = _closing_wall(rng, w, d, h_max, top, z, horizontal_only)
+        prisms += parts
+        coeffs.append(np.stack([centre, np.zeros(3), np.zeros(3)], axis=1))
+        d_safety.append(d_close)
+        described.append("static in the opening")
+    blocked = not infeasible and rng.random() < 0.3
+    beside = not infeasible and rng.random() < 0.15
+    boxes = _place_boxes(rng, prisms, start, end, (w, d, h_max, top), infeasible,
+                         horizontal_only, blocked, beside)
     n_obstacles = int(rng.choice([0, 1, 2, 3], p=[0.15, 0.45, 0.25, 0.15]))
     v_max, a_max = 2.0, 1.0
     tf = float(np.linalg.norm(end - start)) / v_max * rng.uniform(1.0, 1.2)
@@ -242,7 +262,7 @@ def generate(count: int, seed: int = 0, *, nstep: int = 50, horizontal_only: boo
     rng = np.random.default_rng([seed, int(horizontal_only)])
     problems, infos, rejected = [], [], 0
     while len(problems) < count:
-        problem, info = _case(rng, len(problems), nstep, horizontal_only, dtype)
+        problem, info = _case(rng, len(problems), horizontal_only, dtype)
         try:
             check_problem(problem, config)
         except InvalidProblemError:
