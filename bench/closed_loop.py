@@ -12,7 +12,8 @@ Two parts, every mission scored from the obstacles' true motion over continuous 
    or slows down, a static obstacle starts walking, a late crosser), sigma drawn from the same
    levels. Target: 0 collisions; every safety-distance violation with its cause.
 
-Writes ``bench/results/closed_loop.md``, ``closed_loop.json`` (every mission) and
+Writes ``bench/results/closed_loop.md``, ``closed_loop.json`` (the summaries and the flagged
+missions) and
 ``closed_loop_margins.png`` (histogram of the closest approach against d_safety and contact).
 
     python bench/closed_loop.py            # 6 x 3 x 130 nominal + 6 x 60 deviating (~25 min)
@@ -79,6 +80,14 @@ def run(missions: int, deviating: int, seed: int) -> dict:
                            for kind in campaign.KINDS},
         missions=[dataclasses.asdict(o) for o in nominal + deviated],
         wall_s=time.perf_counter() - t0)
+
+
+def compact(out: dict) -> dict:
+    """The JSON written: every summary, and only the missions with a collision, a violation
+    or an error (all missions are a megabyte and more)."""
+    flagged = [m for m in out["missions"] if m["collision"] or m["violation"]
+               or m["status"] == "error"]
+    return {**{k: v for k, v in out.items() if k != "missions"}, "flagged_missions": flagged}
 
 
 def figure(out: dict, path: Path) -> None:
@@ -185,7 +194,7 @@ def main() -> None:
     if args.quick:
         return
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "closed_loop.json").write_text(json.dumps(out, indent=1) + "\n")
+    (RESULTS / "closed_loop.json").write_text(json.dumps(compact(out), indent=1) + "\n")
     figure(out, RESULTS / "closed_loop_margins.png")
     (RESULTS / "closed_loop.md").write_text(text)
 
