@@ -92,7 +92,7 @@ def test_nominal_missions_are_safe_and_counted(outcomes):
 
 def test_a_late_deviation_is_evaded_and_explained(outcomes):
     _, late, _ = outcomes
-    assert late.status == "completed" and late.fallbacks == 1
+    assert late.status == "completed" and late.fallbacks >= 1
     assert late.fallback_modes[0].startswith("evade"), late.fallback_modes
     assert late.kind == "faster" and "speeds up x1.5" in late.deviation
     if late.violation:

@@ -29,7 +29,9 @@ sensing window, re-senses and retries, at most ``max_retries`` times; then it ab
 place) and says so. It brakes along its current path when that is predicted safe; otherwise it
 flies whichever is predicted safest of a straight brake and evasive stops (an acceleration of
 ``a_max`` sideways, up or down for up to 1.5 s within ``v_max``, then a straight brake), among
-those clear of the inflated prisms and inside the height band.
+those clear of the inflated prisms and inside the height band. While it brakes or holds, the
+tracks are still re-fitted (corridor exits, new tracks, the periodic refit); when an obstacle
+is predicted to reach the rest of the fallback, a new one is flown from where the UAV is.
 
 Time. Mission time ``T`` is 0 at the departure from the first waypoint (the UAV sensed there,
 hovering, during ``[-window_s, 0]``). The scenario's obstacle motions are in maneuver time
@@ -71,13 +73,8 @@ from ..world.preflight import preflight
 from ..world.route import path_length
 from ..world.scenario import Scenario
 from . import tracks as mt
-from .geometry import (
-    brake_along,
-    brake_straight,
-    evade,
-    max_acceleration,
-    prism_distances,
-)
+from .fallback import choose_brake, prism_clear
+from .geometry import max_acceleration
 from .log import MissionLog, json_ready
 from .plan import PlanKind, PlanState
 from .planner import Leg, Planner
@@ -271,6 +268,8 @@ class ClosedLoop:
             T, got = self.tracks.sample(self.plan.position)
             due = self.tracks.corridor(T, got)
             if not self.plan.kind.to_waypoint:
+                if self.plan.kind in (PlanKind.BRAKE, PlanKind.HOLD) and T < self.plan.end:
+                    self._guard_fallback(T, due)
                 continue
             reasons = self._reasons(T, due)
             if reasons and T < self.plan.end - 1e-9:
@@ -372,7 +371,7 @@ class ClosedLoop:
         # A retry starts where the fallback stopped, off the checked route: its straight line
         # to the waypoint may cut an inflated prism, and then needs a plan even without a
         # predicted conflict.
-        blocked = retry and not self._prism_clear(sched)
+        blocked = retry and not prism_clear(s, sched)
         if blocked:
             self.log.event(T, "leg_blocked", leg=self.leg, start=start.tolist())
         est = self.tracks.fit(T, start, tf_sched, at_waypoint=True)
@@ -459,65 +458,53 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ fallback
 
+    def _guard_fallback(self, T: float, due: list) -> None:
+        """While braking or holding: on a corridor exit, a new track or the periodic refit,
+        checks the rest of the fallback (and the hold after a brake) against the new
+        prediction; when it conflicts and a new brake or evasive stop from where the UAV is
+        is predicted safer over the same time span (:func:`.fallback.choose_brake`), flies
+        that one."""
+        s = self.setup
+        period = s.options.refit_period
+        if not (due or self.tracks.new_tracks()
+                or (period and T >= self.last_check + period - 1e-9)):
+            return
+        self.last_check = T
+        at = self.plan.position(T)
+        est = self.tracks.fit(T, at, s.hold_s + s.scenario.v_max / s.decel, log=False)
+        if est is None:
+            return
+        rest = self.plan.remaining(T)
+        if self.plan.kind is PlanKind.BRAKE:
+            rest = concat([rest, hover(rest.positions[-1], rest.end, s.hold_s)])
+        c = path_conflict(rest, est.prediction)
+        if not c.conflict:
+            return
+        v = self.plan.velocity(T)
+        name, p, margin = choose_brake(s, self.plan.plan, T, v, est.prediction, keep=rest)
+        if name != "keep":
+            self._log_check(T, c, est.prediction, path="fallback")
+            self._fly_brake(T, name, p, margin, "an obstacle approaches the fallback")
+
     def fallback(self, T: float, pred: Prediction | None, why: str) -> None:
-        """No verified plan: brake to rest (along the plan, or straight when that is predicted
-        safer), or hold where the UAV is at rest."""
+        """No verified plan: brake to rest (along the plan, or an evasive stop when that is
+        predicted safer), or hold where the UAV is at rest when holding is predicted safe."""
+        s = self.setup
         v = self.plan.velocity(T)
         speed = float(np.linalg.norm(v))
-        if speed <= 1e-6:
-            return self._hold(self.plan.position(T), T, why)
-        name, p, margin = self._brake(T, v, speed, pred)
-        self.plan.set(p, PlanKind.BRAKE, T)
-        self.log.event(T, "fallback_brake", why=why, mode=name, speed=speed,
-                       duration=p.end - T, distance=path_length(p.positions),
-                       max_deceleration=max_acceleration(p), predicted_margin=margin)
+        at = self.plan.position(T)
+        if speed <= 1e-6 and (pred is None or path_conflict(
+                hover(at, T, s.hold_s), pred).margin >= 0.0):
+            return self._hold(at, T, why)
+        self._fly_brake(T, *choose_brake(s, self.plan.plan, T, v, pred), why)
 
-    def _brake(self, T: float, v: np.ndarray, speed: float,
-               pred: Prediction | None) -> tuple[str, Path, float]:
-        """The braking path: ``(mode, path, predicted margin m)``.
-
-        The path-following brake stays where the plan was cleared of prisms and is kept when it
-        is predicted safe. Otherwise the straight brake and the evasive stops of
-        :func:`_evasions` compete, each scored over the same time span (braking, then the
-        fallback's hold), and the one with the largest predicted margin that keeps clear of
-        the inflated prisms and inside the height band is flown.
-        """
-        s = self.setup
-        along = brake_along(self.plan.plan, T, speed, s.decel)
-        point = self.plan.position(T)
-        candidates = [("along path", along), ("straight", brake_straight(point, v, T, s.decel))]
-        if pred is not None:
-            candidates += [(f"evade {name}", evade(point, v, T, accel, push, s.decel,
-                                                   s.scenario.v_max))
-                           for name, accel, push in _evasions(s.decel,
-                                                              s.scenario.horizontal_only)]
-        until = max(p.end for _, p in candidates) + s.hold_s
-
-        def margin(p: Path) -> float:
-            if pred is None:
-                return np.inf
-            return float(path_conflict(concat([p, hover(p.positions[-1], p.end, until - p.end)]),
-                                       pred).margin)
-
-        def allowed(p: Path) -> bool:
-            z = p.positions[:, 2]
-            return bool(np.all(z >= 0.0) and np.all(z <= s.scenario.room.h_max)
-                        and self._prism_clear(p))
-
-        best = ("along path", along, margin(along))
-        if best[2] >= 0.0:
-            return best
-        for name, p in candidates[1:]:
-            m = margin(p)
-            if m > best[2] and allowed(p):
-                best = (name, p, m)
-        return best
-
-    def _prism_clear(self, path: Path) -> bool:
-        """``path`` keeps clear of every prism inflated by the room's clearance."""
-        s = self.setup
-        return not len(s.prism_centers) or float(np.min(prism_distances(
-            path, s.prism_centers, s.prism_halves, s.scenario.room.clearance)[1])) >= 0.0
+    def _fly_brake(self, T: float, mode: str, path: Path, margin: float, why: str) -> None:
+        speed = float(np.linalg.norm(self.plan.velocity(T)))
+        self.plan.set(path, PlanKind.BRAKE, T)
+        self.log.event(T, "fallback_brake", why=why, mode=mode, speed=speed,
+                       duration=path.end - T,
+                       distance=path_length(path.positions),
+                       max_deceleration=max_acceleration(path), predicted_margin=margin)
 
     def _hold(self, at: np.ndarray, T: float, why: str) -> None:
         s = self.setup
@@ -539,23 +526,6 @@ class ClosedLoop:
             conflicts=json_ready(log.conflicts), plans=log.plans, wall_time=wall,
             config=s.config,
         )
-
-
-def _evasions(decel: float, horizontal_only: bool) -> list[tuple[str, np.ndarray, float]]:
-    """Evasive stops of the fallback: ``(name, acceleration (3,) m/s^2, push s)``, an
-    acceleration of ``decel`` towards 12 horizontal headings (and, in 3D, 45 degrees up and
-    down from them, and straight up and down) for 0.5, 1 or 1.5 s."""
-    dirs = []
-    for k in range(12):
-        h = np.array([np.cos(k * np.pi / 6), np.sin(k * np.pi / 6), 0.0])
-        dirs.append((f"{30 * k} deg", h))
-        if not horizontal_only:
-            dirs += [(f"{30 * k} deg up", (h + [0, 0, 1]) / np.sqrt(2.0)),
-                     (f"{30 * k} deg down", (h - [0, 0, 1]) / np.sqrt(2.0))]
-    if not horizontal_only:
-        dirs += [("up", np.array([0.0, 0.0, 1.0])), ("down", np.array([0.0, 0.0, -1.0]))]
-    return [(f"{name}, {push:g} s", decel * u, push) for name, u in dirs
-            for push in (0.5, 1.0, 1.5)]
 
 
 def run_mission(scenario: Scenario, options: MissionOptions | None = None) -> MissionResult:

@@ -192,6 +192,28 @@ class Track:
         return int(np.sum(np.asarray(self.times) >= t0 - 1e-6)) if self.times else 0
 
 
+RECENT_SIGMAS = 3.5
+"""A smooth fit after a corridor exit is rejected when its residuals on the samples since the
+exit have a mean beyond this many standard errors on some axis (see :func:`recent_bias`)."""
+
+
+def recent_bias(track: Track, fit: dict, since: float, sigma: float) -> bool:
+    """The fit (``coeffs``, ``t_ref``) misses the samples of ``track`` since ``since`` s in a
+    systematic way: on some axis their mean residual exceeds :data:`RECENT_SIGMAS` times
+    ``sigma / sqrt(n)``. A fit over a long history can absorb a change (a person who starts
+    walking looks like a gentle acceleration to a quadratic) and still pass the chi-square
+    test of all its samples; the recent ones then lie on one side of it."""
+    t = np.asarray(track.times)
+    keep = t >= since - 1e-6
+    n = int(np.sum(keep))
+    if n < 2:
+        return False
+    coeffs = np.asarray(fit["coeffs"], float)
+    phi = (t[keep] - fit["t_ref"])[:, None] ** np.arange(coeffs.shape[-1])[None, :]
+    mean = np.mean(np.asarray(track.positions)[keep] - phi @ coeffs.T, axis=0)
+    return bool(np.any(np.abs(mean) > RECENT_SIGMAS * sigma / np.sqrt(n)))
+
+
 def _consistent(chi2, n_used, order, sigmas=4.0):
     """Chi-square check of a fit: residuals consistent with the sensor noise on every axis."""
     dof = np.maximum(n_used - (np.asarray(order) + 1), 1)
@@ -451,8 +473,9 @@ class TrackSet:
 
         A track re-fitted after a corridor exit is first fitted over its history before the
         exit (a smooth motion, e.g. an acceleration the window could not reveal); when that fit
-        is inconsistent with the sensor noise (chi-square), the exit is taken as a change of
-        motion and the track is fitted from the samples after it.
+        is inconsistent with the sensor noise (chi-square), or misses the samples since the
+        exit on one side (:func:`recent_bias`), the exit is taken as a change of motion and the
+        track is fitted from the samples after it.
         """
         tracks = self.usable(T, uav, at_waypoint)
         if not tracks:
@@ -460,7 +483,8 @@ class TrackSet:
         settings = self.rules.fit
         smooth = [tr.prev_onset if tr.pending_refit else tr.onset for tr in tracks]
         obstacles, info, raw = fit_tracks(tracks, T, horizon, settings, onsets=smooth)
-        change = [tr.pending_refit and not r["consistent"] for tr, r in zip(tracks, raw)]
+        change = [tr.pending_refit and (not r["consistent"] or recent_bias(
+            tr, r, tr.onset, settings.sigma)) for tr, r in zip(tracks, raw)]
         for tr, ch in zip(tracks, change):
             if tr.pending_refit:
                 self.log.event(T, "motion_change" if ch else "motion_smooth", obstacle=tr.name,
