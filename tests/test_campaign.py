@@ -169,3 +169,20 @@ def test_the_dense_check_agrees_with_the_verifier(generated):
             theirs = float(theirs)
             assert mine >= theirs - 1e-9  # sampling never finds less than the exact minimum
             assert mine <= theirs + 0.05  # ... and misses little at 32 samples per segment
+
+
+def test_recent_bias_flags_a_fit_that_misses_the_samples_since_an_exit():
+    from jaxavoid.mission.tracks import Track, recent_bias
+
+    rng = np.random.default_rng(0)
+    track = Track(index=0, name="person", radius=0.3, d_floor=1.0)
+    for i in range(60):  # 5 s standing, then 1 s walking at 0.8 m/s along y
+        t = 0.1 * i
+        y = 0.8 * max(t - 5.0, 0.0)
+        track.add(t, [2.0, 3.0 + y, 1.2] + rng.normal(0.0, 0.05, 3))
+    standing = {"coeffs": np.array([[2.0, 0, 0], [3.0, 0, 0], [1.2, 0, 0]]), "t_ref": 5.9}
+    assert recent_bias(track, standing, since=5.3, sigma=0.05)
+    early = Track(index=0, name="person", radius=0.3, d_floor=1.0)
+    for t, p in zip(track.times[:50], track.positions[:50], strict=True):
+        early.add(t, p)
+    assert not recent_bias(early, standing, since=4.0, sigma=0.05)
