@@ -179,7 +179,9 @@ def test_warm_start_from_previous_solution():
     assert abs(float(warm.objective) - float(cold.objective)) < 1e-6
 
 
-@pytest.mark.parametrize("index", range(6))
+# The two 3D (MTI) cases compile their own float32 programs: slow-only.
+@pytest.mark.parametrize("index", [0, 1, 2, 3] + [pytest.param(i, marks=pytest.mark.slow)
+                                                  for i in (4, 5)])
 def test_float32_converges(index):
     scenario = paper_scenarios()[index]
     problem, config = scenario.problem(b=1.0, dtype="float32"), scenario.config(25)
