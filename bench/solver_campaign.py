@@ -40,14 +40,9 @@ sys.path.insert(0, str(ROOT / "bench"))
 TOL = 1e-3
 
 
-def _member(tree, i):
-    import jax
-
-    return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], tree)
-
-
 def group(count: int, multi: int, seed: int, horizontal_only: bool) -> dict:
     from jaxavoid import batch
+    from jaxavoid.batch.trees import take
     from jaxavoid.campaign import dense, generator
     from jaxavoid.solver.solution import Status
 
@@ -55,7 +50,7 @@ def group(count: int, multi: int, seed: int, horizontal_only: bool) -> dict:
     t0 = time.perf_counter()
     single = batch.solve_batch(problems, config)
     t_single = time.perf_counter() - t0
-    sub = _member(problems, slice(0, multi))
+    sub = take(problems, slice(0, multi))
     t0 = time.perf_counter()
     ms = batch.multistart(sub, config)
     t_multi = time.perf_counter() - t0
@@ -68,7 +63,7 @@ def group(count: int, multi: int, seed: int, horizontal_only: bool) -> dict:
             converged = status[i] == Status.CONVERGED
             report = None
             if converged:
-                report = dense.dense_check(_member(problems, i), np.asarray(sol.positions)[i],
+                report = dense.dense_check(take(problems, i), np.asarray(sol.positions)[i],
                                            float(np.asarray(sol.tf)[i]))
             out["rows"].append(dict(
                 mode=mode, index=i, status=Status(int(status[i])).name,

@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from jaxavoid import campaign
+from jaxavoid.batch.trees import take
 from jaxavoid.errors import InvalidProblemError
 from jaxavoid.mission.geometry import evade, max_acceleration
 from jaxavoid.world.scenario import PAPER_CASES, load_scenario
@@ -115,10 +116,6 @@ def generated(request):
     return campaign.generate(40, seed=5, horizontal_only=request.param)
 
 
-def _member(tree, i):
-    return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], tree)
-
-
 def test_generated_cases_cover_the_features(generated):
     problems, config, infos = generated
     assert np.asarray(problems.leg.start).shape == (40, 3) and config.nstep == 50
@@ -134,7 +131,7 @@ def test_a_case_infeasible_by_construction_has_no_passage(generated):
     for info in infos:
         if info.expectation != "infeasible":
             continue
-        problem = _member(problems, info.index)
+        problem = take(problems, info.index)
         w, d = info.room
         ys, zs = np.linspace(0.0, d, 301), np.linspace(0.0, info.h_max, 41)
         if config.horizontal_only:
@@ -156,7 +153,7 @@ def test_the_dense_check_agrees_with_the_verifier(generated):
     problems, config, infos = generated
     rng = np.random.default_rng(0)
     for info in infos[:10]:
-        problem = _member(problems, info.index)
+        problem = take(problems, info.index)
         start, end = np.asarray(problem.leg.start), np.asarray(problem.leg.end)
         s = np.linspace(0.0, 1.0, config.nstep)[:, None]
         plan = start + s * (end - start) + rng.normal(0.0, 0.3, (config.nstep, 3)) * [1, 1, 0]

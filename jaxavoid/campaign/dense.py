@@ -4,8 +4,9 @@ The plan is flown straight at constant speed between its nodes. :func:`dense_che
 every segment at ``samples`` points in time and measures, at each sample, the signed distance
 to every inflated prism, the height band and the distance to every obstacle's predicted
 centre against its safety distance (``d_safety + inflation * sigma(t)``). It shares no code
-with :mod:`jaxavoid.nlp` or :mod:`jaxavoid.nlp.verifier`: a campaign counts a CONVERGED plan
-that fails it as a false success.
+with :mod:`jaxavoid.nlp` or :mod:`jaxavoid.nlp.verifier` (the point-box distance is the
+mission's numpy one, :func:`jaxavoid.mission.geometry.point_box_distance`): a campaign counts a
+CONVERGED plan that fails it as a false success.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from ..mission.geometry import point_box_distance
 
 
 class DenseReport(NamedTuple):
@@ -51,10 +54,7 @@ def dense_check(problem: object, positions: ArrayLike, tf: float,
     if mask.any():
         c = np.asarray(room.centers, float)[mask]
         h = np.asarray(room.halves, float)[mask] + float(room.clearance)
-        q = np.abs(pts[:, None, :] - c[None]) - h[None]
-        outside = np.sqrt(np.sum(np.maximum(q, 0.0) ** 2, axis=-1))
-        inside = np.minimum(np.max(q, axis=-1), 0.0)
-        prism = float(np.min(outside + inside))
+        prism = float(np.min(point_box_distance(pts[:, None, :], c[None], h[None])))
     band = float(np.min(np.minimum(pts[:, 2], float(room.h_max) - pts[:, 2])))
     obs = problem.obstacles
     omask = np.asarray(obs.mask, bool)

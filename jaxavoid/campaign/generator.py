@@ -26,9 +26,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import numpy as np
 
+from ..batch.trees import stack, to_host
 from ..errors import InvalidProblemError
 from ..problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
 from ..validate import check_problem
@@ -270,7 +270,6 @@ def generate(count: int, seed: int = 0, *, nstep: int = 50, horizontal_only: boo
             if rejected > 50 * (len(problems) + 1):
                 raise
             continue
-        problems.append(jax.tree_util.tree_map(np.asarray, problem))
+        problems.append(to_host(problem))
         infos.append(info)
-    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *problems)
-    return stacked, config, infos
+    return stack(problems), config, infos

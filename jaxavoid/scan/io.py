@@ -24,22 +24,28 @@ def _o3d():
     return o3d
 
 
+def _read_pcd_fields(f) -> dict:
+    """The ASCII header fields of an open PCD file (upper-case keys, raw string values), read
+    up to the DATA line; the file is left at the start of the body."""
+    fields = {}
+    for _ in range(64):
+        line = f.readline()
+        if not line:
+            break
+        text = line.decode("ascii", errors="replace").strip()
+        if not text or text.startswith("#"):
+            continue
+        key, _, value = text.partition(" ")
+        fields[key.upper()] = value.strip()
+        if key.upper() == "DATA":
+            break
+    return fields
+
+
 def _pcd_header(path: Path) -> dict:
     """The ASCII header fields of a PCD file (upper-case keys, raw string values)."""
-    fields = {}
     with open(path, "rb") as f:
-        for _ in range(64):
-            line = f.readline()
-            if not line:
-                break
-            text = line.decode("ascii", errors="replace").strip()
-            if not text or text.startswith("#"):
-                continue
-            key, _, value = text.partition(" ")
-            fields[key.upper()] = value.strip()
-            if key.upper() == "DATA":
-                break
-    return fields
+        return _read_pcd_fields(f)
 
 
 _PLY_SIZES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2,
@@ -95,13 +101,9 @@ def _declared_vs_body(path: Path, suffix: str) -> tuple[int, int] | None:
                 return None
             body = path.stat().st_size - f.tell()
             return count, body // record
-        fields = {}
-        lines = _header_end(f, b"DATA")
-        if lines is None:
+        fields = {k: v.split() for k, v in _read_pcd_fields(f).items()}
+        if "DATA" not in fields:
             return None
-        for text in lines:
-            key, _, value = text.partition(" ")
-            fields[key.upper()] = value.split()
         count = int(fields.get("POINTS", ["0"])[0])
         data = fields.get("DATA", ["ascii"])[0].lower()
         if data == "ascii":
