@@ -180,6 +180,8 @@ def evade(point: ArrayLike, velocity: ArrayLike, t0: float, accel: ArrayLike, pu
     if aa > 0.0:  # largest t with |v0 + a t| <= v_max: the root of aa t^2 + 2 av t + vv = v_max^2
         disc = av * av - aa * (vv - v_max * v_max)
         tau = min(tau, max((-av + np.sqrt(max(disc, 0.0))) / aa, 0.0))
+    if tau < 1e-3:  # a push under a millisecond is no push (and its nodes only carry round-off)
+        tau = 0.0
     n = max(int(np.ceil(tau / dt)), 1) + 1
     t = np.linspace(0.0, tau, n)
     first = Path(t0 + t, p0[None] + t[:, None] * v0[None] + 0.5 * t[:, None] ** 2 * a[None])
