@@ -126,6 +126,10 @@ def test_scenario_file_errors(tmp_path):
                     "[limits]\nv_max = -2\na_max = 1\n")
     with pytest.raises(ScenarioFileError, match="limits.v_max"):
         load_scenario(path)
+    path.write_text('room = "elsewhere.toml"\n')
+    with pytest.raises(ScenarioFileError, match="does not exist") as err:
+        load_scenario(path)
+    assert err.value.field == "room" and str(path) in str(err.value)
 
 
 @pytest.mark.parametrize("edit, field", [

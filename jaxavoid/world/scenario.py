@@ -457,7 +457,11 @@ def parse_scenario(data: dict, path: str | Path = "<scenario>",
         room_name = data.get("room")
         if not isinstance(room_name, str):
             raise ScenarioFileError(path, "room", room_name, "must name a room file")
-        room = load_room(path.parent / room_name)
+        room_path = path.parent / room_name
+        if not room_path.is_file():
+            raise ScenarioFileError(path, "room", room_name,
+                                    f"names a room file that does not exist ({room_path})")
+        room = load_room(room_path)
     leg = _table(path, data, "leg", "leg")
     limits = _table(path, data, "limits", "limits")
     weights = _table(path, data, "weights", "weights", required=False)
