@@ -42,10 +42,17 @@ def num_candidates(config: Config, num_prisms: int) -> int:
 
 
 def _box_distance(points: jax.Array, room: Room) -> jax.Array:
-    """Euclidean distance of ``points (R, 3)`` to every inflated prism, ``(R, P)``; 0 inside."""
+    """Euclidean distance of ``points (R, 3)`` to every inflated prism, ``(R, P)``; 0 inside.
+
+    The three axes are summed by name, not by a reduction over a size-3 axis (which XLA:CPU
+    runs as its own library call and does not fuse with the rest)."""
     inflated = room.halves + room.clearance
-    q = jnp.maximum(jnp.abs(points[:, None, :] - room.centers[None]) - inflated[None], 0.0)
-    return jnp.sqrt(jnp.sum(q * q, axis=-1))
+    gap2 = 0.0
+    for axis in range(3):
+        gap = jnp.maximum(jnp.abs(points[:, None, axis] - room.centers[None, :, axis])
+                          - inflated[None, :, axis], 0.0)
+        gap2 = gap2 + gap * gap
+    return jnp.sqrt(gap2)
 
 
 def distance_bounds(positions: jax.Array, room: Room, config: Config) -> jax.Array:
@@ -57,7 +64,8 @@ def distance_bounds(positions: jax.Array, room: Room, config: Config) -> jax.Arr
     """
     if config.between_nodes:
         mid = 0.5 * (positions[1:] + positions[:-1])
-        half = 0.5 * jnp.linalg.norm(positions[1:] - positions[:-1], axis=-1)
+        step = positions[1:] - positions[:-1]
+        half = 0.5 * jnp.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2 + step[:, 2] ** 2)
         bounds = _box_distance(mid, room) - half[:, None]
     else:
         bounds = _box_distance(positions[1:-1], room)
@@ -107,17 +115,21 @@ def carry_rows(old: jax.Array, new: jax.Array, values: jax.Array,
     """Per-row values that follow their prism from the ``old`` to the ``new`` selection.
 
     Args:
-      old, new: ``(k, R)`` prism indices. values: ``(..., k, R)`` values aligned with ``old``
-        (leading axes: several row quantities at once).
+      old, new: ``(k, R)`` prism indices (distinct within a row). values: ``(..., k, R)`` values
+        aligned with ``old`` (leading axes: several row quantities at once).
       fresh: ``(..., k, R)`` values for rows whose prism is new.
 
     Returns:
       ``(..., k, R)`` values aligned with ``new``, and the ``(k, R)`` bool mask of carried rows.
     """
-    same = new[:, None, :] == old[None, :, :]  # (k_new, k_old, R)
-    carried = jnp.any(same, axis=1)
-    moved = jnp.sum(jnp.where(same, values[..., None, :, :], 0.0), axis=-2)
-    return jnp.where(carried, moved, fresh), carried
+    moved = jnp.broadcast_to(fresh, jnp.broadcast_shapes(jnp.shape(fresh), jnp.shape(values)))
+    carried = jnp.zeros(new.shape, bool)
+    # One select per old candidate (at most one matches), fused into one loop by XLA.
+    for j in range(old.shape[0]):
+        hit = new == old[j][None]
+        moved = jnp.where(hit, values[..., j : j + 1, :], moved)
+        carried = carried | hit
+    return moved, carried
 
 
 def left_out_clearance(positions: jax.Array, room: Room, config: Config,

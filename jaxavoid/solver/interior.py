@@ -226,11 +226,12 @@ def _refresh_candidates(state: State) -> tuple[State, jax.Array | None, jax.Arra
         return state, None, jnp.asarray(True)
     positions, _ = model.unpack(state.x, problem, config)
     cand, clearance = broadphase.select_with_clearance(positions, problem.room, config)
-    fields = ("slacks", "multipliers", "elastic", "elastic_duals")
-    prism = jnp.stack([getattr(state, field)["prism"] for field in fields])
-    prism, carried = broadphase.carry_rows(state.candidates, cand, prism, prism)
-    moved = {field: {**getattr(state, field), "prism": rows}
-             for field, rows in zip(fields, prism, strict=True)}
+    moved = {}
+    for field in ("slacks", "multipliers", "elastic", "elastic_duals"):
+        rows = getattr(state, field)
+        prism, carried = broadphase.carry_rows(state.candidates, cand, rows["prism"],
+                                               rows["prism"])
+        moved[field] = {**rows, "prism": prism}
     return state.replace(candidates=cand, **moved), ~carried, clearance > 0.0
 
 
