@@ -359,9 +359,11 @@ def _line_search(state: State, x: jax.Array, s: Flat, v: Flat, c: Flat, dx: jax.
         bounded = theta <= options.infeasibility_growth * jnp.maximum(theta0, theta_small)
         return finite & (better | tiny) & bounded
 
+    # A lane that has ended takes no trial: its step is discarded, and under vmap the loop runs
+    # until its slowest lane is done (an ended lane would otherwise try every step length).
     def cond(carry):
         k, ok, _ = carry
-        return ~ok & (k < len(_ALPHAS) - 1)
+        return ~ok & (k < len(_ALPHAS) - 1) & ~state.done
 
     def body(carry):
         k, _, _ = carry
@@ -373,7 +375,7 @@ def _line_search(state: State, x: jax.Array, s: Flat, v: Flat, c: Flat, dx: jax.
 
     first, accepted, c_new = jax.lax.while_loop(cond, body, (jnp.asarray(-1),
                                                              jnp.asarray(False), c))
-    return accepted, steps[first], c_new, first + 1
+    return accepted, steps[jnp.maximum(first, 0)], c_new, first + 1
 
 
 def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
