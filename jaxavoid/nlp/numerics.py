@@ -49,17 +49,24 @@ def golden_section(fun: Callable[[_Array], _Array], lo: npt.ArrayLike, hi: npt.A
     Elementwise over arrays: ``fun`` maps an array of trial points shaped like ``lo`` to values
     of the same shape. Returns ``(x, fun(x))`` at the centre of the final bracket, whose width is
     ``GOLDEN ** iterations`` times the initial one. Numpy ``lo`` and ``hi`` run on the host.
+
+    One new evaluation per iteration: the interior point that stays in the shrunk bracket is
+    the new bracket's other interior point (the golden ratio's property), so its value is kept.
     """
     xp = array_module(lo, hi)
+    a, b = xp.asarray(lo), xp.asarray(hi)
+    c, d = b - GOLDEN * (b - a), a + GOLDEN * (b - a)
 
-    def body(_, bracket):
-        a, b = bracket
-        c = b - GOLDEN * (b - a)
-        d = a + GOLDEN * (b - a)
-        left = fun(c) <= fun(d)
-        return xp.where(left, a, c), xp.where(left, d, b)
+    def body(_, state):
+        a, b, c, d, fc, fd = state
+        left = fc <= fd
+        a, b = xp.where(left, a, c), xp.where(left, d, b)
+        new = xp.where(left, b - GOLDEN * (b - a), a + GOLDEN * (b - a))
+        f_new = fun(new)
+        return (a, b, xp.where(left, new, d), xp.where(left, c, new),
+                xp.where(left, f_new, fd), xp.where(left, fc, f_new))
 
-    a, b = _loop(iterations, body, (xp.asarray(lo), xp.asarray(hi)), xp)
+    a, b, *_ = _loop(iterations, body, (a, b, c, d, fun(c), fun(d)), xp)
     x = 0.5 * (a + b)
     return x, fun(x)
 

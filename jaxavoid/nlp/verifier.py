@@ -60,10 +60,23 @@ class VerifyReport(NamedTuple):
 def point_box_signed_distance(points: jnp.ndarray, center: jnp.ndarray,
                               half: jnp.ndarray) -> jnp.ndarray:
     """Signed Euclidean distance of ``(..., 3)`` points to a box (``center``, ``half`` sizes,
-    broadcastable to ``(..., 3)``), ``(...)`` metres; negative inside (depth)."""
-    q = jnp.abs(points - center) - half
-    outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=-1))
-    inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
+    broadcastable to ``(..., 3)``), ``(...)`` metres; negative inside (depth).
+
+    The three axes are combined by name, not by reductions over a size-3 axis (which XLA:CPU
+    runs as library calls that do not fuse with the rest; this function runs inside the
+    verifier's golden-section loops)."""
+    points, center, half = jnp.broadcast_arrays(points, center, half)
+    return _signed_distance([points[..., a] - center[..., a] for a in range(3)],
+                            [half[..., a] for a in range(3)])
+
+
+def _signed_distance(offset: list, half: list) -> jnp.ndarray:
+    """Signed distance to a box from the per-axis offsets of the point from its centre and its
+    half sizes (lists of three broadcastable arrays), metres."""
+    q = [jnp.abs(o) - h for o, h in zip(offset, half, strict=True)]
+    out = [jnp.maximum(qa, 0.0) for qa in q]
+    outside = jnp.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+    inside = jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0)
     return outside + inside
 
 
@@ -91,18 +104,24 @@ def segment_enters_box(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.ndarray,
 
 
 def segment_box_signed_distance(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.ndarray,
-                                half: jnp.ndarray, iterations: int = 64) -> jnp.ndarray:
+                                half: jnp.ndarray, iterations: int = 48) -> jnp.ndarray:
     """Minimum over the segment of the signed distance to the box, metres.
 
     The signed distance to a convex set is a convex function of the point, so along a segment it
-    is convex in the parameter and golden-section search finds its minimum.
+    is convex in the parameter and golden-section search finds its minimum. It is 1-Lipschitz in
+    the point, so after ``iterations`` the value is within ``0.618^iterations`` times the
+    segment's length of the minimum (48: 1e-10 m on a 1 m segment; the verifier's tolerance is
+    1e-6 m).
     Shapes broadcast: ``p0, p1 (..., 3)`` against ``center, half (..., 3)``; the result has the
     broadcast shape without its last axis.
     """
     p0, p1, center, half = jnp.broadcast_arrays(p0, p1, center, half)
+    start = [p0[..., a] - center[..., a] for a in range(3)]
+    step = [p1[..., a] - p0[..., a] for a in range(3)]
+    halves = [half[..., a] for a in range(3)]
 
     def along(s):
-        return point_box_signed_distance(p0 + s[..., None] * (p1 - p0), center, half)
+        return _signed_distance([o + s * d for o, d in zip(start, step, strict=True)], halves)
 
     zeros = jnp.zeros(p0.shape[:-1], p0.dtype)
     return golden_min(along, zeros, jnp.ones_like(zeros), iterations)
