@@ -18,6 +18,7 @@ missions) and
 
     python bench/closed_loop.py            # 6 x 3 x 130 nominal + 6 x 60 deviating (~25 min)
     python bench/closed_loop.py --quick    # 6 x 3 x 2 + 6 x 4 (~3 min; prints only)
+    python bench/closed_loop.py --fit-ambiguity   # the same with the track fits' ambiguity on
 """
 
 from __future__ import annotations
@@ -46,12 +47,15 @@ def _ci(p: tuple) -> str:
     return f"{p[0]:.3f} [{p[1]:.3f}, {p[2]:.3f}]"
 
 
-def run(missions: int, deviating: int, seed: int) -> dict:
+def run(missions: int, deviating: int, seed: int, ambiguity: bool = False) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
     from jaxavoid import campaign
+    from jaxavoid.mission import MissionOptions
     from jaxavoid.world.scenario import load_scenario
+
+    options = MissionOptions(fit_ambiguity=ambiguity)
 
     nominal, deviated = [], []
     t0 = time.perf_counter()
@@ -59,12 +63,14 @@ def run(missions: int, deviating: int, seed: int) -> dict:
         scenario = load_scenario(name)
         for si, sigma in enumerate(SIGMAS):
             for k in range(missions):
-                nominal.append(campaign.fly(scenario, sigma, seed + 1000 * si + k))
+                nominal.append(campaign.fly(scenario, sigma, seed + 1000 * si + k,
+                                            options=options))
         for k in range(deviating):
             rng = np.random.default_rng([seed, ci, k])
             sigma = float(rng.choice(SIGMAS))
             deviation = campaign.draw_deviation(scenario, rng)
-            deviated.append(campaign.fly(scenario, sigma, seed + 100_000 + k, deviation))
+            deviated.append(campaign.fly(scenario, sigma, seed + 100_000 + k, deviation,
+                                         options=options))
         print(f"{name}: {len(nominal)} nominal, {len(deviated)} deviating missions, "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
     groups = {f"{o.scenario} sigma {o.sigma:g}" for o in nominal}
@@ -185,18 +191,25 @@ def main() -> None:
     parser.add_argument("--deviating", type=int, default=60, help="deviating missions per case")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="2 + 4 missions (prints only)")
+    parser.add_argument("--fit-ambiguity", action="store_true",
+                        help="MissionOptions(fit_ambiguity=True); writes closed_loop_ambiguity.*")
     args = parser.parse_args()
     missions, deviating = (2, 4) if args.quick else (args.missions, args.deviating)
-    out = run(missions, deviating, args.seed)
-    command = "python bench/closed_loop.py" + (" --quick" if args.quick else "")
+    out = run(missions, deviating, args.seed, args.fit_ambiguity)
+    command = "python bench/closed_loop.py" + (" --quick" if args.quick else "") + (
+        " --fit-ambiguity" if args.fit_ambiguity else "")
+    stem = "closed_loop_ambiguity" if args.fit_ambiguity else "closed_loop"
     text = markdown(out, command, missions, deviating)
+    if args.fit_ambiguity:
+        text = text.replace("closed_loop_margins.png", f"{stem}_margins.png").replace(
+            "(default `MissionOptions`:", "(`MissionOptions(fit_ambiguity=True)`, else default:")
     print(text)
     if args.quick:
         return
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "closed_loop.json").write_text(json.dumps(compact(out), indent=1) + "\n")
-    figure(out, RESULTS / "closed_loop_margins.png")
-    (RESULTS / "closed_loop.md").write_text(text)
+    (RESULTS / f"{stem}.json").write_text(json.dumps(compact(out), indent=1) + "\n")
+    figure(out, RESULTS / f"{stem}_margins.png")
+    (RESULTS / f"{stem}.md").write_text(text)
 
 
 if __name__ == "__main__":

@@ -304,6 +304,36 @@ def test_prediction_within_its_uncertainty(coeffs, order, end, seed):
     assert np.all(err <= 5.0 * np.asarray(sd) + 1e-9)
 
 
+def test_ambiguity_covers_an_acceleration_the_window_does_not_show():
+    """A walker speeding up at 0.2 m/s^2 (sigma 0.1 m, 2 s at 10 Hz) mostly passes the order
+    test at order 1; 3 s ahead the truth is 0.9 m off the line. With ``ambiguity`` the
+    predicted sigma covers it; without it (the default), most order-1 predictions miss by more
+    than 3 sigma."""
+    sigma, draws = 0.1, 400
+    c = np.array([[0.0, 1.0, 0.1], [0.0, 0.0, 0.0], [1.2, 0.0, 0.0]])  # x = t + 0.1 t^2
+    t = np.asarray(se.sample_times(10.0, 2.0))
+    rng = np.random.default_rng(11)
+    truth_window = np.polynomial.polynomial.polyval(t, c.T).T
+    noisy = truth_window[None] + sigma * rng.standard_normal((draws,) + truth_window.shape)
+    s = se.Samples(np.broadcast_to(t, (draws, t.size)), noisy, np.ones((draws, t.size), bool))
+    ahead = np.array([3.0])
+    truth = np.polynomial.polynomial.polyval(ahead, c.T).T
+    z = {}
+    for on in (True, False):
+        fits = tr.fit_samples(s, sigma, ambiguity=on)
+        mean, sd = jax.vmap(lambda f: tr.predict(f, ahead))(fits)
+        z[on] = np.linalg.norm(np.asarray(mean) - truth, axis=-1)[:, 0] / np.asarray(sd)[:, 0]
+        first_order = np.asarray(fits.order)[:, 0] == 1
+    assert first_order.mean() > 0.5  # the window mostly does not show the acceleration
+    assert np.mean(z[False][first_order] > 3.0) > 0.5
+    assert np.mean(z[True][first_order] > 3.0) < 0.05
+    # An axis at max_order has no next order: its covariance is unchanged.
+    fits_on, fits_off = tr.fit_samples(s, sigma, ambiguity=True), tr.fit_samples(s, sigma)
+    top = np.asarray(fits_on.order) == 2
+    np.testing.assert_array_equal(np.asarray(fits_on.cov)[top], np.asarray(fits_off.cov)[top])
+    np.testing.assert_array_equal(np.asarray(fits_on.coeffs), np.asarray(fits_off.coeffs))
+
+
 # ----------------------------------------------------------------------------- safety
 
 

@@ -11,7 +11,8 @@ or on the other settings) goes through, inside the compiled lane program:
    window and range; the UAV hovers at, or flies through, the leg start while sensing);
 3. the track fit of :mod:`jaxavoid.tracking` (order test, outlier rejection, covariance), with
    the fit's noise level ``max(sigma, sigma_floor)`` so ``sigma = 0`` (exact samples) recovers the
-   true polynomial;
+   true polynomial; with ``fit_ambiguity`` the fit's ``ambiguity`` widens the covariance of an
+   axis below the highest order by the next order's;
 4. :class:`~jaxavoid.problem.Obstacles` from the fit: safety distance ``d`` (see ``safety``
    below) plus ``k * sigma_pred(t)`` with the fit's covariance (``inflation = k``); a track that
    could not be fitted (too few samples in range) leaves its obstacle unknown to the planner;
@@ -172,6 +173,7 @@ class _Context(NamedTuple):
     sensor: SensorModel  # dropout/outlier/range (its sigma is replaced per draw)
     params: SafetyParams
     sigma_floor: jnp.ndarray
+    ambiguity: jnp.ndarray  # bool: the track fit's ``ambiguity``
 
 
 def _draw(context: _Context, member):
@@ -192,7 +194,7 @@ def _draw(context: _Context, member):
     obstacles, fits, _ = sense_and_fit(
         keys, truth, c.times, sensor, c.uav, radius, fit_sigma=jnp.maximum(sigma, c.sigma_floor),
         mask=c.mask, fitted_only=True, params=c.params, inflation=member["inflation"],
-        horizon=horizon,
+        horizon=horizon, ambiguity=c.ambiguity,
     )
     d_spec = c.d_spec + (radius - c.radius)
     obstacles = obstacles._replace(
@@ -265,6 +267,7 @@ def _context(scenario: Scenario, settings: MonteCarloSettings):
         sensor=sensor,
         params=SafetyParams(*(f(p) for p in scoring.params)),
         sigma_floor=f(faults.sigma_floor),
+        ambiguity=jnp.asarray(bool(settings.fit_ambiguity)),
     )
     return context, config, base
 

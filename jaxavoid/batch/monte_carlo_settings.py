@@ -72,6 +72,7 @@ class MonteCarloSettings:
     Attributes:
       seed: base PRNG seed. nstep: collocation points. a, b: cost weights (None: the
       scenario's). dtype: floating point type. keep_plans: return every draw's plan.
+      fit_ambiguity: the track fit's ``ambiguity`` (see :mod:`jaxavoid.perception.tracking`).
       perturbation, sensor, scoring: the grouped settings above.
     """
 
@@ -81,6 +82,7 @@ class MonteCarloSettings:
     b: float | None = None
     dtype: str = "float64"
     keep_plans: bool = True
+    fit_ambiguity: bool = False
     perturbation: Perturbation = Perturbation()
     sensor: SensorFaults = SensorFaults()
     scoring: Scoring = Scoring()

@@ -33,6 +33,9 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument("--delay-sd", type=float, default=0.0, help="start-time perturbation, s")
     p.add_argument("--safety", choices=("spec", "formula"), default="spec",
                    help="safety distance: the scenario's d_safety or the perception formula")
+    p.add_argument("--ambiguity", action="store_true",
+                   help="track fits predict an axis below the highest order with the next "
+                        "order's covariance plus the two fits' disagreement")
     p.add_argument("--ci", choices=("wilson", "clopper-pearson"), default="wilson",
                    help="confidence interval (95 %%)")
     p.add_argument("--out", required=True, help="output directory")
@@ -60,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
             scenario, sigma, inflation, args.draws, seed=args.seed, nstep=args.nstep,
             size_sd=args.size_sd, speed_sd=args.speed_sd, delay_sd=args.delay_sd,
             safety=args.safety, ci=args.ci, policy=policy_from(args), devices=args.devices,
-            progress=bar, dtype=args.dtype,
+            progress=bar, dtype=args.dtype, fit_ambiguity=args.ambiguity,
         )
     finally:
         bar.close()

@@ -107,7 +107,12 @@ class MissionOptions:
         motion), s; at least ``window_s``. Longer histories reveal accelerations that a 2 s window
         cannot (a 0.15 m/s^2 curve moves 7.5 cm off a line in 1 s, ~1.5 sigma of the noise).
       max_order: highest track polynomial order. fit_alpha: false-raise probability of the order
-        test.
+        test. fit_ambiguity: predict an axis fitted below ``max_order`` with the next order's
+        covariance plus the two fits' disagreement (``ambiguity`` of
+        :func:`jaxavoid.perception.tracking.fit_track`). Off by default: the mission refits
+        and re-checks its corridor, and ``python bench/closed_loop.py --fit-ambiguity`` gave
+        the same collisions as the default run (0 of 2340 nominal, 12 of 360 deviating) with
+        wider margins but 137 more fallbacks at sigma 0.1 m in the two MTI cases.
       corridor_sigmas, corridor_margin, corridor_hits: corridor test (see module docstring).
       replan_policy: ``"conflict"`` re-plans after a corridor exit only when the remaining plan
         conflicts with the new prediction; ``"always"`` re-plans after every exit.
@@ -141,6 +146,7 @@ class MissionOptions:
     history_s: float = 6.0
     max_order: int = 2
     fit_alpha: float = 0.01
+    fit_ambiguity: bool = False
     corridor_sigmas: float = 4.0
     corridor_margin: float = 0.1
     corridor_hits: int = 2

@@ -105,7 +105,7 @@ class MissionSetup:
             window_s=history, sigma=sens.sigma or 1e-6, slots=self.slots,
             max_samples=num_samples(1.0 / self.period, history) + 2, params=o.safety,
             inflation=o.inflation, alpha=o.fit_alpha, max_order=o.max_order,
-            buffer=o.safety_buffer)
+            ambiguity=bool(o.fit_ambiguity), buffer=o.safety_buffer)
         detected = self.scenario.detect_time is not None
         return mt.TrackRules(
             period=self.period, window=self.window,

@@ -55,13 +55,14 @@ predict a walker that turned as standing still."""
 _sense_chunk = jax.jit(sense_all)
 
 
-@partial(jax.jit, static_argnames=("max_order",))
+@partial(jax.jit, static_argnames=("max_order", "ambiguity"))
 def _fit_core(times, positions, valid, sigma, radius, mask, params, inflation, horizon, alpha,
-              reject, max_order):
+              reject, max_order, ambiguity):
     """K padded track fits (window times relative to the decision time) and their Obstacles."""
     obstacles, fits = fit_all(Samples(times, positions, valid), sigma, radius, mask=mask,
                               params=params, inflation=inflation, horizon=horizon,
-                              max_order=max_order, alpha=alpha, reject=reject)
+                              max_order=max_order, alpha=alpha, reject=reject,
+                              ambiguity=ambiguity)
     return fits, obstacles
 
 
@@ -229,7 +230,10 @@ class FitSettings(NamedTuple):
       slots: K, the padded number of obstacle slots. max_samples: M, the padded window size.
       params: safety-distance parameters. inflation: multiple of the prediction's sigma.
       alpha: false-raise probability of the order test. reject: outlier threshold (sigmas).
-      max_order: highest polynomial order. buffer: metres added to each track's ``d_floor``.
+      max_order: highest polynomial order. ambiguity: the next order's covariance plus the
+        fits' disagreement for axes below ``max_order`` (see
+        :func:`jaxavoid.perception.tracking.fit_track`). buffer: metres added to each track's
+        ``d_floor``.
       dtype: floating point type of the fit.
     """
 
@@ -242,6 +246,7 @@ class FitSettings(NamedTuple):
     alpha: float = 0.01
     reject: float = 5.0
     max_order: int = 2
+    ambiguity: bool = False
     buffer: float = 0.0
     dtype: str = "float64"
 
@@ -282,6 +287,7 @@ def fit_tracks(tracks: Sequence[Track], t_now: float, horizon: float, settings: 
         f(T), f(P), jnp.asarray(V), f(sig), f(radius), jnp.asarray(mask),
         SafetyParams(*(f(p) for p in settings.params)), f(settings.inflation), f(horizon),
         f(settings.alpha), f(settings.reject), max_order=settings.max_order,
+        ambiguity=settings.ambiguity,
     )
     d = np.asarray(obstacles.d_safety, float).copy()
     coeffs = np.asarray(obstacles.coeffs)

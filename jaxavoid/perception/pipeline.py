@@ -126,7 +126,7 @@ def _fit_jit(samples, sigma, radius, params, inflation, horizon, fit_options):
 
 
 FIT_DEFAULTS = dict(max_order=2, rule="lrt", alpha=0.01, robust=True, reject=5.0, min_dof=3,
-                    lookahead=2)
+                    lookahead=2, ambiguity=False)
 """The settings of :func:`~jaxavoid.perception.tracking.fit_track` and their defaults."""
 
 
@@ -159,7 +159,7 @@ def perceive(
       params, inflation, horizon: safety distance (see ``obstacles_from_tracks``).
       d_safety: optional ``(K,)`` safety distances replacing the formula's, metres.
       fit_options: ``max_order``, ``rule``, ``alpha``, ``robust``, ``reject``, ``min_dof``,
-        ``lookahead`` of :func:`fit_track` (defaults :data:`FIT_DEFAULTS`).
+        ``lookahead``, ``ambiguity`` of :func:`fit_track` (defaults :data:`FIT_DEFAULTS`).
 
     Raises:
       PerceptionError: bad settings, or a track with too few usable samples.
@@ -201,7 +201,7 @@ def _checked_uav(uav_position, m: int) -> np.ndarray:
 
 
 def _checks(options: dict) -> dict:
-    return {n: v for n, v in options.items() if n != "robust"}
+    return {n: v for n, v in options.items() if n not in ("robust", "ambiguity")}
 
 
 def _checked_fit_options(fit_options: dict, times, sigma, dtype) -> dict:

@@ -24,6 +24,18 @@ Rules (``rule=``), all with the known per-axis noise ``sigma``:
 An order is only allowed when the samples used exceed its number of coefficients by ``min_dof``
 (``n_used >= order + 1 + min_dof``); the search stops at ``max_order``.
 
+Prediction over the horizon (``ambiguity=True``; off by default): the order test asks whether the
+window *shows* a higher order, not whether the prediction may ignore it. A walker who speeds up
+at 0.2 m/s^2 passes the test at order 1 in most 2 s windows at sigma 0.1 m, yet is 0.9 m off
+the straight line 3 s later. So an axis fitted at order ``n < max_order`` (where the samples
+allow order ``n + 1``) keeps the mean of order n but takes the covariance of order ``n + 1``
+plus ``delta delta^T``, ``delta`` the change of the coefficients when the order is raised:
+the predicted variance at time t is the next order's variance plus the squared disagreement
+of the two fits, ``(p_{n+1}(t) - p_n(t))^2`` (a bias estimate). Both are small inside the
+window and grow as t^2 beyond it, so the safety distance's ``inflation * sigma`` covers the
+next order's prediction wherever the horizon reaches. ``ambiguity=False`` gives the tested
+order's own covariance.
+
 Robustness (``robust=True``): before the order test, outliers are rejected with the known
 sigma as scale. A least-absolute-deviation fit (10 iteratively reweighted steps on the 3D
 normalised residual ``d_i = |r_i / sigma|``; the problem is convex, so a few gross outliers
@@ -74,7 +86,8 @@ class TrackFit(NamedTuple):
 
     Attributes:
       coeffs: ``(3, D)`` monomial coefficients in maneuver time, metres / s^i.
-      cov: ``(3, D, D)`` covariance of ``coeffs`` per axis, zero outside the chosen order.
+      cov: ``(3, D, D)`` covariance of ``coeffs`` per axis, zero outside the chosen order
+        (and the next one, with ``ambiguity``).
       order: ``(3,)`` int32 chosen polynomial order per axis.
       n_used: ``()`` int32 number of samples in the final fit.
       inliers: ``(M,)`` bool, samples used in the final fit.
@@ -215,6 +228,7 @@ def fit_track(
     reject: ArrayLike = 5.0,
     min_dof: int = 3,
     lookahead: int = 2,
+    ambiguity: ArrayLike = False,
 ) -> TrackFit:
     """Pure, jittable polynomial track fit of one obstacle (see the module docstring).
 
@@ -230,6 +244,8 @@ def fit_track(
       reject: outlier threshold on the 3D normalised residual (units of sigma).
       min_dof: samples required beyond the number of coefficients (static).
       lookahead: orders tested jointly by ``"lrt"``, 1 or 2 (static).
+      ambiguity: ``()`` bool, predict an axis fitted below ``max_order`` with the next
+        order's covariance plus the two fits' disagreement (see the module docstring).
 
     Returns:
       :class:`TrackFit` with fixed shapes.
@@ -261,7 +277,14 @@ def fit_track(
     order = jnp.sum(jnp.cumprod(raise_k.astype(jnp.int32), axis=0), axis=0).astype(jnp.int32)
 
     T = _to_monomial(c, h, D, dtype)
-    coeffs, cov, gamma = jax.vmap(partial(_axis_fit, R, T), in_axes=(0, 1, 0))(order, g, sigma)
+    axis_fit = jax.vmap(partial(_axis_fit, R, T), in_axes=(0, 1, 0))
+    coeffs, cov, gamma = axis_fit(order, g, sigma)
+    higher = jnp.minimum(order + 1, max_order)
+    widen = jnp.asarray(ambiguity, bool) & (order < max_order) & colmask[higher]
+    coeffs_higher, cov_higher, _ = axis_fit(higher, g, sigma)
+    delta = coeffs_higher - coeffs  # (3, D)
+    cov = jnp.where(widen[:, None, None], cov_higher + delta[:, :, None] * delta[:, None, :],
+                    cov)
     resid = jnp.where(used[:, None], Yz - V @ gamma.T, 0.0) / sigma[None, :]
     return TrackFit(
         coeffs=coeffs,
@@ -326,18 +349,19 @@ def check_fit_input(samples: Samples, sigma: ArrayLike, *, max_order: int = 2, r
 
 
 @partial(jax.jit, static_argnames=("max_order", "rule", "robust", "min_dof", "lookahead"))
-def _fit_batch(times, positions, valid, sigma, alpha, reject, *, max_order, rule, robust, min_dof,
-               lookahead):
+def _fit_batch(times, positions, valid, sigma, alpha, reject, ambiguity, *, max_order, rule,
+               robust, min_dof, lookahead):
     fit = partial(fit_track, max_order=max_order, rule=rule, robust=robust, min_dof=min_dof,
                   lookahead=lookahead)
-    return jax.vmap(lambda t, p, v: fit(t, p, v, sigma, alpha=alpha, reject=reject))(
+    return jax.vmap(lambda t, p, v: fit(t, p, v, sigma, alpha=alpha, reject=reject,
+                                        ambiguity=ambiguity))(
         times, positions, valid
     )
 
 
 def fit_samples(samples: Samples, sigma: ArrayLike, *, max_order: int = 2, rule: str = "lrt",
                 alpha: float = 0.01, robust: bool = True, reject: float = 5.0, min_dof: int = 3,
-                lookahead: int = 2) -> TrackFit:
+                lookahead: int = 2, ambiguity: bool = False) -> TrackFit:
     """Checked, jitted :func:`fit_track` over any leading batch axes of ``samples``."""
     check_fit_input(samples, sigma, max_order=max_order, rule=rule, alpha=alpha, reject=reject,
                     min_dof=min_dof, lookahead=lookahead)
@@ -351,6 +375,7 @@ def fit_samples(samples: Samples, sigma: ArrayLike, *, max_order: int = 2, rule:
         jnp.asarray(sigma, pos.dtype),
         jnp.asarray(alpha, pos.dtype),
         jnp.asarray(reject, pos.dtype),
+        jnp.asarray(ambiguity, bool),
         max_order=max_order, rule=rule, robust=robust, min_dof=min_dof, lookahead=lookahead,
     )
     return jax.tree_util.tree_map(lambda x: jnp.reshape(x, batch + x.shape[1:]), flat)
