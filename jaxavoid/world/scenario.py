@@ -445,6 +445,17 @@ def _obstacle(path, i, data) -> ObstacleSpec:
     )
 
 
+def _named_room(path: Path, room_name) -> RoomSpec:
+    """The room file a scenario names (relative to the scenario file)."""
+    if not isinstance(room_name, str):
+        raise ScenarioFileError(path, "room", room_name, "must name a room file")
+    room_path = path.parent / room_name
+    if not room_path.is_file():
+        raise ScenarioFileError(path, "room", room_name,
+                                f"names a room file that does not exist ({room_path})")
+    return load_room(room_path)
+
+
 def parse_scenario(data: dict, path: str | Path = "<scenario>",
                    room: RoomSpec | None = None) -> Scenario:
     """Validates a parsed scenario document; ``room`` overrides its ``room`` file.
@@ -454,14 +465,7 @@ def parse_scenario(data: dict, path: str | Path = "<scenario>",
     path = Path(path) if not isinstance(path, Path) else path
     check_keys(path, data, SCENARIO_KEYS)
     if room is None:
-        room_name = data.get("room")
-        if not isinstance(room_name, str):
-            raise ScenarioFileError(path, "room", room_name, "must name a room file")
-        room_path = path.parent / room_name
-        if not room_path.is_file():
-            raise ScenarioFileError(path, "room", room_name,
-                                    f"names a room file that does not exist ({room_path})")
-        room = load_room(room_path)
+        room = _named_room(path, data.get("room"))
     leg = _table(path, data, "leg", "leg")
     limits = _table(path, data, "limits", "limits")
     weights = _table(path, data, "weights", "weights", required=False)
