@@ -2,7 +2,8 @@
 
 Each stage is timed as its own jitted, vmapped program on solver states a few steps into a
 solve (so the fusion across stages is lost: an upper bound on each share), then the whole
-``step`` is timed the same way. Times are microseconds per problem and iteration. The line
+``step`` is timed the same way, and ``finish`` (the exact verifier, paid once per solve). Times
+are microseconds per problem and iteration (per problem for ``finish``). The line
 search's trial count is the mean over lanes and the mean over steps of the maximum over lanes:
 under ``vmap`` a ``while_loop`` runs until its slowest lane is done, so every lane pays the
 maximum.
@@ -29,7 +30,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 STAGES = ("broad phase", "linearize", "values (one trial)", "Newton matrix + factor",
-          "one solve", "step")
+          "one solve", "step", "finish (exact verifier, once per solve)")
 
 
 def _timeit(fn, *args, reps=10):
@@ -84,6 +85,7 @@ def stage_profile(problems, config, options, batches, warm_steps=4, reps=10):
         out["one solve"] = _timeit(vm(lambda f, st: interior.newton_solve(*f, st.x, config)),
                                    fac, states, reps=reps)
         out["step"] = _timeit(step, states, reps=reps)
+        out[STAGES[-1]] = _timeit(vm(interior.finish), states, reps=reps)
         for name in STAGES:
             out[name] = 1e6 * out[name] / size
         t = np.stack(trials)

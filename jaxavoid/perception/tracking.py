@@ -245,7 +245,8 @@ def fit_track(
       min_dof: samples required beyond the number of coefficients (static).
       lookahead: orders tested jointly by ``"lrt"``, 1 or 2 (static).
       ambiguity: ``()`` bool, predict an axis fitted below ``max_order`` with the next
-        order's covariance plus the two fits' disagreement (see the module docstring).
+        order's covariance plus the two fits' disagreement (see the module docstring); a
+        Python ``False`` (the default) leaves the next order's fit out of the program.
 
     Returns:
       :class:`TrackFit` with fixed shapes.
@@ -279,12 +280,13 @@ def fit_track(
     T = _to_monomial(c, h, D, dtype)
     axis_fit = jax.vmap(partial(_axis_fit, R, T), in_axes=(0, 1, 0))
     coeffs, cov, gamma = axis_fit(order, g, sigma)
-    higher = jnp.minimum(order + 1, max_order)
-    widen = jnp.asarray(ambiguity, bool) & (order < max_order) & colmask[higher]
-    coeffs_higher, cov_higher, _ = axis_fit(higher, g, sigma)
-    delta = coeffs_higher - coeffs  # (3, D)
-    cov = jnp.where(widen[:, None, None], cov_higher + delta[:, :, None] * delta[:, None, :],
-                    cov)
+    if ambiguity is not False:  # a Python False skips the next order's fit
+        higher = jnp.minimum(order + 1, max_order)
+        widen = jnp.asarray(ambiguity, bool) & (order < max_order) & colmask[higher]
+        coeffs_higher, cov_higher, _ = axis_fit(higher, g, sigma)
+        delta = coeffs_higher - coeffs  # (3, D)
+        cov = jnp.where(widen[:, None, None],
+                        cov_higher + delta[:, :, None] * delta[:, None, :], cov)
     resid = jnp.where(used[:, None], Yz - V @ gamma.T, 0.0) / sigma[None, :]
     return TrackFit(
         coeffs=coeffs,
