@@ -160,8 +160,8 @@ def brake_straight(point: ArrayLike, velocity: ArrayLike, t0: float, decel: floa
     to rest, starting at ``t0`` s (nodes every ``dt`` s)."""
     v = np.asarray(velocity, float)
     speed = float(np.linalg.norm(v))
-    if speed <= 1e-9:
-        return hover(point, t0, 0.0)
+    if speed <= 1e-9 or speed < 1e-3 * decel:  # a stop within a millisecond: already at rest
+        return hover(point, t0, 0.0)  # (its nodes microseconds apart would carry round-off)
     duration = speed / decel
     n = max(int(np.ceil(duration / dt)), 2) + 1
     tau = np.linspace(0.0, duration, n)

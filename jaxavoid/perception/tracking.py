@@ -215,6 +215,17 @@ def _axis_fit(R, T, order_a, g_a, sigma_a):
     return T @ gamma, cov, gamma
 
 
+def _widened(axis_fit, order, g, sigma, coeffs, cov, colmask, max_order, ambiguity):
+    """``cov`` with every axis below ``max_order`` (whose next order the samples allow) given
+    the next order's covariance plus ``delta delta^T`` (see the module docstring)."""
+    higher = jnp.minimum(order + 1, max_order)
+    widen = jnp.asarray(ambiguity, bool) & (order < max_order) & colmask[higher]
+    coeffs_higher, cov_higher, _ = axis_fit(higher, g, sigma)
+    delta = coeffs_higher - coeffs  # (3, D)
+    return jnp.where(widen[:, None, None], cov_higher + delta[:, :, None] * delta[:, None, :],
+                     cov)
+
+
 def fit_track(
     times: ArrayLike,
     positions: jax.Array,
@@ -281,12 +292,7 @@ def fit_track(
     axis_fit = jax.vmap(partial(_axis_fit, R, T), in_axes=(0, 1, 0))
     coeffs, cov, gamma = axis_fit(order, g, sigma)
     if ambiguity is not False:  # a Python False skips the next order's fit
-        higher = jnp.minimum(order + 1, max_order)
-        widen = jnp.asarray(ambiguity, bool) & (order < max_order) & colmask[higher]
-        coeffs_higher, cov_higher, _ = axis_fit(higher, g, sigma)
-        delta = coeffs_higher - coeffs  # (3, D)
-        cov = jnp.where(widen[:, None, None],
-                        cov_higher + delta[:, :, None] * delta[:, None, :], cov)
+        cov = _widened(axis_fit, order, g, sigma, coeffs, cov, colmask, max_order, ambiguity)
     resid = jnp.where(used[:, None], Yz - V @ gamma.T, 0.0) / sigma[None, :]
     return TrackFit(
         coeffs=coeffs,
