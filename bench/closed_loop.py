@@ -118,7 +118,14 @@ def figure(out: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def markdown(out: dict, command: str, missions: int, deviating: int) -> str:
+def _stem(ambiguity: bool) -> str:
+    """File stem of the results: ``closed_loop`` or, with the fits' ambiguity, its twin."""
+    return "closed_loop_ambiguity" if ambiguity else "closed_loop"
+
+
+def markdown(out: dict, command: str, missions: int, deviating: int,
+             ambiguity: bool = False) -> str:
+    figure_name = f"{_stem(ambiguity)}_margins.png"
     rows = ["| case | sigma (m) | missions | collisions | P(collision) [95 % CI] | "
             "violations | P(violation) [95 % CI] | near misses | completed | fallbacks | "
             "replans / mission | min margin (m) |", "|---|---:|---:|---:|---|---:|---|---:|"
@@ -157,7 +164,10 @@ def markdown(out: dict, command: str, missions: int, deviating: int) -> str:
     return "\n".join([
         "# Closed-loop reliability (`bench/closed_loop.py`)", "",
         f"`{command}` on {platform.platform()}, {out['wall_s']:.0f} s. The paper's six cases "
-        "through the mission runner (default `MissionOptions`: nstep 40, inflation 1, refits "
+        "through the mission runner ("
+        + ("`MissionOptions(fit_ambiguity=True)`, else default" if ambiguity
+           else "default `MissionOptions`")
+        + ": nstep 40, inflation 1, refits "
         "every 0.5 s, corridor re-checks at the sensing rate), scored from the true motion over "
         "continuous time: a collision is a true distance below the UAV's radius (0.25 m) plus "
         "the obstacle's, a violation one below the scenario's d_safety (1 m), a near miss one "
@@ -180,7 +190,7 @@ def markdown(out: dict, command: str, missions: int, deviating: int) -> str:
         "the runner noticed the change too late; *unexplained* that it noticed in time.", "",
         *kinds, "",
         "## Missions with a collision, a violation or an error", "", *listing, "",
-        "![closest approach](closed_loop_margins.png)", ""])
+        f"![closest approach]({figure_name})", ""])
 
 
 def main() -> None:
@@ -198,11 +208,8 @@ def main() -> None:
     out = run(missions, deviating, args.seed, args.fit_ambiguity)
     command = "python bench/closed_loop.py" + (" --quick" if args.quick else "") + (
         " --fit-ambiguity" if args.fit_ambiguity else "")
-    stem = "closed_loop_ambiguity" if args.fit_ambiguity else "closed_loop"
-    text = markdown(out, command, missions, deviating)
-    if args.fit_ambiguity:
-        text = text.replace("closed_loop_margins.png", f"{stem}_margins.png").replace(
-            "(default `MissionOptions`:", "(`MissionOptions(fit_ambiguity=True)`, else default:")
+    stem = _stem(args.fit_ambiguity)
+    text = markdown(out, command, missions, deviating, args.fit_ambiguity)
     print(text)
     if args.quick:
         return
