@@ -24,7 +24,7 @@ from jaxavoid.batch.lanes import IterationPolicy
 from jaxavoid.errors import InvalidProblemError
 from jaxavoid.nlp.verifier import obstacle_clearance
 from jaxavoid.perception import motion
-from jaxavoid.solver.interior import solve
+from jaxavoid.solver import solve
 from jaxavoid.solver.solution import SolverOptions, Status
 from jaxavoid.world.scenario import load_scenario
 

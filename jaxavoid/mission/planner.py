@@ -23,7 +23,7 @@ from ..nlp.seeds import bent_line, straight_line
 from ..perception.conflict import Conflict
 from ..perception.prediction import Prediction
 from ..problem import Config, Obstacles, Problem, make_leg
-from ..solver.interior import solve
+from ..solver import solve
 from ..solver.solution import Solution, SolverOptions, Status
 from ..world.path import Path
 from .geometry import lateral_deviation, point_box_distance, vertical_deviation

@@ -66,7 +66,7 @@ from ..perception.conflict import Conflict, path_conflict
 from ..perception.prediction import Prediction
 from ..perception.safety import SafetyParams
 from ..problem import make_leg
-from ..solver.interior import solve
+from ..solver import solve
 from ..solver.solution import SolverOptions
 from ..world.path import Path, concat, hover, straight
 from ..world.preflight import preflight

@@ -10,17 +10,17 @@ The solver is a public seam in the shape of optimistix's iterative solvers::
         state = step(state)                              # one interior-point iteration
     solution = finish(state)                             # exact verification, Solution
 
-:func:`solve` is that loop compiled once (``finish(iterate(init(...)))``); the batch lane pool,
-multi-start and the mission planner drive the same functions. The CasADi+IPOPT reference
-(``jaxavoid.solver.reference``) loads CasADi on first use.
+:func:`solve` is that loop compiled once (``finish(iterate(init(...)))``), differentiable with
+respect to the problem by the implicit function theorem (:mod:`jaxavoid.solver.implicit`); the
+batch lane pool, multi-start and the mission planner drive the same functions. The
+CasADi+IPOPT reference (``jaxavoid.solver.reference``) loads CasADi on first use.
 """
 
+from .compiled import cache_size as cache_size, solve as solve
 from .interior import (
-    cache_size as cache_size,
     finish as finish,
     init as init,
     iterate as iterate,
-    solve as solve,
     step as step,
     terminate as terminate,
 )

@@ -1,5 +1,6 @@
 """Primal-dual interior-point solver of the collocation NLP as ``init / step / terminate /
-finish`` over a :class:`~jaxavoid.solver.state.State` pytree; :func:`solve` is the loop.
+finish`` over a :class:`~jaxavoid.solver.state.State` pytree; :func:`iterate` is the loop and
+:func:`jaxavoid.solver.compiled.solve` its compiled, differentiable form.
 
 Method, per :func:`step`:
 
@@ -37,11 +38,10 @@ import jax.numpy as jnp
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import InvalidProblemError, SolveError
+from ..errors import InvalidProblemError
 from ..nlp import broadphase, model, seeds, stencil
 from ..nlp.verifier import verify
 from ..problem import Config, Problem
-from ..validate import check_problem
 from . import banded, starts
 from .solution import Solution, SolverOptions, Status
 from .starts import Flat
@@ -59,7 +59,7 @@ def elastic_rows(problem: Problem, config: Config, options: SolverOptions) -> di
             for name, kind in stencil.problem_kinds(problem, config).items()}
 
 
-def _elastic_mask(problem: Problem, config: Config, options: SolverOptions,
+def elastic_mask(problem: Problem, config: Config, options: SolverOptions,
                   dtype: npt.DTypeLike) -> np.ndarray:
     """``(M,)`` static (a constant under ``jit``): 1 on the rows of the kinds of
     :func:`elastic_rows`, 0 elsewhere, in the flat layout (kinds in sorted order)."""
@@ -69,7 +69,7 @@ def _elastic_mask(problem: Problem, config: Config, options: SolverOptions,
                            for k in sorted(spec)])
 
 
-def _smoothing(mu: jax.Array, options: SolverOptions) -> jax.Array:
+def smoothing_length(mu: jax.Array, options: SolverOptions) -> jax.Array:
     """Prism smoothing length at barrier parameter ``mu``, metres."""
     return jnp.maximum(options.smoothing * jnp.minimum(1.0, mu / options.mu_init),
                        options.min_smoothing)
@@ -243,7 +243,7 @@ def step(state: State) -> State:
     state, fresh, clear = _refresh_candidates(state)
     cand = state.candidates
     spec = stencil.problem_kinds(problem, config)
-    ef = _elastic_mask(problem, config, options, state.x.dtype)
+    ef = elastic_mask(problem, config, options, state.x.dtype)
     rho = jnp.asarray(options.elastic_penalty, state.x.dtype)
     m_total = ef.size + int(np.count_nonzero(ef))
 
@@ -256,7 +256,7 @@ def step(state: State) -> State:
     mu_start = jnp.where(state.fresh, options.mu_init,
                          jnp.maximum(average_complementarity(*starts.flat_rows(state)),
                                      options.mu_min))
-    smoothing = _smoothing(mu_start, options)
+    smoothing = smoothing_length(mu_start, options)
     lin = stencil.linearize(state.x, problem, config, smoothing, cand)
     x, c = state.x, stencil.flatten({k: g.c for k, g in lin.items()})
     s, lam, v, w = starts.start_rows(state, lin, fresh, mu_start, ef)
@@ -483,57 +483,3 @@ def finish(state: State) -> Solution:
 def iterate(state: State) -> State:
     """Steps until :func:`terminate` says done (a bounded ``while_loop``)."""
     return jax.lax.while_loop(lambda st: ~terminate(st)[0], step, state)
-
-
-def _solve(
-    problem: Problem,
-    config: Config,
-    options: SolverOptions,
-    init_value: Solution | tuple[npt.ArrayLike, npt.ArrayLike] | npt.ArrayLike | None,
-) -> Solution:
-    return finish(iterate(init(problem, config, options, init_value)))
-
-
-_solve_jit = jax.jit(_solve, static_argnums=(1, 2))
-
-
-def cache_size() -> int:
-    """Compiled variants of :func:`solve` in this process: a testing and diagnosis hook (a new
-    value of a dynamic field must not add one; a new static configuration or shape does)."""
-    return _solve_jit._cache_size()
-
-
-def solve(problem: Problem, config: Config, options: SolverOptions | None = None,
-          init: Solution | tuple[npt.ArrayLike, npt.ArrayLike] | npt.ArrayLike | None = None,
-          *, throw: bool = False) -> Solution:
-    """Solves the avoidance NLP; works under ``jit`` and ``vmap`` (``throw=False`` there).
-
-    ``solve`` is ``finish(iterate(init(problem, config, options, init)))``, compiled once per
-    static configuration and shape.
-
-    Args:
-      problem: the dynamic data (a :class:`~jaxavoid.problem.Problem` pytree).
-      config: static configuration (nstep, horizontal-only mode, prism form, candidates).
-      options: solver settings (default: :meth:`SolverOptions.for_dtype` of the problem).
-      init: see :func:`init`.
-      throw: raise :class:`~jaxavoid.errors.SolveError` unless the status is CONVERGED
-        (only outside transformations).
-
-    Returns:
-      A :class:`~jaxavoid.solver.solution.Solution`.
-    """
-    if options is None:
-        options = SolverOptions.for_dtype(problem.leg.start.dtype)
-    check_problem(problem, config)
-    starts.restart_kinds(config, options)
-    sol = _solve_jit(problem, config, options, init)
-    if throw:
-        status = Status(int(sol.status))
-        if status != Status.CONVERGED:
-            raise SolveError(
-                f"solve ended with status {status.name}: {status.message} "
-                f"(iterations {int(sol.iterations)}, KKT error {float(sol.kkt_error):.3g}, "
-                f"violation {float(sol.violation):.3g}, min obstacle clearance "
-                f"{float(sol.min_obstacle_clearance):.3g} m, min prism clearance "
-                f"{float(sol.min_prism_clearance):.3g} m)")
-    return sol

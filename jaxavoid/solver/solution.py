@@ -68,6 +68,9 @@ class SolverOptions:
         by at most this factor (the line search's bound on the filter's infeasibility axis).
       verify_tol: distance tolerance of the exact verification (metres); the speed and
         acceleration limits use it relative to their value.
+      sensitivity_tol, sensitivity_iter: relative residual and iteration budget of the
+        preconditioned conjugate gradients that solve the implicit-function system of a
+        derivative of a solve (:mod:`jaxavoid.solver.implicit`).
       stall_iters: consecutive iterations with a violation above ``infeasible_violation`` and
         no 1 % reduction of the best violation seen, after which the solve stops as infeasible.
       infeasible_violation: a solve that runs out of iterations with a constraint violated by
@@ -100,6 +103,8 @@ class SolverOptions:
     regularization: float = 3e-6
     infeasibility_growth: float = 2.0
     verify_tol: float = 1e-5
+    sensitivity_tol: float = 1e-10
+    sensitivity_iter: int = 30
     stall_iters: int = 25
     infeasible_violation: float = 1e-3
     perturbation: float = 1e-2
@@ -118,7 +123,7 @@ class SolverOptions:
         """
         if jnp.dtype(dtype) == jnp.float32:
             base = dict(tol=1e-4, mu_min=1e-7, regularization=1e-5, verify_tol=1e-3,
-                        acceptable_tol=0.2, acceptable_iter=5)
+                        sensitivity_tol=1e-5, acceptable_tol=0.2, acceptable_iter=5)
             base.update(kw)
             return cls(**base)
         return cls(**kw)
