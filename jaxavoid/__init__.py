@@ -79,6 +79,10 @@ _LAZY = {
     "montecarlo": "batch",
     "collision_curve": "batch",
     "multistart": "batch",
+    "sensitivity": "derivatives",
+    "SensitivityReport": "derivatives",
+    "fit_weights": "derivatives",
+    "WeightFit": "derivatives",
     "run_mission": "mission",
     "MissionOptions": "mission",
     "MissionResult": "mission",
@@ -86,7 +90,8 @@ _LAZY = {
 
 
 _LAZY_MODULES = {"reference": "solver.reference", "batch": "batch", "mission": "mission",
-                 "perception": "perception", "world": "world", "scan": "scan", "output": "output"}
+                 "perception": "perception", "world": "world", "scan": "scan", "output": "output",
+                 "derivatives": "derivatives"}
 
 
 def __getattr__(name):

@@ -7,12 +7,20 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _snippet() -> str:
     text = (ROOT / "README.md").read_text()
     section = text.split("## Library use", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def _derivative_snippet() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("### Derivatives of a plan", 1)[1]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
@@ -26,6 +34,15 @@ def test_readme_snippet_runs_as_written_and_converges():
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.split()[0] == "CONVERGED", out.stdout
     assert "verified: True" in out.stdout
+
+
+@pytest.mark.slow
+def test_readme_derivative_snippet_runs_after_the_library_snippet():
+    out = _run(_snippet() + _derivative_snippet())
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = out.stdout.splitlines()
+    assert float(lines[2]) < 0.0, out.stdout  # a faster UAV finishes sooner
+    assert "Solve status: CONVERGED." in out.stdout
 
 
 def test_float64_problem_without_x64_is_a_precision_error():

@@ -141,9 +141,10 @@ def _obstacle_gap(problem: Problem, p0: jnp.ndarray, p1: jnp.ndarray, t0: jnp.nd
     dist = jnp.sqrt(jnp.sum((uav - centre) ** 2, axis=-1))
     basis = powers(t, obs.coeffs.shape[-1])
     var = jnp.einsum("skmd,kade,skme->skm", basis, obs.cov, basis)
-    safety = obs.d_safety[None, :, None] + obs.inflation[None, :, None] * jnp.sqrt(
-        jnp.maximum(var, 0.0)
-    )
+    # sqrt(var), with a zero derivative (not 0 * inf) where the variance is zero
+    positive = var > 0.0
+    std = jnp.where(positive, jnp.sqrt(jnp.where(positive, var, 1.0)), 0.0)
+    safety = obs.d_safety[None, :, None] + obs.inflation[None, :, None] * std
     return dist - safety
 
 
