@@ -10,8 +10,15 @@ one ``vmap``-ed batch per step.
 
 Only the ratio of the weights shapes a plan: Eq. (5) scaled by any factor has the same
 minimiser. The time weight ``a`` therefore stays at the demonstrations' value and ``b`` is
-fitted relative to it. A step whose gradient is not finite (some solve did not converge) is
-skipped (``optax.apply_if_finite``) and counted.
+fitted relative to it. A parameter whose gradient is not finite (its solve did not converge)
+skips that step, and the skips are counted. With ``shared=False`` every demonstration
+gets its own ``b`` (D independent fits in one batch).
+
+Where a path hardly depends on ``b`` (a leg whose detour is forced by the obstacle's timing or
+the walls), no fit can recover it: :attr:`WeightFit.path_sensitivity` is the RMS movement of
+the points per unit of ``log b`` at the fitted value, and :attr:`WeightFit.identifiable` marks
+the demonstrations where a 5 % change of ``b`` moves the points by at least
+:data:`IDENTIFIABLE_RMS` (RMS).
 """
 
 from __future__ import annotations
@@ -29,25 +36,36 @@ from ..errors import InvalidProblemError
 from ..problem import Config, Problem
 from ..solver import SolverOptions, solve
 
+IDENTIFIABLE_RMS = 1e-3
+"""Metres: the RMS movement of the points under a 5 % change of ``b`` below which a
+demonstration is reported as not identifying ``b``."""
+
 
 @dataclasses.dataclass(frozen=True)
 class WeightFit:
     """Result of :func:`fit_weights`.
 
     Attributes:
-      b: fitted deviation weight, 1/m^2 (the time weight ``a`` is the problems').
-      margin: fitted safety margin added to every ``d_safety``, metres (0 unless fitted).
+      b: fitted deviation weight, 1/m^2 (the time weight ``a`` is the problems'): ``()``, or
+        ``(D,)`` with ``shared=False``.
+      margin: fitted safety margin added to every ``d_safety``, metres (0 unless fitted), shaped
+        like ``b``.
       loss: ``(steps + 1,)`` mean squared point distance, m^2, before each step and after the
         last.
-      skipped: steps whose gradient was not finite.
+      skipped: steps (times fitted values, with ``shared=False``) whose gradient was not
+        finite and which were skipped.
       positions: ``(D, nstep, 3)`` the plans at the fitted weights, metres.
+      path_sensitivity: ``(D,)`` RMS over the points of ``|d position / d log b|``, metres.
+      identifiable: ``(D,)`` bool, see the module's docstring.
     """
 
-    b: float
-    margin: float
+    b: np.ndarray
+    margin: np.ndarray
     loss: np.ndarray
     skipped: int
     positions: np.ndarray
+    path_sensitivity: np.ndarray
+    identifiable: np.ndarray
 
 
 def resample_path(points: npt.ArrayLike, times: npt.ArrayLike, nstep: int) -> np.ndarray:
@@ -64,9 +82,12 @@ def resample_path(points: npt.ArrayLike, times: npt.ArrayLike, nstep: int) -> np
 
 
 def _with(problems: Problem, log_b: jax.Array, margin: jax.Array) -> Problem:
-    weights = problems.weights._replace(b=jnp.full_like(problems.weights.b, jnp.exp(log_b)))
-    obstacles = problems.obstacles._replace(d_safety=problems.obstacles.d_safety + margin)
-    return problems._replace(weights=weights, obstacles=obstacles)
+    """``problems`` (axis D) with ``b = exp(log_b)`` and ``d_safety + margin`` (each ``()`` or
+    ``(D,)``)."""
+    b = jnp.broadcast_to(jnp.exp(log_b), problems.weights.b.shape)
+    d_safety = problems.obstacles.d_safety + jnp.reshape(margin, jnp.shape(margin) + (1,))
+    return problems._replace(weights=problems.weights._replace(b=b),
+                             obstacles=problems.obstacles._replace(d_safety=d_safety))
 
 
 def _loss(params: dict, problems: Problem, paths: jax.Array, config: Config,
@@ -77,14 +98,12 @@ def _loss(params: dict, problems: Problem, paths: jax.Array, config: Config,
 
 
 @functools.cache
-def _optimizer(learning_rate: float, fit_margin: bool,
-               steps: int) -> optax.GradientTransformation:
-    """Adam on the fitted parameters, the others held; steps with a non-finite gradient are
-    skipped (one object per setting, so the compiled update is reused)."""
+def _optimizer(learning_rate: float, fit_margin: bool) -> optax.GradientTransformation:
+    """Adam on the fitted parameters, the others held (one object per setting, so the compiled
+    update is reused)."""
     labels = {"log_b": "fit", "margin": "fit" if fit_margin else "fixed"}
-    return optax.apply_if_finite(optax.multi_transform(
-        {"fit": optax.adam(learning_rate), "fixed": optax.set_to_zero()}, labels),
-        max_consecutive_errors=steps + 1)
+    return optax.multi_transform(
+        {"fit": optax.adam(learning_rate), "fixed": optax.set_to_zero()}, labels)
 
 
 @functools.partial(jax.jit, static_argnums=(3, 4, 5))
@@ -92,16 +111,35 @@ def _update(params: dict, opt_state: optax.OptState, data: tuple, config: Config
             options: SolverOptions, optimizer: optax.GradientTransformation):
     (loss, positions), grads = jax.value_and_grad(_loss, has_aux=True)(
         params, *data, config, options)
+    # A member whose solve did not converge has a NaN gradient: that member (that parameter,
+    # with shared=True all of them) skips the step; the others go on.
+    finite = jax.tree.map(jnp.isfinite, grads)
+    grads = jax.tree.map(lambda g, ok: jnp.where(ok, g, 0.0), grads, finite)
     updates, opt_state = optimizer.update(grads, opt_state, params)
-    finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(g)) for g in jax.tree.leaves(grads)]))
-    return optax.apply_updates(params, updates), opt_state, loss, positions, finite
+    updates = jax.tree.map(lambda u, ok: jnp.where(ok, u, 0.0), updates, finite)
+    return optax.apply_updates(params, updates), opt_state, loss, positions, ~finite["log_b"]
+
+
+def _path_sensitivity(params: dict, problems: Problem, config: Config,
+                      options: SolverOptions) -> jax.Array:
+    """``(D,)`` RMS of ``d positions / d log b`` per demonstration, metres."""
+
+    def positions(log_b):
+        return jax.vmap(lambda p: solve(p, config, options).positions)(
+            _with(problems, log_b, params["margin"]))
+
+    log_b = jnp.broadcast_to(params["log_b"], problems.weights.b.shape)
+    _, dpos = jax.jvp(positions, (log_b,), (jnp.ones_like(log_b),))
+    return jnp.sqrt(jnp.mean(jnp.sum(dpos ** 2, axis=-1), axis=-1))
 
 
 def fit_weights(problems: Problem, paths: npt.ArrayLike, config: Config, *,
-                b_init: float = 1.0, fit_margin: bool = False, steps: int = 60,
-                learning_rate: float = 0.1, options: SolverOptions | None = None) -> WeightFit:
+                b_init: float = 1.0, fit_margin: bool = False, shared: bool = True,
+                steps: int = 60, learning_rate: float = 0.1,
+                options: SolverOptions | None = None) -> WeightFit:
     """Fits ``b`` (and with ``fit_margin`` a safety margin) so that the plans of ``problems``
-    (leaves with a leading axis D, the demonstrations) reproduce ``paths (D, nstep, 3)``.
+    (leaves with a leading axis D, the demonstrations) reproduce ``paths (D, nstep, 3)``: one
+    value for all, or one per demonstration with ``shared=False``.
 
     Adam on ``log b`` (and the margin in metres) for ``steps`` steps of ``learning_rate``.
     """
@@ -115,17 +153,22 @@ def fit_weights(problems: Problem, paths: npt.ArrayLike, config: Config, *,
     if options is None:
         options = SolverOptions.for_dtype(paths.dtype)
     dtype = paths.dtype
-    params = {"log_b": jnp.asarray(np.log(b_init), dtype), "margin": jnp.zeros((), dtype)}
-    optimizer = _optimizer(float(learning_rate), bool(fit_margin), int(steps))
+    shape = () if shared else (num,)
+    params = {"log_b": jnp.full(shape, np.log(b_init), dtype), "margin": jnp.zeros(shape, dtype)}
+    optimizer = _optimizer(float(learning_rate), bool(fit_margin))
     opt_state = optimizer.init(params)
     losses, skipped = [], 0
     for _ in range(steps):
-        params, opt_state, loss, _, finite = _update(params, opt_state, (problems, paths),
+        params, opt_state, loss, _, failed = _update(params, opt_state, (problems, paths),
                                                      config, options, optimizer)
         losses.append(float(loss))
-        skipped += int(not bool(finite))
+        skipped += int(np.count_nonzero(np.asarray(failed)))
     loss, positions = jax.jit(_loss, static_argnums=(3, 4))(params, problems, paths, config,
                                                              options)
     losses.append(float(loss))
-    return WeightFit(b=float(jnp.exp(params["log_b"])), margin=float(params["margin"]),
-                     loss=np.asarray(losses), skipped=skipped, positions=np.asarray(positions))
+    spread = np.asarray(jax.jit(_path_sensitivity, static_argnums=(2, 3))(
+        params, problems, config, options))
+    return WeightFit(b=np.asarray(jnp.exp(params["log_b"])), margin=np.asarray(params["margin"]),
+                     loss=np.asarray(losses), skipped=skipped, positions=np.asarray(positions),
+                     path_sensitivity=spread,
+                     identifiable=np.log(1.05) * spread >= IDENTIFIABLE_RMS)
