@@ -1,6 +1,6 @@
 """Derivatives of ``jaxavoid.solve`` by the implicit function theorem, against central finite
-differences of re-solves: forward mode, reverse mode under ``vmap``, and NaN where a solve did
-not converge."""
+differences of re-solves: reverse mode under ``vmap`` with NaN where a solve did not converge
+(default run); forward mode, the six paper cases and forward against reverse (``-m slow``)."""
 
 from __future__ import annotations
 
@@ -93,15 +93,62 @@ def _check_against_differences(problem, config, keys=tuple(RTOL)):
             assert err <= rtol * np.linalg.norm(fd) + NOISE, (field, index, key, got, fd)
 
 
-def test_derivatives_match_finite_differences_of_resolves(caplog):
+def _blocked(problem):
+    """A safety sphere that covers the whole hall: no plan exists (INFEASIBLE)."""
+    return problem._replace(obstacles=problem.obstacles._replace(
+        d_safety=problem.obstacles.d_safety + 100.0))
+
+
+def _stack(*problems):
+    return jax.tree_util.tree_map(lambda *v: jnp.stack(v), *problems)
+
+
+def test_reverse_mode_under_vmap_matches_differences_and_is_nan_unless_converged(caplog):
     problem, config = _case("hall_perpendicular")
-    _check_against_differences(problem, config)
-    # new values and directions reuse the compiled derivative program and solve
+    paths = [_path(k) for k, _ in jax.tree_util.tree_leaves_with_path(problem)]
+    leaves, treedef = jax.tree_util.tree_flatten(problem)
+    floating = [jnp.issubdtype(v.dtype, jnp.floating) for v in leaves]
+
+    def scalars(p):
+        out = _outputs(p, config)
+        return jnp.stack([out["tf"], out["objective"]])
+
+    def of_floats(floats, fixed):
+        # jacrev with allow_int under vmap fails inside JAX (float0 with a batch axis), so the
+        # bool leaves are held apart
+        floats, fixed = iter(floats), iter(fixed)
+        return scalars(treedef.unflatten([next(floats) if f else next(fixed) for f in floating]))
+
+    program = jax.jit(jax.vmap(jax.jacrev(of_floats)))
+
+    def jacobian(*members):
+        batch = jax.tree_util.tree_leaves(_stack(*members))
+        out = iter(program([v for v, f in zip(batch, floating) if f],
+                           [v for v, f in zip(batch, floating) if not f]))
+        return {name: next(out) for name, f in zip(paths, floating) if f}
+
+    jac = jacobian(problem, _blocked(problem))
+    assert int(ja.solve(problem, config, OPTIONS).status) == ja.Status.CONVERGED
+    for field, index in FIELDS:
+        direction = _direction(problem, field, index)
+        fd = (np.asarray(scalars(_shifted(problem, direction, STEP)))
+              - np.asarray(scalars(_shifted(problem, direction, -STEP)))) / (2 * STEP)
+        got = np.asarray(jac[field])[(0, slice(None)) + index]
+        np.testing.assert_allclose(got, fd, rtol=1e-4, atol=NOISE, err_msg=f"{field}{index}")
+    assert int(ja.solve(_blocked(problem), config, OPTIONS).status) == ja.Status.INFEASIBLE
+    for name, leaf in jac.items():
+        assert np.all(np.isnan(np.asarray(leaf[1]))), name
+    # new values reuse the compiled derivative program
     caplog.set_level(logging.WARNING, logger="jax")
     moved = _shifted(problem, _direction(problem, "weights.b", ()), 0.5)
     with jax.log_compiles():
-        _jvp_program(config)(moved, _direction(moved, "limits.v_max", ()))
+        jacobian(moved, _blocked(moved))
     assert not [r for r in caplog.records if "Compiling" in r.getMessage()]
+
+
+@pytest.mark.slow
+def test_forward_mode_matches_finite_differences_of_resolves():
+    _check_against_differences(*_case("hall_perpendicular"))
 
 
 @pytest.mark.slow
@@ -110,13 +157,11 @@ def test_derivatives_match_finite_differences_on_the_paper_cases(name):
     _check_against_differences(*_case(name), keys=SCALARS)
 
 
-def test_reverse_mode_under_vmap_equals_forward_mode_and_is_nan_unless_converged():
+@pytest.mark.slow
+def test_reverse_mode_under_vmap_equals_forward_mode():
     problems = [_case("hall_perpendicular", b)[0] for b in (1.0, 2.0)]
     config = _case("hall_perpendicular")[1]
-    # A safety sphere that covers the whole hall: no plan exists (INFEASIBLE).
-    blocked = problems[0]._replace(obstacles=problems[0].obstacles._replace(
-        d_safety=problems[0].obstacles.d_safety + 100.0))
-    batch = jax.tree_util.tree_map(lambda *v: jnp.stack(v), *problems, blocked)
+    batch = _stack(*problems)
 
     def tf_of(p):
         return _outputs(p, config)["tf"]
@@ -128,8 +173,3 @@ def test_reverse_mode_under_vmap_equals_forward_mode_and_is_nan_unless_converged
             leaf = functools.reduce(getattr, field.split("."), grads)
             np.testing.assert_allclose(np.asarray(leaf[member])[index], tangent["tf"],
                                        rtol=1e-5, atol=1e-10, err_msg=f"{field}{index}")
-    status = jax.vmap(lambda p: ja.solve(p, config, OPTIONS).status)(batch)
-    assert int(status[-1]) == ja.Status.INFEASIBLE
-    for keypath, leaf in jax.tree_util.tree_leaves_with_path(grads):
-        if jnp.issubdtype(leaf.dtype, jnp.floating):
-            assert np.all(np.isnan(np.asarray(leaf[-1]))), _path(keypath)
