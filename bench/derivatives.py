@@ -14,18 +14,13 @@ Threads: XLA's CPU client without its multi-threaded Eigen path, OpenBLAS/OpenMP
 
 from __future__ import annotations
 
-import os
+import machine
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
-                                   "intra_op_parallelism_threads=1")
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+machine.pin_threads()
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -84,8 +79,7 @@ def markdown(rows, meta) -> str:
     worst = max(r["ratio"] for r in rows)
     verdict = "met" if worst <= TARGET_RATIO else "NOT met"
     lines = ["# Cost of a derivative of a solve (`bench/derivatives.py`)", "",
-             f"`{meta['command']}` on {meta['machine']}, {meta['cpus']} CPUs, jax "
-             f"{meta['jax']}. Threads: {meta['threads']}. Median of {meta['repeats']} calls "
+             f"{machine.header(meta)} Median of {meta['repeats']} calls "
              "after compilation; compile times with the persistent cache off.", "",
              "| scenario | nstep | status | iterations | solve ms | value_and_grad(tf) ms | "
              "ratio | solve compile s | grad compile s |",
@@ -105,11 +99,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    meta = dict(command="python bench/derivatives.py " + " ".join(argv or sys.argv[1:]),
-                machine=platform.platform(), cpus=os.cpu_count(), jax=jax.__version__,
-                repeats=args.repeats,
-                threads=f"XLA_FLAGS={os.environ.get('XLA_FLAGS')!r}, "
-                        f"OPENBLAS/OMP/MKL_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}")
+    meta = dict(machine.describe("derivatives.py", argv), repeats=args.repeats)
     rows = run(args.nstep, args.repeats)
     text = markdown(rows, meta)
     print(text)
