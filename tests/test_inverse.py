@@ -42,7 +42,7 @@ def test_fit_recovers_the_weight_that_made_the_demonstrations():
     demos = _stack([s.problem(a=1.0, b=4.0) for s in scenarios])
     paths = jax.vmap(lambda p: ja.solve(p, config).positions)(demos)
     start = _stack([s.problem(a=1.0, b=1.0) for s in scenarios])
-    fit = ja.fit_weights(start, paths, config, b_init=1.0, steps=60, learning_rate=0.1)
+    fit = ja.fit_weights(start, paths, config, steps=40, learning_rate=0.1)
     assert fit.skipped == 0
     assert abs(fit.b - 4.0) <= 0.05 * 4.0, fit.b
     assert fit.loss[-1] <= 1e-2 * fit.loss[0], fit.loss
