@@ -5,6 +5,7 @@ Units are metres and seconds; trajectories are ``(nstep, 3)`` arrays with time f
 
 from . import nlp as nlp
 from .errors import (
+    DemonstrationFileError as DemonstrationFileError,
     InvalidProblemError as InvalidProblemError,
     JaxavoidError as JaxavoidError,
     PerceptionError as PerceptionError,
@@ -83,6 +84,8 @@ _LAZY = {
     "SensitivityReport": "derivatives",
     "fit_weights": "derivatives",
     "WeightFit": "derivatives",
+    "tune_inflation": "derivatives",
+    "InflationTuning": "derivatives",
     "run_mission": "mission",
     "MissionOptions": "mission",
     "MissionResult": "mission",

@@ -44,6 +44,11 @@ class ScenarioFileError(JaxavoidError, ValueError):
         super().__init__(f"{where}{shown}: {reason}")
 
 
+class DemonstrationFileError(ScenarioFileError):
+    """A demonstrated (flown) path file is missing or unparsable, or its rows do not fly the
+    leg (path, field, value, reason)."""
+
+
 class SolveError(JaxavoidError, RuntimeError):
     """Raised by ``solve(..., throw=True)`` when the solve did not end in a verified plan."""
 

@@ -115,7 +115,8 @@ def test_check_dir_and_check_file(tmp_path):
 
 def test_every_command_has_the_cache_flags():
     parsers = command_parsers()
-    assert set(parsers) == {"run", "demo", "sweep", "montecarlo", "scan", "route", "sensitivity"}
+    assert set(parsers) == {"run", "demo", "sweep", "montecarlo", "scan", "route", "sensitivity",
+                            "fit-weights"}
     for name, parser in parsers.items():
         usage = parser.format_usage()
         assert "[--cache-dir CACHE_DIR]" in usage and "[--no-cache]" in usage, (name, usage)
