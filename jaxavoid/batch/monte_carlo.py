@@ -176,8 +176,15 @@ class _Context(NamedTuple):
     ambiguity: jnp.ndarray  # bool: the track fit's ``ambiguity``
 
 
-def _draw(context: _Context, member):
-    """True motions, radii and sensed Obstacles of one draw (pure)."""
+def draw(context: _Context, member: dict) -> tuple[Problem, dict]:
+    """The Problem and the truth of one draw (pure, jittable and vmappable).
+
+    ``context`` comes from :func:`monte_carlo_context`; ``member`` holds ``index`` (int32, the
+    draw), ``sigma`` (sensor noise, m) and ``inflation`` (k). Returns the planner's problem
+    (obstacles from the sensed track fit) and a dict with the ``truth`` (K true motions),
+    ``radius (K,)``, ``d_true (K,)`` (the true safety distances, m), ``fit_ok``, ``order``,
+    ``factor`` and ``delay``. Differentiable in ``inflation``.
+    """
     c = context
     dtype = c.base.leg.start.dtype
     key = jax.random.fold_in(c.key, member["index"])
@@ -209,7 +216,7 @@ def _draw(context: _Context, member):
 
 
 def _build(context, member):
-    problem, aux = _draw(context, member)
+    problem, aux = draw(context, member)
     return problem, None, aux
 
 
@@ -229,7 +236,9 @@ def _evaluate(context, member, aux, problem, sol):
     )
 
 
-def _context(scenario: Scenario, settings: MonteCarloSettings):
+def monte_carlo_context(scenario: Scenario, settings: MonteCarloSettings
+                        ) -> tuple[_Context, Config, Problem]:
+    """The fixed data of a study (for :func:`draw`), its Config and the scenario's Problem."""
     specs = scenario.obstacles
     pert, faults, scoring = settings.perturbation, settings.sensor, settings.scoring
     if not specs:
@@ -382,7 +391,7 @@ def collision_curve(
         raise InvalidProblemError("inflation", inflations.tolist(), "must be finite and >= 0")
     if not isinstance(draws, int | np.integer) or draws < 1:
         raise InvalidProblemError("draws", draws, "must be an integer >= 1")
-    context, config, base = _context(scenario, settings)
+    context, config, base = monte_carlo_context(scenario, settings)
     if options is None:
         options = default_options(base)
     grid = _grid(sigmas, inflations, draws, settings.dtype)
@@ -496,10 +505,10 @@ def draw_problem(scenario: Scenario | str | Path, index: int, sigma: float, *,
     ``settings`` and ``fields`` as in :func:`collision_curve`.
     """
     scenario = _as_scenario(scenario)
-    context, config, _ = _context(scenario, settings.with_fields(**fields))
+    context, config, _ = monte_carlo_context(scenario, settings.with_fields(**fields))
     member = dict(index=jnp.asarray(index, jnp.int32), sigma=jnp.asarray(sigma),
                   inflation=jnp.asarray(inflation))
-    problem, aux = jax.jit(_draw)(context, member)
+    problem, aux = jax.jit(draw)(context, member)
     return jax.device_get(problem), jax.device_get(aux), config
 
 
@@ -526,6 +535,7 @@ def save_montecarlo(result: MonteCarloResult, out_dir: str | Path,
 
 
 __all__ = [
-    "MonteCarloResult", "binomial_ci", "collision_curve", "draw_problem", "montecarlo",
+    "MonteCarloResult", "binomial_ci", "collision_curve", "draw", "draw_problem",
+    "monte_carlo_context", "montecarlo",
     "peak_speed", "save_montecarlo", "take", "true_distance", "warp_motion",
 ]
