@@ -2,7 +2,7 @@
 
 Executed with nbclient on the ``python3`` kernel; jupyter_client starts it with this test's own
 interpreter (the venv), and ``JAXAVOID_SMALL=1`` shrinks the studies. Each notebook compiles
-its own solve programs in a fresh kernel: together they take about 1.5-3 minutes on two
+its own solve programs in a fresh kernel: together they take about 5-6 minutes on two
 shared CPU cores.
 """
 
@@ -20,7 +20,7 @@ NAMES = [p.name for p in NOTEBOOKS]
 
 
 def test_notebooks_exist():
-    assert {"parametric_study.ipynb", "monte_carlo.ipynb"} <= set(NAMES)
+    assert {"parametric_study.ipynb", "monte_carlo.ipynb", "sensitivities.ipynb"} <= set(NAMES)
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=NAMES)
