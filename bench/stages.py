@@ -30,7 +30,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 STAGES = ("broad phase", "linearize", "values (one trial)", "Newton matrix + factor",
-          "one solve", "step", "finish (exact verifier, once per solve)")
+          "one solve", "J dx (stencil jvp)", "J^T w (stencil vjp)", "step",
+          "finish (exact verifier, once per solve)")
 
 
 def _timeit(fn, *args, reps=10):
@@ -43,8 +44,41 @@ def _timeit(fn, *args, reps=10):
     return float(np.median(times))
 
 
-def stage_profile(problems, config, options, batches, warm_steps=4, reps=10):
-    """Rows ``{batch, stage: us per problem and iteration, trials_mean, trials_max}``."""
+def _in_program(fn, *args, iters=50, reps=3):
+    """Seconds per call of ``fn(*args)`` run ``iters`` times inside one compiled loop, each
+    call depending on the previous one (the first argument's ``x`` moves by zero times a sum
+    of every floating output), so dispatch and per-launch overhead are not counted and nothing
+    is hoisted out of the loop or dropped as unused."""
+
+    def total(out):
+        leaves = [v for v in jax.tree_util.tree_leaves(out)
+                  if jnp.issubdtype(jnp.asarray(v).dtype, jnp.inexact)]
+        return sum(jnp.sum(v) for v in leaves)
+
+    @jax.jit
+    def loop(first, rest):
+        def body(_, carry):
+            state, acc = carry
+            value = total(fn(state, *rest))
+            state = state.replace(x=state.x + 0.0 * value, done=jnp.zeros_like(state.done))
+            return state, acc + value
+        return jax.lax.fori_loop(0, iters, body, (first, jnp.zeros((), first.x.dtype)))
+
+    jax.block_until_ready(loop(args[0], args[1:]))
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(loop(args[0], args[1:]))
+        times.append(time.perf_counter() - t0)
+    return float(np.min(times)) / iters
+
+
+def stage_profile(problems, config, options, batches, warm_steps=4, reps=10, in_program=False):
+    """Rows ``{batch, stage: us per problem and iteration, trials_mean, trials_max}``.
+
+    ``in_program``: each stage runs 50 times in one compiled loop (:func:`_in_program`) instead
+    of as one program per call, which leaves the per-launch overhead of a program out.
+    """
     from jaxavoid.nlp import broadphase, model, stencil
     from jaxavoid.solver import interior
 
@@ -73,19 +107,28 @@ def stage_profile(problems, config, options, batches, warm_steps=4, reps=10):
         fac = vm(lambda ln, st: interior.newton_factor(ln, sigma_of(st), st.multipliers, st.x,
                                                        st.problem, config, options))(lin, states)
         out = {"batch": size}
-        out["broad phase"] = _timeit(vm(lambda st: broadphase.select(
-            model.unpack(st.x, st.problem, config)[0], st.problem.room, config)), states,
-            reps=reps)
-        out["linearize"] = _timeit(vm(lin_fn), states, reps=reps)
-        out["values (one trial)"] = _timeit(vm(lambda st: stencil.values(
-            st.x, st.problem, config, smoothing, st.candidates)), states, reps=reps)
-        out["Newton matrix + factor"] = _timeit(vm(lambda ln, st: interior.newton_factor(
-            ln, sigma_of(st), st.multipliers, st.x, st.problem, config, options)), lin, states,
-            reps=reps)
-        out["one solve"] = _timeit(vm(lambda f, st: interior.newton_solve(*f, st.x, config)),
-                                   fac, states, reps=reps)
-        out["step"] = _timeit(step, states, reps=reps)
-        out[STAGES[-1]] = _timeit(vm(interior.finish), states, reps=reps)
+
+        def timed(fn, *args):
+            """``fn(state, *args)`` per problem, vmapped, timed as asked."""
+            batched = jax.vmap(fn)
+            if in_program:
+                return _in_program(batched, states, *args)
+            return _timeit(jax.jit(batched), states, *args, reps=reps)
+
+        out["broad phase"] = timed(lambda st: broadphase.select(
+            model.unpack(st.x, st.problem, config)[0], st.problem.room, config))
+        out["linearize"] = timed(lin_fn)
+        out["values (one trial)"] = timed(lambda st: stencil.values(
+            st.x, st.problem, config, smoothing, st.candidates))
+        out["Newton matrix + factor"] = timed(lambda st, ln: interior.newton_factor(
+            ln, sigma_of(st), st.multipliers, st.x, st.problem, config, options), lin)
+        out["one solve"] = timed(lambda st, f: interior.newton_solve(*f, st.x, config), fac)
+        out["J dx (stencil jvp)"] = timed(lambda st, ln: stencil.jvp(ln, st.x, st.problem,
+                                                                      config), lin)
+        out["J^T w (stencil vjp)"] = timed(lambda st, ln: stencil.vjp(
+            ln, st.multipliers, st.problem, config), lin)
+        out["step"] = timed(interior.step)
+        out[STAGES[-1]] = timed(interior.finish)
         for name in STAGES:
             out[name] = 1e6 * out[name] / size
         t = np.stack(trials)
@@ -115,6 +158,8 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--candidate-prisms", type=int, default=6)
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    parser.add_argument("--in-program", action="store_true",
+                        help="time each stage 50 times inside one compiled loop")
     args = parser.parse_args(argv)
     import jaxavoid as ja
     from jaxavoid import batch
@@ -124,7 +169,9 @@ def main(argv=None):
     config = ja.Config(nstep=args.nstep, dtype=args.dtype,
                        candidate_prisms=args.candidate_prisms)
     options = ja.SolverOptions.for_dtype(jnp.dtype(args.dtype))
-    rows = stage_profile(problems, config, options, args.batch)
+    rows = stage_profile(problems, config, options, args.batch, in_program=args.in_program)
+    print(f"{'in-program loop' if args.in_program else 'one program per call'}, "
+          f"XLA_FLAGS={os.environ.get('XLA_FLAGS')!r}")
     print("\n".join(markdown(rows)))
 
 
