@@ -177,9 +177,10 @@ def newton_factor(lin: dict[str, stencil.Group], sigma: dict[str, jax.Array],
     symmetrically to a unit diagonal (``d`` for the points, ``dt`` for tf) and factorised by
     :func:`jaxavoid.solver.banded.factor`. Public as a stage of the per-stage profile.
     """
-    band = stencil.gauss_newton_band(lin, sigma, problem, config)
-    band = stencil.difference_curvature(band, lam, x, problem, config)
-    band = stencil.cost_hessian_band(band, x, problem, config)
+    with jax.named_scope("band"):
+        band = stencil.gauss_newton_band(lin, sigma, problem, config)
+        band = stencil.difference_curvature(band, lam, x, problem, config)
+        band = stencil.cost_hessian_band(band, x, problem, config)
     bs = 2 if config.horizontal_only else 3
     diag, sub1, sub2 = band.diag[..., :bs, :bs], band.sub1[..., :bs, :bs], band.sub2[..., :bs, :bs]
     border = band.border[..., :bs]
@@ -240,7 +241,8 @@ def step(state: State) -> State:
     ``(M,)`` arrays, split into kinds only for the stencil's products and the new state."""
     problem, config, options = state.problem, state.config, state.options
     state0 = state
-    state, fresh, clear = _refresh_candidates(state)
+    with jax.named_scope("broad_phase"):
+        state, fresh, clear = _refresh_candidates(state)
     cand = state.candidates
     spec = stencil.problem_kinds(problem, config)
     ef = elastic_mask(problem, config, options, state.x.dtype)
@@ -257,9 +259,11 @@ def step(state: State) -> State:
                          jnp.maximum(average_complementarity(*starts.flat_rows(state)),
                                      options.mu_min))
     smoothing = smoothing_length(mu_start, options)
-    lin = stencil.linearize(state.x, problem, config, smoothing, cand)
+    with jax.named_scope("linearize"):
+        lin = stencil.linearize(state.x, problem, config, smoothing, cand)
     x, c = state.x, stencil.flatten({k: g.c for k, g in lin.items()})
-    s, lam, v, w = starts.start_rows(state, lin, fresh, mu_start, ef)
+    with jax.named_scope("start_rows"):
+        s, lam, v, w = starts.start_rows(state, lin, fresh, mu_start, ef)
     mu = jnp.maximum(average_complementarity(s, lam, v, w), options.mu_min)
     grad = jax.grad(model.objective)(x, problem, config)
     rd = grad - stencil.vjp(lin, unflat(lam), problem, config)
@@ -273,13 +277,18 @@ def step(state: State) -> State:
     w_safe = jnp.where(ef > 0, w, 1.0)
     v_safe = jnp.where(ef > 0, v, 1.0)
     sigma = 1.0 / (s / lam + ef * v / w_safe)
-    fac, dsc, dtsc = newton_factor(lin, unflat(sigma), unflat(lam), x, problem, config, options)
+    with jax.named_scope("newton_factor"):
+        fac, dsc, dtsc = newton_factor(lin, unflat(sigma), unflat(lam), x, problem, config,
+                                       options)
 
     def direction(rc_s, rc_v):
         q = rp + rc_s / lam - ef * (rc_v + v * rv) / w_safe
-        dx = newton_solve(fac, dsc, dtsc, -rd - stencil.vjp(
-            lin, unflat(sigma * q), problem, config), config)
-        jdx = stencil.flatten(stencil.jvp(lin, dx, problem, config))
+        with jax.named_scope("vjp"):
+            rhs = -rd - stencil.vjp(lin, unflat(sigma * q), problem, config)
+        with jax.named_scope("newton_solve"):
+            dx = newton_solve(fac, dsc, dtsc, rhs, config)
+        with jax.named_scope("jvp"):
+            jdx = stencil.flatten(stencil.jvp(lin, dx, problem, config))
         dlam = -sigma * (q + jdx)
         ds = -(rc_s + s * dlam) / lam
         dw = ef * (rv - dlam)
@@ -315,14 +324,17 @@ def step(state: State) -> State:
         return next_s, next_v, jnp.where(predictor, mu_c, mu_t), d
 
     zeros = (jnp.zeros_like(x),) + (jnp.zeros_like(s),) * 4
-    _, _, mu_t, d = jax.lax.fori_loop(0, 2, predictor_corrector,
-                                      (s * lam, ef * v * w, mu, zeros))
-    ap_max, ad_max = step_bounds(d, jnp.maximum(0.99, 1.0 - mu_t))
+    with jax.named_scope("predictor_corrector"):
+        _, _, mu_t, d = jax.lax.fori_loop(0, 2, predictor_corrector,
+                                          (s * lam, ef * v * w, mu, zeros))
+        ap_max, ad_max = step_bounds(d, jnp.maximum(0.99, 1.0 - mu_t))
     dx, ds, _, dv, _ = d
-    accepted, alpha, c_new, trials = _line_search(
-        state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho, m_total)
-    return _advance(state0, state, accepted, alpha, trials, c_new, (s, lam, v, w), d, ad_max,
-                    (kkt, mu, violation, clear), ef)
+    with jax.named_scope("line_search"):
+        accepted, alpha, c_new, trials = _line_search(
+            state, x, s, v, c, dx, ds, dv, ap_max, mu_t, smoothing, ef, rho, m_total)
+    with jax.named_scope("advance"):
+        return _advance(state0, state, accepted, alpha, trials, c_new, (s, lam, v, w), d,
+                        ad_max, (kkt, mu, violation, clear), ef)
 
 
 def _merit(ct: Flat, xt: jax.Array, st: Flat, vt: Flat, ef: np.ndarray, rho: jax.Array,
