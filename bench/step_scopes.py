@@ -104,7 +104,9 @@ def scope_profile(problems, config, options, size, steps=10, warm=4, reps=3):
                 # Containers (the executor, loops) hold the events charged below them.
                 if event.name.startswith(("ThunkExecutor", "while", "Slinky")):
                     continue
-                charged[owner.get(event.name, ADDED)] += event.duration_ns
+                # A thunk's completion is its own event, "end: NAME".
+                name = event.name.removeprefix("end: ")
+                charged[owner.get(name, ADDED)] += event.duration_ns
     whole = sum(charged.values())
     out = {name: total * charged[name] / whole for name in (*SCOPES, OUTSIDE, ADDED)}
     out.update(batch=size, total=total, trials_max=float(np.mean(np.asarray(trials))))
