@@ -3,7 +3,8 @@ profiler inside one compiled loop of real steps.
 
 ``bench/stages.py`` times each stage as its own program (or 50 times over one state); its
 stages add up to well under the step, because a stage alone fuses, hoists and lays out its
-arrays differently. Here the step itself runs: ``--steps`` consecutive vmapped steps from the
+arrays differently. ``bench/kernels.py`` profiles one step as its own program (which also
+copies the whole state out) by source line. Here the step itself runs: ``--steps`` consecutive vmapped steps from the
 solver's start (after ``--warm`` steps), in one ``lax.scan``, with the ``done`` flags cleared so
 every lane works. Each event of the XLA:CPU profile (a fusion, a copy, a loop) is charged to
 the innermost scope of its instruction (``jax.named_scope`` in :mod:`jaxavoid.solver.interior`):
