@@ -4,10 +4,11 @@ profiler inside one compiled loop of real steps.
 ``bench/stages.py`` times each stage as its own program (or 50 times over one state); its
 stages add up to well under the step, because a stage alone fuses, hoists and lays out its
 arrays differently. ``bench/kernels.py`` profiles one step as its own program (which also
-copies the whole state out) by source line. Here the step itself runs: ``--steps`` consecutive vmapped steps from the
-solver's start (after ``--warm`` steps), in one ``lax.scan``, with the ``done`` flags cleared so
-every lane works. Each event of the XLA:CPU profile (a fusion, a copy, a loop) is charged to
-the innermost scope of its instruction (``jax.named_scope`` in :mod:`jaxavoid.solver.interior`):
+copies the whole state out) by source line. Here the step itself runs: ``--steps`` consecutive
+vmapped steps from the solver's start (after ``--warm-loops`` runs of the same loop), in one
+``lax.scan``, with the ``done`` flags cleared so every lane works. Each event of the XLA:CPU
+profile (a fusion, a copy, a loop) is charged to the innermost scope of its instruction
+(``jax.named_scope`` in :mod:`jaxavoid.solver.interior`):
 
 * ``broad_phase``, ``linearize``, ``start_rows``, ``band`` (the Newton matrix), ``newton_factor``
   (scaling and the block Cholesky), ``vjp``, ``newton_solve``, ``jvp`` (the predictor and the
@@ -61,7 +62,7 @@ def _scope_of_instructions(hlo_text: str) -> dict:
     return owner
 
 
-def _loop(config, options, steps):
+def _loop(steps):
     from jaxavoid.solver import interior
 
     def run(states):
@@ -73,16 +74,17 @@ def _loop(config, options, steps):
     return jax.jit(run)
 
 
-def scope_profile(problems, config, options, size, steps=10, warm=4, reps=3):
+def scope_profile(problems, config, options, size, steps=10, warm_loops=0, reps=3):
     """``{scope: us per lane and step}``, ``total`` (the loop without the profiler, us per lane
-    and step) and ``trials_max`` (the line search's trials, max over lanes, mean over steps)."""
+    and step) and ``trials_max`` (the line search's trials, max over lanes, mean over steps).
+    ``warm_loops`` runs of the same compiled loop move the states on before the measurement."""
     from jaxavoid.solver import interior
 
     sub = jax.tree_util.tree_map(lambda v: jnp.asarray(np.asarray(v)[:size]), problems)
     states = jax.jit(jax.vmap(lambda p: interior.init(p, config, options)))(sub)
-    if warm:
-        states = jax.block_until_ready(_loop(config, options, warm)(states)[0])
-    compiled = _loop(config, options, steps).lower(states).compile()
+    compiled = _loop(steps).lower(states).compile()
+    for _ in range(warm_loops):
+        states = compiled(states)[0]
     owner = _scope_of_instructions(compiled.as_text())
     _, trials = jax.block_until_ready(compiled(states))
     times = []
@@ -135,7 +137,8 @@ def main(argv=None):
     parser.add_argument("--nstep", type=int, default=50)
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--steps", type=int, default=10)
-    parser.add_argument("--warm", type=int, default=4)
+    parser.add_argument("--warm-loops", type=int, default=0,
+                        help="runs of the loop before the measured one")
     parser.add_argument("--candidate-prisms", type=int, default=6)
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     args = parser.parse_args(argv)
@@ -150,9 +153,11 @@ def main(argv=None):
     config = ja.Config(nstep=args.nstep, dtype=args.dtype,
                        candidate_prisms=args.candidate_prisms)
     options = ja.SolverOptions.for_dtype(jnp.dtype(args.dtype))
-    rows = [scope_profile(problems, config, options, size, steps=args.steps, warm=args.warm)
+    rows = [scope_profile(problems, config, options, size, steps=args.steps,
+                               warm_loops=args.warm_loops)
             for size in args.batch]
-    print(f"{args.steps} steps after {args.warm} in one compiled loop, nstep {args.nstep}, "
+    print(f"steps {args.warm_loops * args.steps + 1}-{(args.warm_loops + 1) * args.steps} of a "
+          f"solve in one compiled loop, nstep {args.nstep}, "
           f"{args.dtype}, candidate_prisms {args.candidate_prisms}, jax {jax.__version__}, "
           f"XLA_FLAGS={os.environ.get('XLA_FLAGS')!r}")
     print("\n".join(markdown(rows)))
