@@ -49,6 +49,11 @@ class DemonstrationFileError(ScenarioFileError):
     leg (path, field, value, reason)."""
 
 
+class VehicleFileError(ScenarioFileError):
+    """A vehicle file (airframe, rotors, controller gains, simulation rates) is missing,
+    unparsable, or has an invalid field (path, field, value, reason)."""
+
+
 class SolveError(JaxavoidError, RuntimeError):
     """Raised by ``solve(..., throw=True)`` when the solve did not end in a verified plan."""
 

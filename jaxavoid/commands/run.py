@@ -59,6 +59,13 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument("--force", action="store_true",
                    help="write the .plan and CSV even for a mission that is not completed and "
                         "safe (they then carry a warning; the exit code stays 1)")
+    p.add_argument("--dynamics", choices=("kinematic", "mujoco"), default="kinematic",
+                   help="kinematic: the UAV is where its plan says (the paper's model); mujoco: "
+                        "a simulated quadrotor with an SE(3) controller tracks the plans, and "
+                        "its true flight is scored (contacts, tracking error, clearances)")
+    p.add_argument("--vehicle", metavar="FILE.toml", default=None,
+                   help="vehicle file of --dynamics mujoco (default: "
+                        "scenarios/vehicles/quad_x.toml)")
     p.add_argument("--plan-around", action="store_true",
                    help="detour route legs that cross a prism (voxel A*, hovering at each turn) "
                         "instead of refusing the route")
@@ -93,6 +100,17 @@ def summary_lines(result: MissionResult) -> list[str]:
     if worst:
         lines.append(f"  closest prism: {worst['prism']} {worst['min_distance']:.3f} m "
                      f"({worst['min_clearance_distance']:.3f} m outside its clearance)")
+    d = result.dynamics
+    if d:
+        te = d["tracking_error"]
+        lines.append(f"  {d['vehicle']} (MuJoCo): tracking error p50 {te['p50']:.3f} m, p95 "
+                     f"{te['p95']:.3f} m, max {te['max']:.3f} m; max tilt "
+                     f"{d['tilt']['max_deg']:.1f} deg (limit {d['tilt']['limit_deg']:.0f}); "
+                     f"max thrust {d['thrust']['max_ratio']:.0%} of the rotors'; "
+                     f"{len(d['contacts'])} contacts")
+        for c in d["contacts"]:
+            lines.append(f"  CONTACT at t={c['time']:.2f}: {c['uav_geom']} with {c['other']} "
+                         f"({c['depth']:.3f} m deep)")
     return lines
 
 
@@ -162,12 +180,18 @@ def main(args: argparse.Namespace) -> int:
     from ..world.preflight import preflight
     from ..world.scenario import load_scenario
 
+    vehicle = None
+    if args.dynamics == "mujoco" or args.vehicle:
+        from ..dynamics import load_vehicle
+
+        vehicle = load_vehicle(args.vehicle)
     scenario = load_scenario(args.scenario)
     if scenario.route is None:
         print(f"note: {scenario.name} has no [route]; flying its avoidance leg alone")
     options = MissionOptions(nstep=args.nstep, a=args.a, b=args.b, seed=args.seed,
                              occlusion=args.occlusion,
-                             preflight="plan" if args.plan_around else "refuse")
+                             preflight="plan" if args.plan_around else "refuse",
+                             dynamics=args.dynamics, vehicle=vehicle)
     preflight(scenario, mode=options.preflight)  # before compiling; run_mission checks again
     if scenario.obstacles:
         with compiling():

@@ -62,6 +62,7 @@ class Leg(NamedTuple):
     Attributes:
       start, end: ``(3,)`` m. v_start: ``(3,)`` m/s. tf_sched: scheduled duration, s.
       origin, target: ``(3,)`` the route leg's waypoints (for the deviations), m.
+      stop: the plan must end at rest (``v_end = 0``); otherwise its end velocity is free.
     """
 
     start: np.ndarray
@@ -70,6 +71,7 @@ class Leg(NamedTuple):
     tf_sched: float
     origin: np.ndarray
     target: np.ndarray
+    stop: bool = False
 
 
 class Planner:
@@ -143,7 +145,8 @@ class Planner:
         """Solves the avoidance NLP of ``leg`` at mission time ``T`` s; the best verified plan
         as a path in mission time, or None. ``reason`` names the decision in the records."""
         problem = self.settings.template._replace(
-            leg=make_leg(leg.start, leg.end, leg.tf_sched, v_start=leg.v_start),
+            leg=make_leg(leg.start, leg.end, leg.tf_sched, v_start=leg.v_start,
+                         v_end=np.zeros(3) if leg.stop else None),
             obstacles=obstacles)
         attempts, best, total = self._run_starts(
             problem, leg, self.guesses(problem, leg, init_path, conflict, pred))

@@ -13,7 +13,9 @@ The UAV flies the scenario's route waypoint by waypoint. At each waypoint (and m
    leg from the current state) and solve it warm-started from the scheduled trajectory; a
    verified solution (status CONVERGED) is flown, anything else leads to the fallback.
 
-Closed loop. The UAV is kinematic: it is where its plan says, linear between the plan's nodes.
+Closed loop. By default the UAV is kinematic: it is where its plan says, linear between the
+plan's nodes. With ``dynamics="mujoco"`` a simulated quadrotor tracks the plans instead
+(:mod:`.uav`): decisions and re-plans start from its true state, and its flown path is scored.
 The obstacles move by their ground truth (``ObstacleSpec.position``, piecewise changes
 included), which may differ from the prediction. The sensors keep sampling at a fixed period
 (the sensing rate) in flight. When a sample leaves its track's predicted corridor (per axis,
@@ -68,7 +70,7 @@ from ..perception.safety import SafetyParams
 from ..problem import make_leg
 from ..solver import solve
 from ..solver.solution import SolverOptions
-from ..world.path import Path, concat, hover, straight
+from ..world.path import Path, concat, hover
 from ..world.preflight import preflight
 from ..world.route import path_length
 from ..world.scenario import Scenario
@@ -80,6 +82,7 @@ from .plan import PlanKind, PlanState
 from .planner import Leg, Planner
 from .setup import MissionSetup
 from .summary import MissionResult, leg_summaries, obstacle_summaries, prism_summaries
+from .uav import uav_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +131,9 @@ class MissionOptions:
       solver: solver options (None: defaults).
       preflight: ``"refuse"`` raises :class:`~jaxavoid.errors.PreflightError` for a route that
         fails :func:`jaxavoid.world.preflight.preflight`; ``"plan"`` detours legs through prisms.
+      dynamics: ``"kinematic"`` (the UAV is where its plan says) or ``"mujoco"`` (a simulated
+        quadrotor tracks the plans, see :mod:`.uav`). vehicle: with ``"mujoco"``, a vehicle
+        file's path or a :class:`~jaxavoid.dynamics.Vehicle` (None: the default quadrotor).
     """
 
     nstep: int = 40
@@ -160,6 +166,8 @@ class MissionOptions:
     max_time: float = 120.0
     solver: SolverOptions | None = None
     preflight: str = "refuse"
+    dynamics: str = "kinematic"
+    vehicle: object = None
 
 
 class MissionStatus(enum.Enum):
@@ -171,7 +179,7 @@ class MissionStatus(enum.Enum):
 
 
 _CHOICES = {"replan_policy": ("conflict", "always"), "starts": ("auto", "single"),
-            "preflight": ("refuse", "plan")}
+            "preflight": ("refuse", "plan"), "dynamics": ("kinematic", "mujoco")}
 _POSITIVE = ("nstep", "sense_period", "history_s", "corridor_hits", "max_time", "brake_decel")
 _NON_NEGATIVE = ("inflation", "recheck_tolerance", "safety_buffer", "corridor_sigmas",
                  "corridor_margin", "dropout_prob", "hold_s", "max_retries")
@@ -214,6 +222,7 @@ class ClosedLoop:
         self.log = MissionLog()
         self.tracks = setup.track_set(self.log)
         self.planner = Planner(setup.planner_settings(), self.log)
+        self.uav = uav_for(setup)
         w = setup.window
         self.plan = PlanState(hover(setup.waypoints[0], -w, w), PlanKind.WINDOW, -w)
         self.leg = 0
@@ -270,8 +279,10 @@ class ClosedLoop:
             if T_next > self.setup.options.max_time:
                 return False
             if T_next > self.plan.end + 1e-9:
+                self.uav.advance(self.plan, self.plan.end)
                 return True
-            T, got = self.tracks.sample(self.plan.position)
+            self.uav.advance(self.plan, T_next)
+            T, got = self.tracks.sample(self.where)
             due = self.tracks.corridor(T, got)
             if not self.plan.kind.to_waypoint:
                 if self.plan.kind in (PlanKind.BRAKE, PlanKind.HOLD) and T < self.plan.end:
@@ -280,6 +291,10 @@ class ClosedLoop:
             reasons = self._reasons(T, due)
             if reasons and T < self.plan.end - 1e-9:
                 self.decide_inflight(T, reasons)
+
+    def where(self, T: float) -> np.ndarray:
+        """The UAV's position ``(3,)`` m at ``T`` s (the simulation, if any, stands at ``T``)."""
+        return self.uav.position(self.plan, T)
 
     def _reasons(self, T: float, due: list) -> list[str]:
         """Why the plan is re-checked at ``T``: a corridor exit, a new obstacle, the detect
@@ -355,16 +370,24 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ decisions
 
+    def _stops_at_target(self) -> bool:
+        """The UAV must come to rest at the leg's waypoint (a hover there or the route's end)
+        and its plans must end at rest (only for a UAV with dynamics)."""
+        target = self.leg + 1
+        return self.uav.stops_at_hover and (target in self.setup.route.hover_at
+                                            or target == len(self.setup.route.tf_sched))
+
     def _leg(self, T: float, tf_sched: float) -> Leg:
         wps = self.setup.waypoints
-        return Leg(start=self.plan.position(T), end=wps[self.leg + 1],
-                   v_start=self.plan.velocity(T), tf_sched=tf_sched, origin=wps[self.leg],
-                   target=wps[self.leg + 1])
+        return Leg(start=self.where(T), end=wps[self.leg + 1],
+                   v_start=self.uav.velocity(self.plan, T), tf_sched=tf_sched,
+                   origin=wps[self.leg], target=wps[self.leg + 1],
+                   stop=self._stops_at_target())
 
     def decide_leg(self, T: float, retry: bool = False) -> None:
         """Waypoint (or retry) decision at rest or passing a waypoint: plans the rest of the leg."""
         s = self.setup
-        start, end = self.plan.position(T), s.waypoints[self.leg + 1]
+        start, end = self.where(T), s.waypoints[self.leg + 1]
         tf_nom = s.route.tf_sched[self.leg]
         if not retry:
             tf_sched = tf_nom
@@ -373,7 +396,8 @@ class ClosedLoop:
             length = np.linalg.norm(end - s.waypoints[self.leg])
             rest = np.linalg.norm(end - start)
             tf_sched = max(self.leg_sched_end - T, rest * tf_nom / max(length, 1e-9))
-        sched = straight(start, end, T, tf_sched)
+        sched = self.uav.scheduled(start, end, T, tf_sched, self.uav.velocity(self.plan, T),
+                                   self._stops_at_target())
         # A retry starts where the fallback stopped, off the checked route: its straight line
         # to the waypoint may cut an inflated prism, and then needs a plan even without a
         # predicted conflict.
@@ -412,7 +436,7 @@ class ClosedLoop:
         the periodic re-check."""
         o = self.setup.options
         self.last_check = T
-        start, end = self.plan.position(T), self.setup.waypoints[self.leg + 1]
+        start, end = self.where(T), self.setup.waypoints[self.leg + 1]
         rest = np.linalg.norm(end - start)
         tf_sched = max(self.leg_sched_end - T, rest / self.setup.scenario.v_max, 1e-3)
         quiet = reasons == ["periodic"]
@@ -521,7 +545,8 @@ class ClosedLoop:
 
     def _result(self, status: MissionStatus, wall: float) -> MissionResult:
         s, log = self.setup, self.log
-        path = self.plan.flown()
+        path = self.uav.flown(self.plan)
+        dynamics = self.uav.report(self.plan, log)
         return MissionResult(
             scenario=s.scenario, options=s.options, status=status.value, events=log.events,
             solves=log.solves, path=path, t_origin=s.t_origin,
@@ -530,9 +555,9 @@ class ClosedLoop:
             obstacle_distances=obstacle_summaries(s.scenario, path, s.t_origin, log),
             prism_distances=prism_summaries(s.scenario, path, s.prism_centers, s.prism_halves),
             conflicts=json_ready(log.conflicts), plans=log.plans, wall_time=wall,
-            config=s.config,
+            config=s.config, dynamics=dynamics,
+            planned=None if dynamics is None else self.plan.flown(),
         )
-
 
 def run_mission(scenario: Scenario, options: MissionOptions | None = None) -> MissionResult:
     """Flies ``scenario``'s route in closed loop (see the module docstring).

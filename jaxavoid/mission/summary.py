@@ -36,6 +36,10 @@ class MissionResult:
       path: the flown path (mission time). t_origin: mission time of the maneuver's t = 0, s.
       legs, obstacle_distances, prism_distances: the scores (see the module docstring).
       wall_time: seconds the simulation took. config: the NLP's static configuration.
+      dynamics: with a simulated UAV, its flight figures (tracking error, tilt, thrust,
+        contacts; :func:`~jaxavoid.dynamics.flight_report`) and the plans' own clearances
+        (``planned_obstacles``, ``planned_prisms``); else None. planned: with a simulated
+        UAV, the plans as flown by a kinematic UAV (what an autopilot is given); else None.
     """
 
     scenario: Scenario
@@ -52,6 +56,14 @@ class MissionResult:
     plans: list
     wall_time: float
     config: Config
+    dynamics: dict | None = None
+    planned: Path | None = None
+
+    @property
+    def plan_path(self) -> Path:
+        """The path to give an autopilot: the plans (with a simulated UAV), else the flown
+        path (the kinematic UAV flies its plans exactly)."""
+        return self.path if self.planned is None else self.planned
 
     @property
     def completed(self) -> bool:
@@ -65,12 +77,14 @@ class MissionResult:
 
     @property
     def safe(self) -> bool:
-        """No true distance below the scenario's safety distance and no prism penetrated."""
+        """No true distance below the scenario's safety distance, no prism penetrated and, with
+        a simulated UAV, no contact."""
         ok_obs = all(d["min_distance"] >= d["d_safety_spec"] - 1e-6
                      for d in self.obstacle_distances)
         ok_prism = all(p["min_clearance_distance"] >= -1e-6 for p in self.prism_distances
                        if p["counts"])
-        return ok_obs and ok_prism
+        no_contact = self.dynamics is None or not self.dynamics["contacts"]
+        return ok_obs and ok_prism and no_contact
 
     def avoidance_leg(self) -> dict | None:
         """The summary of the scenario's avoidance leg (``scenario.avoid_leg``)."""
@@ -106,6 +120,7 @@ class MissionResult:
             "obstacles": self.obstacle_distances,
             "prisms": self.prism_distances,
             "options": options_dict(self.options),
+            "dynamics": self.dynamics,
         })
 
 

@@ -129,9 +129,10 @@ def export_warning(result: MissionResult, force: bool = False) -> str | None:
 
 def write_result_csv(result: MissionResult, file: FileName, dt: float | None = 0.05, *,
                      force: bool = False) -> int:
-    """The flown path of a :class:`~jaxavoid.mission.MissionResult` as CSV (see
-    :func:`export_warning` for the safety rule); returns the row count."""
-    return write_csv(result.path, file, dt, warning=export_warning(result, force))
+    """The path to fly of a :class:`~jaxavoid.mission.MissionResult` as CSV (its
+    ``plan_path``: the plans, which a kinematic UAV flies exactly; see :func:`export_warning`
+    for the safety rule); returns the row count."""
+    return write_csv(result.plan_path, file, dt, warning=export_warning(result, force))
 
 
 # ----------------------------------------------------------------------------- geodesy
@@ -278,7 +279,8 @@ def result_plan(result: MissionResult, *, home_lat: float = DEFAULT_HOME[0],
                 home_lon: float = DEFAULT_HOME[1], home_alt: float = 0.0,
                 heading_deg: float = 0.0, acceptance_radius: float = 0.2, firmware: str = "px4",
                 avoidance_only: bool = False, force: bool = False) -> dict:
-    """The plan of a :class:`~jaxavoid.mission.MissionResult`: its flown path's waypoints.
+    """The plan of a :class:`~jaxavoid.mission.MissionResult`: the waypoints of its
+    ``plan_path`` (the plans, which a kinematic UAV flies exactly).
 
     With ``avoidance_only`` only the avoidance leg (from the maneuver start to its arrival).
     The default home is the University of Vigo campus (the paper's site). A mission that is
@@ -286,7 +288,7 @@ def result_plan(result: MissionResult, *, home_lat: float = DEFAULT_HOME[0],
     ``"warning"`` key (see :func:`export_warning`).
     """
     warning = export_warning(result, force)
-    path = result.path
+    path = result.plan_path
     if avoidance_only:
         leg = result.avoidance_leg()
         if leg is not None:
