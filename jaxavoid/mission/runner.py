@@ -557,6 +557,7 @@ class ClosedLoop:
             conflicts=json_ready(log.conflicts), plans=log.plans, wall_time=wall,
             config=s.config, dynamics=dynamics,
             planned=None if dynamics is None else self.plan.flown(),
+            flight=self.uav.flight(),
         )
 
 def run_mission(scenario: Scenario, options: MissionOptions | None = None) -> MissionResult:

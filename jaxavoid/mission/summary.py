@@ -40,6 +40,9 @@ class MissionResult:
         contacts; :func:`~jaxavoid.dynamics.flight_report`) and the plans' own clearances
         (``planned_obstacles``, ``planned_prisms``); else None. planned: with a simulated
         UAV, the plans as flown by a kinematic UAV (what an autopilot is given); else None.
+      flight: with a simulated UAV, its time series per control step (``times`` s,
+        ``positions``, ``velocities``, ``planned`` ``(n, 3)``, ``tilts`` rad, ``thrusts`` N,
+        ``saturated``, ``tracking_errors`` m); else None.
     """
 
     scenario: Scenario
@@ -58,6 +61,7 @@ class MissionResult:
     config: Config
     dynamics: dict | None = None
     planned: Path | None = None
+    flight: dict | None = None
 
     @property
     def plan_path(self) -> Path:

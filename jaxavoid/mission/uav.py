@@ -53,6 +53,10 @@ class KinematicUAV:
         """The dynamics report (none for the kinematic UAV)."""
         return None
 
+    def flight(self) -> dict | None:
+        """The simulated flight's time series (none for the kinematic UAV)."""
+        return None
+
 
 class SimulatedUAV:
     """A MuJoCo quadrotor flying the mission's plans (see the module docstring)."""
@@ -108,6 +112,14 @@ class SimulatedUAV:
         report["planned_prisms"] = prism_summaries(s.scenario, planned, s.prism_centers,
                                                    s.prism_halves)
         return json_ready(report)
+
+    def flight(self) -> dict[str, np.ndarray]:
+        """Per control step: ``times``, ``positions``, ``velocities``, ``planned``, ``tilts``,
+        ``thrusts``, ``saturated`` (:meth:`~jaxavoid.dynamics.FlightRecord.arrays`) and
+        ``tracking_errors`` (m)."""
+        out = self.sim.record.arrays()
+        out["tracking_errors"] = self.sim.record.tracking_errors()
+        return out
 
 
 def uav_for(setup: MissionSetup) -> KinematicUAV | SimulatedUAV:
