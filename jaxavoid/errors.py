@@ -7,8 +7,22 @@ reading a stack trace from inside JAX.
 from __future__ import annotations
 
 
+def _rebuild(cls: type, args: tuple, state: dict) -> JaxavoidError:
+    error = cls.__new__(cls)
+    Exception.__init__(error, *args)
+    error.__dict__.update(state)
+    return error
+
+
 class JaxavoidError(Exception):
-    """Base class of every error jaxavoid raises on purpose."""
+    """Base class of every error jaxavoid raises on purpose.
+
+    Errors pickle with their attributes (``field``, ``value``, ...), whatever their
+    constructor's signature, so they cross process pools intact.
+    """
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), self.args, dict(self.__dict__)))
 
 
 class FieldError(JaxavoidError, ValueError):

@@ -5,10 +5,12 @@ In: a :class:`~jaxavoid.world.Scenario` and :class:`MissionOptions`. Out: a
 Parts: ``setup`` (what a mission fixes), ``tracks`` (sampling, corridor test, fitting),
 ``planner`` (starts and solves), ``plan`` (plan state), ``runner`` (fly, decide, fall back),
 ``fallback`` (the brake or evasive stop of a fallback),
-``summary`` (result and scores), ``geometry`` (distances, braking), ``log`` (records).
+``summary`` (result and scores), ``geometry`` (distances, braking), ``log`` (records),
+``uav`` (the kinematic or simulated UAV), ``pool`` (many missions in several processes).
 """
 
 from .plan import PlanKind as PlanKind
+from .pool import run_missions as run_missions
 from .runner import (
     MissionOptions as MissionOptions,
     MissionStatus as MissionStatus,
