@@ -7,11 +7,14 @@ so they see what a reader sees in the PNG.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PathCollection
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
@@ -19,6 +22,7 @@ from jaxavoid.batch.plots import collision_plot, robust_limits, sweep_heatmap
 from jaxavoid.batch.weight_sweep import SweepResult
 from jaxavoid.mission import MissionOptions, run_mission
 from jaxavoid.output import plot
+from jaxavoid.output.dynamics_plot import dynamics_figure, dynamics_figure_object
 from jaxavoid.solver.solution import Status
 from jaxavoid.world.scenario import SCENARIO_DIR, load_scenario
 
@@ -271,3 +275,78 @@ def test_scan_figure_top_view_has_no_stacked_ticks(tmp_path):
         real_close(fig)
     assert set(plt.get_fignums()) <= before | {fig.number}
     assert (tmp_path / "room.png").stat().st_size > 0
+
+
+@functools.cache
+def flown_mujoco(name):
+    """``name`` flown by the simulated (MuJoCo) quadrotor, once per test run."""
+    return run_mission(load_scenario(name), MissionOptions(nstep=NSTEP, dynamics="mujoco"))
+
+
+def _labels(ax):
+    return [ln.get_label() for ln in ax.get_lines()]
+
+
+def test_mujoco_mission_figures_show_planned_beside_flown(tmp_path):
+    r = flown_mujoco("hall_perpendicular")
+    path = plot.scenario_figure([r], tmp_path / "m.png")
+    assert (tmp_path / "m.png").stat().st_size > 0 and str(path).endswith("m.png")
+    top = plot.scenario_figure_object([r]).axes[0]
+    names = _labels(top)
+    assert any("planned" in n for n in names) and any("flown (MuJoCo)" in n for n in names)
+    (planned,) = [ln for ln in top.get_lines() if "planned" in ln.get_label()]
+    (flown_line,) = [ln for ln in top.get_lines() if "flown (MuJoCo)" in ln.get_label()]
+    assert planned.get_color() == flown_line.get_color()
+    assert planned.get_linewidth() < flown_line.get_linewidth()
+    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    side = fig.add_subplot(1, 1, 1)
+    plot.plot_side_view(side, [r])
+    assert any("planned" in n for n in _labels(side))
+    fig, update, times = plot.animation_figure(r)
+    update(times[len(times) // 2])
+    check_figure(fig)
+    names = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "planned path" in names and "flown so far (MuJoCo)" in names
+
+
+def test_kinematic_figures_name_no_plan():
+    top = plot.scenario_figure_object([flown("hall_static", 0.0)]).axes[0]
+    assert not [n for n in _labels(top) if "planned" in n or "MuJoCo" in n]
+
+
+def test_dynamics_figure_is_written_and_readable(tmp_path):
+    r = flown_mujoco("hall_perpendicular")
+    dynamics_figure(r, tmp_path / "d.png")
+    assert (tmp_path / "d.png").stat().st_size > 0
+    fig = dynamics_figure_object(r)
+    check_figure(fig)
+    err, tilt, thrust, top = fig.axes
+    legend = [t.get_text() for t in err.get_legend().get_texts()]
+    assert any(n.startswith("p95 = ") for n in legend) and any(n.startswith("max = ")
+                                                               for n in legend)
+    assert any("tilt limit" in t.get_text() for t in tilt.get_legend().get_texts())
+    assert any("available" in t.get_text() for t in thrust.get_legend().get_texts())
+    assert "planned" in _labels(top) and "flown (MuJoCo)" in _labels(top)
+
+
+def test_dynamics_figure_marks_and_names_contacts():
+    r = flown_mujoco("hall_perpendicular")
+    contacts = [{"time": r.t_origin + 2.0 + 0.5 * i, "uav_geom": "arm_0", "other": "person",
+                 "depth": 0.004} for i in range(3)]
+    fig = dynamics_figure_object(dataclasses.replace(r, dynamics={**r.dynamics,
+                                                                  "contacts": contacts}))
+    check_figure(fig)
+    err, tilt, thrust, top = fig.axes
+    for ax in (err, tilt, thrust):  # vertical lines at the contacts' maneuver times
+        marks = sorted(ln.get_xdata()[0] for ln in ax.get_lines() if len(ln.get_xdata()) == 2
+                       and np.ptp(ln.get_xdata()) == 0)
+        assert marks == pytest.approx([2.0, 2.5, 3.0])
+    assert sum("arm_0 – person" in t.get_text() for t in err.texts) == 3
+    assert "contact (3)" in [t.get_text() for t in err.get_legend().get_texts()]
+
+
+def test_dynamics_figure_of_a_kinematic_mission_raises(tmp_path):
+    with pytest.raises(ValueError, match="mujoco"):
+        dynamics_figure(flown("hall_static", 0.0), tmp_path / "d.png")
+    assert not (tmp_path / "d.png").exists()

@@ -1,8 +1,9 @@
 """``jaxavoid run SCENARIO --out DIR``: fly one scenario's mission in closed loop.
 
 Writes to DIR: ``report.json`` (events, solves, true distances), ``trajectory.csv``
-(t, x, y, z, vx, vy, vz), ``mission.plan`` (QGroundControl), ``mission.png`` (paths and speed)
-and, with ``--gif``, ``maneuver.gif``. Exit code 0 when the mission completed safely, 1 when it
+(t, x, y, z, vx, vy, vz), ``mission.plan`` (QGroundControl), ``mission.png`` (paths and speed),
+with ``--dynamics mujoco`` ``dynamics.png`` (tracking error, tilt, thrust, contacts) and, with
+``--gif``, ``maneuver.gif``. Exit code 0 when the mission completed safely, 1 when it
 aborted, timed out or was unsafe (the report says why), 2 on bad input, including a route that
 fails the pre-flight check (a waypoint out of the band or in a prism, a leg through a prism, a
 leg faster than v_max, a waypoint where the UAV cannot brake): then nothing is flown or written.
@@ -66,6 +67,10 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument("--vehicle", metavar="FILE.toml", default=None,
                    help="vehicle file of --dynamics mujoco (default: "
                         "scenarios/vehicles/quad_x.toml)")
+    p.add_argument("--smoothness", type=float, default=0.0, metavar="C",
+                   help="weight (1/m^2) of an optional smoothness term in the NLP's cost, "
+                        "(C / nstep) sum |P[i+1] - 2 P[i] + P[i-1]|^2 (default 0: the paper's "
+                        "cost)")
     p.add_argument("--plan-around", action="store_true",
                    help="detour route legs that cross a prism (voxel A*, hovering at each turn) "
                         "instead of refusing the route")
@@ -145,6 +150,10 @@ def write_outputs(result: MissionResult, out: str | Path, *,
                                              force=force), files["plan"])
     files["figure"] = plot.scenario_figure([result], out / f"{stem}mission.png",
                                            labels=[f"b = {_b(result):g}"])
+    if result.flight is not None:
+        from ..output.dynamics_plot import dynamics_figure
+
+        files["dynamics"] = dynamics_figure(result, out / f"{stem}dynamics.png")
     if gif:
         files["gif"] = plot.animate(result, out / f"{stem}maneuver.gif")
     if html:
@@ -191,7 +200,8 @@ def main(args: argparse.Namespace) -> int:
     options = MissionOptions(nstep=args.nstep, a=args.a, b=args.b, seed=args.seed,
                              occlusion=args.occlusion,
                              preflight="plan" if args.plan_around else "refuse",
-                             dynamics=args.dynamics, vehicle=vehicle)
+                             dynamics=args.dynamics, vehicle=vehicle,
+                             smoothness=args.smoothness)
     preflight(scenario, mode=options.preflight)  # before compiling; run_mission checks again
     if scenario.obstacles:
         with compiling():

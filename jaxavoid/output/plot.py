@@ -11,10 +11,12 @@
 
 Runs of several weights share a colour each and also a line style and width (solid and thick
 first, then dashed, then dotted and thin, drawn in that order), so paths that coincide stay
-visible. A static obstacle is drawn as a point (its legend says "static"), a moving one with
-its true path. Figures use matplotlib's constrained layout and are saved with a tight bounding
-box, so long titles are wrapped and nothing is cut. No pyplot state is used, so figures can be
-drawn from any thread.
+visible. A mission flown by a simulated UAV (``result.planned`` not None) also shows its plans,
+thin and dashed in the run's colour, beside the flown path (legend: "planned" and "flown
+(MuJoCo)"); :mod:`.dynamics_plot` draws its flight figures. A static obstacle is drawn as a
+point (its legend says "static"), a moving one with its true path. Figures use matplotlib's
+constrained layout and are saved with a tight bounding box, so long titles are wrapped and
+nothing is cut. No pyplot state is used, so figures can be drawn from any thread.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
+from matplotlib.patheffects import withStroke
 
 from .files import FileName, atomic_path, save_figure
 
@@ -40,6 +43,10 @@ COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 LINES = (("-", 3.0), ("--", 2.0), (":", 1.6), ("-.", 1.2))  # (style, width) per run
 OBSTACLE_COLORS = ("#555555", "#e377c2", "#17becf", "#bcbd22")
 STATIC_M = 0.05  # an obstacle that moves less than this over the maneuver is drawn as a point
+PLANNED_STYLE = dict(ls=(0, (4, 2)), lw=0.9, path_effects=[withStroke(linewidth=2.2,
+                                                                  foreground="white")])
+"""A simulated UAV's plans: thin and dashed in the run's colour, with a white edge so they stay
+visible over the flown path of the same colour."""
 
 
 def _metric_axes(ax: Axes, xlim: tuple, ylim: tuple, ylabel: str) -> None:
@@ -59,7 +66,7 @@ def _run_style(i):
     return dict(color=COLORS[i % len(COLORS)], ls=style, lw=width, zorder=4 + 0.1 * i)
 
 
-def _legend_below(ax, ncol=2, gap=0.45):
+def legend_below(ax: Axes, ncol: int = 2, gap: float = 0.45) -> None:
     """The axes' legend below its x label: its top ``gap`` inches under the axes (whatever the
     axes' height), so it never covers the data, the tick labels or the label."""
     from matplotlib.transforms import ScaledTranslation
@@ -83,6 +90,15 @@ def _label(result, label=None):
     if label is not None:
         return label
     return f"b = {result.options.b if result.options.b is not None else result.scenario.b:g}"
+
+
+def _planned_label(name):
+    return f"{name}, planned"
+
+
+def _flown_label(result, name):
+    """``name`` of a run's flown path, saying so when a simulated UAV flew it."""
+    return name if result.planned is None else f"{name}, flown (MuJoCo)"
 
 
 def _collision_time(result):
@@ -109,6 +125,8 @@ def _window(results, pad=1.5, min_aspect=0.0):
     pts = [wp[i : i + 2]]
     for r in results:
         pts.append(r.path.slice(r.t_origin - 0.5, r.path.end).positions)
+        if r.planned is not None:
+            pts.append(r.planned.slice(r.t_origin - 0.5, r.planned.end).positions)
     t_c, _ = _collision_time(results[0])
     if t_c is not None:  # the obstacles and their safety circles at that moment, whole
         for k, spec in enumerate(sc.obstacles):
@@ -182,12 +200,18 @@ def _obstacles(ax, ref, sc, T, t_c, proj, circles=True):
 
 
 def _runs(ax, results, labels, t_c, proj):
-    """The flown paths, and each UAV's position at ``t_c`` (a triangle)."""
+    """The flown paths (and, beside each path a simulated UAV flew, its plans: thin dashed),
+    and each UAV's position at ``t_c`` (a triangle)."""
     a, b = proj
     for i, r in enumerate(results):
         st = _run_style(i)
         p = r.path.positions
-        ax.plot(p[:, a], p[:, b], **st, label=_label(r, None if labels is None else labels[i]))
+        name = _label(r, None if labels is None else labels[i])
+        ax.plot(p[:, a], p[:, b], **st, label=_flown_label(r, name))
+        if r.planned is not None:
+            q = r.planned.positions
+            ax.plot(q[:, a], q[:, b], color=st["color"], **PLANNED_STYLE,
+                    zorder=st["zorder"] + 0.05, label=_planned_label(name))
         if t_c is not None:
             u = r.path.at(t_c)[0]
             when = t_c - results[0].t_origin
@@ -215,7 +239,7 @@ def plot_top_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[s
     _runs(ax, results, labels, t_c, (0, 1))
     _metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     ax.set_title(title or f"{sc.name}: top view", fontsize=9)
-    _legend_below(ax, ncol=3)
+    legend_below(ax, ncol=3)
 
 
 def plot_side_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[str] | None = None,
@@ -232,7 +256,7 @@ def plot_side_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[
     ax.axhline(sc.room.h_max, color="k", lw=0.6, ls="-.", label=f"h_max = {sc.room.h_max:g} m")
     _metric_axes(ax, (lo[0], hi[0]), (0.0, sc.room.h_max + 0.3), "z")
     ax.set_title(title or f"{sc.name}: side view", fontsize=9)
-    _legend_below(ax, ncol=3)
+    legend_below(ax, ncol=3)
 
 
 def _box_faces(c, h):
@@ -277,8 +301,13 @@ def plot_3d(ax: Axes3D, results: Sequence[MissionResult], labels: Sequence[str] 
     for i, r in enumerate(results):
         st = _run_style(i)
         p = r.path.positions
+        name = _label(r, None if labels is None else labels[i])
         ax.plot(p[:, 0], p[:, 1], p[:, 2], color=st["color"], ls=st["ls"], lw=st["lw"],
-                label=_label(r, None if labels is None else labels[i]))
+                label=_flown_label(r, name))
+        if r.planned is not None:
+            q = r.planned.positions
+            ax.plot(q[:, 0], q[:, 1], q[:, 2], color=st["color"], **PLANNED_STYLE,
+                    label=_planned_label(name))
         if t_c is not None:
             ax.scatter(*r.path.at(t_c)[0], color=st["color"], s=30, marker="^")
     ax.set_xlim(lo[0], hi[0])
@@ -290,7 +319,7 @@ def plot_3d(ax: Axes3D, results: Sequence[MissionResult], labels: Sequence[str] 
     ax.tick_params(labelsize=6)
     ax.view_init(elev=22, azim=-60)
     ax.set_title(title or f"{sc.name}: 3D view", fontsize=9)
-    _legend_below(ax, gap=0.05)
+    legend_below(ax, gap=0.05)
 
 
 def plot_speed(ax: Axes, results: Sequence[MissionResult], labels: Sequence[str] | None = None,
@@ -310,7 +339,7 @@ def plot_speed(ax: Axes, results: Sequence[MissionResult], labels: Sequence[str]
     ax.grid(alpha=0.3, lw=0.5)
     ax.set_xlim(left=-1.0)
     ax.set_title(title or "speed profiles", fontsize=9)
-    _legend_below(ax, ncol=2)
+    legend_below(ax, ncol=2)
 
 
 def scenario_figure(results: Sequence[MissionResult], path: FileName,
@@ -353,8 +382,14 @@ def animation_figure(result: MissionResult, *, step: float = 0.25, width: float 
     _draw_prisms_xy(ax, sc, lo, hi)
     _metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     p_all = result.path.positions
-    ax.plot(p_all[:, 0], p_all[:, 1], color="#bbbbbb", lw=1.0, label="whole flown path")
-    trail, = ax.plot([], [], color=COLORS[0], lw=2.0, label="flown so far")
+    sim = "" if result.planned is None else " (MuJoCo)"
+    ax.plot(p_all[:, 0], p_all[:, 1], color="#bbbbbb", lw=1.0 if result.planned is None else 3.2,
+            label=f"whole flown path{sim}")  # wider than the plans' white edge
+    if result.planned is not None:
+        q = result.planned.positions
+        ax.plot(q[:, 0], q[:, 1], color=COLORS[0], **PLANNED_STYLE, zorder=3,
+                label="planned path")
+    trail, = ax.plot([], [], color=COLORS[0], lw=2.0, label=f"flown so far{sim}")
     uav = ax.scatter([0], [0], color=COLORS[0], s=50, marker="^", zorder=5, label="UAV")
     obs_pts, rings = [], []
     for k, spec in enumerate(sc.obstacles):
