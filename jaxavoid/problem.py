@@ -52,6 +52,11 @@ class Config:
         prism slots constrain every prism. The exact verifier always checks every prism, and a
         solve only converges once every prism left out is clear of the path (see
         :mod:`jaxavoid.nlp.broadphase`).
+      smoothness: weight ``c`` (1/m^2) of an optional smoothness term added to Eq. (5),
+        ``(c / nstep) sum_i |P[i+1] - 2 P[i] + P[i-1]|^2`` over the interior points (the end
+        points fixed): the path's bending, which bounds how fast its acceleration, and so the
+        vehicle's attitude, must change. 0 (the default) is the paper's cost; a value above 0
+        compiles its own program. The term is part of the reported objective.
     """
 
     nstep: int = 50
@@ -60,6 +65,7 @@ class Config:
     dtype: str = "float64"
     between_nodes: bool = True
     candidate_prisms: int = 6
+    smoothness: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.nstep, int) or self.nstep < 4:
@@ -73,6 +79,10 @@ class Config:
                                       "must be an integer >= 1")
         if self.dtype not in ("float32", "float64"):
             raise InvalidProblemError("config.dtype", self.dtype, "must be float32 or float64")
+        c = self.smoothness
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 <= c < 1e6:
+            raise InvalidProblemError("config.smoothness", c,
+                                      "must be a number >= 0 and below 1e6 (1/m^2)")
 
 
 class Room(NamedTuple):

@@ -216,6 +216,10 @@ class Planner:
                 max_vertical_deviation=float(np.max(vert)),
                 min_vertical_deviation=float(np.min(vert)),
             )
+            if s.config.smoothness > 0.0:  # the optional term's share of the objective
+                bend = pos[2:] - 2.0 * pos[1:-1] + pos[:-2]
+                rec["smoothness_term"] = float(s.config.smoothness / len(pos)
+                                               * np.sum(bend * bend))
         return rec, sol
 
 

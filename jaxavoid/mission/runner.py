@@ -46,10 +46,8 @@ the first and second waypoint").
 Everything is logged as events with their mission time; :meth:`MissionResult.report` gives a
 JSON-ready dict.
 
-The parts: :mod:`.tracks` (sampling, corridor test, fitting), :mod:`.planner` (warm starts and
-the solve), :mod:`.plan` (the plan flown and the path flown so far), :mod:`.summary` (the result
-and its scores); this module holds the options and the closed loop itself (fly, decide,
-fallback).
+The other parts are listed in :mod:`jaxavoid.mission`; this module holds the options and the
+closed loop itself (fly, decide, fallback).
 """
 
 from __future__ import annotations
@@ -134,6 +132,7 @@ class MissionOptions:
       dynamics: ``"kinematic"`` (the UAV is where its plan says) or ``"mujoco"`` (a simulated
         quadrotor tracks the plans, see :mod:`.uav`). vehicle: with ``"mujoco"``, a vehicle
         file's path or a :class:`~jaxavoid.dynamics.Vehicle` (None: the default quadrotor).
+      smoothness: the NLP's smoothness weight (:attr:`~jaxavoid.problem.Config.smoothness`).
     """
 
     nstep: int = 40
@@ -168,6 +167,7 @@ class MissionOptions:
     preflight: str = "refuse"
     dynamics: str = "kinematic"
     vehicle: object = None
+    smoothness: float = 0.0
 
 
 class MissionStatus(enum.Enum):
@@ -182,7 +182,7 @@ _CHOICES = {"replan_policy": ("conflict", "always"), "starts": ("auto", "single"
             "preflight": ("refuse", "plan"), "dynamics": ("kinematic", "mujoco")}
 _POSITIVE = ("nstep", "sense_period", "history_s", "corridor_hits", "max_time", "brake_decel")
 _NON_NEGATIVE = ("inflation", "recheck_tolerance", "safety_buffer", "corridor_sigmas",
-                 "corridor_margin", "dropout_prob", "hold_s", "max_retries")
+                 "corridor_margin", "dropout_prob", "hold_s", "max_retries", "smoothness")
 
 
 def check_options(options: MissionOptions) -> None:

@@ -297,10 +297,22 @@ def constraints(x: jnp.ndarray, problem: Problem, config: Config,
     )
 
 
+def smoothness_cost(positions: jnp.ndarray, weight: float) -> jnp.ndarray:
+    """The optional smoothness term ``(c / nstep) sum_i |P[i+1] - 2 P[i] + P[i-1]|^2``, ``()``
+    m^2 times ``c`` (:attr:`~jaxavoid.problem.Config.smoothness`), of ``positions (nstep, 3)``
+    metres."""
+    bend = positions[2:] - 2.0 * positions[1:-1] + positions[:-2]
+    return (weight / positions.shape[0]) * jnp.sum(bend * bend)
+
+
 def objective(x: jnp.ndarray, problem: Problem, config: Config) -> jnp.ndarray:
-    """Eq. (5) at decision vector ``x (3 (nstep - 2) + 1,)``, ``()``."""
+    """Eq. (5), plus :func:`smoothness_cost` where ``config.smoothness > 0``, at decision vector
+    ``x (3 (nstep - 2) + 1,)``, ``()``."""
     positions, tf = unpack(x, problem, config)
-    return cost(positions, tf, problem)
+    value = cost(positions, tf, problem)
+    if config.smoothness > 0.0:
+        value = value + smoothness_cost(positions, config.smoothness)
+    return value
 
 
 def initial_guess(problem: Problem, config: Config,

@@ -364,8 +364,33 @@ def cost_hessian_band(band: Band, x: jnp.ndarray, problem: Problem, config: Conf
     block = jnp.where(vertical, jnp.diag(jnp.array([1.0, 1.0, 0.0], x.dtype)),
                       u[:, None] * u[None, :])
     scale = 2.0 * problem.weights.b / config.nstep
-    return band._replace(diag=band.diag + scale * block[None],
+    band = band._replace(diag=band.diag + scale * block[None],
                          corner=band.corner + 2.0 * problem.weights.a)
+    if config.smoothness > 0.0:
+        band = smoothness_hessian_band(band, x, config)
+    return band
+
+
+def smoothness_hessian_band(band: Band, x: jnp.ndarray, config: Config) -> Band:
+    """Adds the (constant) Hessian of :func:`jaxavoid.nlp.model.smoothness_cost`: the second
+    difference stencil ``D^T D`` scaled by ``2 c / nstep``, in the free axes, over the interior
+    points (the triplets' fixed end points drop out)."""
+    n = config.nstep
+    axes = jnp.array([1.0, 1.0, 0.0 if config.horizontal_only else 1.0], x.dtype)
+    eye = jnp.diag(axes)
+    w = jnp.full((n - 2,), 2.0 * config.smoothness / n, x.dtype)  # one weight per triplet
+
+    def pad(v, before, after):
+        return jnp.pad(v, (before, after))
+
+    dg = pad(w, 0, 2) + 4.0 * pad(w, 1, 1) + pad(w, 2, 0)
+    s1 = -2.0 * pad(w, 1, 1) - 2.0 * pad(w, 2, 0)
+    s2 = pad(w, 2, 0)
+    s1 = s1[1:-1].at[0].set(0.0)
+    s2 = s2[1:-1].at[:2].set(0.0)
+    return band._replace(diag=band.diag + dg[1:-1, None, None] * eye,
+                         sub1=band.sub1 + s1[:, None, None] * eye,
+                         sub2=band.sub2 + s2[:, None, None] * eye)
 
 
 def rows_map(fn: Callable[..., jnp.ndarray],

@@ -4,7 +4,8 @@
 (:func:`~jaxavoid.solver.reference_nlp.build_nlp`), converts between its variables and the
 decision vector of :mod:`jaxavoid.nlp`, evaluates the constraint groups and runs IPOPT, packing
 the answer into a :class:`ReferenceSolution` (metres, seconds, float64).
-:func:`solve_ipopt` caches one :class:`IpoptReference` per :func:`static_shape`.
+:func:`solve_ipopt` caches one :class:`IpoptReference` per :func:`static_shape` and
+smoothness weight.
 """
 
 from __future__ import annotations
@@ -273,13 +274,15 @@ _CACHE: dict = {}
 def reference_for(problem: Problem, config: Config) -> tuple[IpoptReference, float]:
     """The cached :class:`IpoptReference` of this static shape, and the seconds spent building
     it now (0.0 when cached)."""
-    key = static_shape(problem, config)
+    shape = static_shape(problem, config)
+    key = (*shape, float(config.smoothness))  # the smoothness term changes the graph
     ref = _CACHE.get(key)
     if ref is not None:
         return ref, 0.0
-    nstep, horizontal, form, between, P, K, D = key
+    nstep, horizontal, form, between, P, K, D = shape
     ref = IpoptReference(
-        Config(nstep=nstep, horizontal_only=horizontal, prism_form=form, between_nodes=between),
+        Config(nstep=nstep, horizontal_only=horizontal, prism_form=form, between_nodes=between,
+               smoothness=float(config.smoothness)),
         P, K, D,
     )
     _CACHE[key] = ref

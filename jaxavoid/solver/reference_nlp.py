@@ -173,6 +173,9 @@ def build_nlp(config: Config, P: int, K: int, D: int) -> ReferenceNLP:
     interior, pos, tf = _positions(ca, q, w, z_sched, n, horizontal)
     dt = tf / (n - 1)
     f = _cost(ca, q, pos, tf, n)
+    if config.smoothness > 0.0:
+        bend = pos[2:, :] - 2.0 * pos[1:-1, :] + pos[:-2, :]
+        f = f + (config.smoothness / n) * ca.sum1(ca.sum2(bend**2))
     g_speed = _speed_rows(ca, q, pos, dt)
     g_accel = _accel_rows(ca, q, pos, dt)
     if config.between_nodes:
