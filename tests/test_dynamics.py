@@ -22,8 +22,8 @@ from jaxavoid.dynamics import (
     load_vehicle,
     ramped_straight,
 )
-from jaxavoid.errors import MissionOptionsError, VehicleFileError
-from jaxavoid.mission import MissionOptions, run_mission
+from jaxavoid.errors import MissionOptionsError, PreflightError, VehicleFileError
+from jaxavoid.mission import MissionOptions, run_mission, run_missions
 from jaxavoid.world.path import Path, hover, straight
 from jaxavoid.world.scenario import load_scenario
 
@@ -233,3 +233,40 @@ def test_kinematic_missions_report_no_dynamics():
     result = run_mission(load_scenario("hall_static"), MissionOptions(nstep=40))
     assert result.dynamics is None and result.planned is None
     assert result.plan_path is result.path
+
+
+def test_missions_fly_in_a_pool_of_processes_in_job_order():
+    empty = dataclasses.replace(load_scenario("hall_static"), obstacles=())
+    slow = dataclasses.replace(empty, route=dataclasses.replace(
+        empty.route, tf_sched=tuple(2.0 * t for t in empty.route.tf_sched)))
+    jobs = [(empty, MissionOptions(nstep=40, dynamics="mujoco")),
+            (slow, MissionOptions(nstep=40)), (empty, MissionOptions(nstep=40))]
+    pooled = run_missions(jobs, workers=2)
+    alone = [run_mission(*job) for job in jobs]
+    for p, a in zip(pooled, alone, strict=True):
+        assert p.status == a.status == "completed"
+        assert p.path.end == pytest.approx(a.path.end)
+        np.testing.assert_allclose(p.path.positions[-1], a.path.positions[-1], atol=1e-9)
+    assert pooled[0].dynamics is not None and pooled[1].dynamics is None
+    assert pooled[1].path.end > pooled[2].path.end
+
+
+def test_pool_returns_or_raises_a_jobs_typed_error():
+    empty = dataclasses.replace(load_scenario("hall_static"), obstacles=())
+    too_fast = dataclasses.replace(empty, v_max=1.0)  # the legs are scheduled at 2 m/s
+    jobs = [(too_fast, MissionOptions(nstep=40)), (empty, MissionOptions(nstep=40))]
+    first, second = run_missions(jobs, workers=2, errors="return")
+    assert isinstance(first, PreflightError) and first.check and "route.leg" in first.field
+    assert second.status == "completed"
+    with pytest.raises(PreflightError) as info:
+        run_missions(jobs, workers=2)
+    assert info.value.field == first.field
+    with pytest.raises(MissionOptionsError, match="errors"):
+        run_missions(jobs, errors="ignore")
+
+
+def test_every_shipped_vehicle_file_loads():
+    files = sorted(DEFAULT_VEHICLE.parent.glob("*.toml"))
+    assert DEFAULT_VEHICLE in files and len(files) >= 2
+    names = {load_vehicle(f).name for f in files}
+    assert len(names) == len(files)
