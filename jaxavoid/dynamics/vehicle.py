@@ -35,7 +35,8 @@ class Vehicle:
       max_tilt: the controller's tilt limit, rad. max_body_rate: roll/pitch rate limit, rad/s.
       position_gain, velocity_gain: ``(3,)`` kx (N/m) and kv (N s/m).
       attitude_gain, rate_gain: ``(3,)`` kR (N m/rad) and kOmega (N m s/rad).
-      smoothing_s: width of the moving average that turns a plan into the reference, s.
+      smoothing_s: half-width of the triangular window that averages a plan into the
+        controller's reference, s (:class:`~.reference.Reference`).
       physics_hz, control_hz: simulation and controller rates, Hz (physics a whole multiple).
     """
 
