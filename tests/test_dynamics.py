@@ -222,6 +222,9 @@ def test_paper_case_flown_by_the_simulated_quadrotor():
     np.testing.assert_allclose(result.path.positions[-1], [17.0, 6.0, 1.2], atol=0.05)
     report = result.report()
     assert report["dynamics"]["vehicle"] == VEHICLE.name
+    checks = d["plan_flyability"]
+    assert len(checks) == len(result.plans) >= 1
+    assert all(c["flyable"] and c["score"] < 1.0 for c in checks)
     # with dynamics the avoidance plan into the last waypoint ends at rest: its last segment
     # is at most one acceleration step (a_max dt) fast
     avoid = result.plans[0]["path"]

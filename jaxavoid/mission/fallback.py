@@ -44,7 +44,8 @@ def prism_clear(setup: MissionSetup, path: Path) -> bool:
 
 
 def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray,
-                 pred: Prediction | None, keep: Path | None = None) -> tuple[str, Path, float]:
+                 pred: Prediction | None, keep: Path | None = None,
+                 at: np.ndarray | None = None) -> tuple[str, Path, float]:
     """The braking path from ``plan`` at ``T`` s with ``velocity`` ``(3,)`` m/s:
     ``(mode, path, predicted margin m)``.
 
@@ -53,12 +54,14 @@ def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray
     over the same time span (braking, then the fallback's hold), and the one with the largest
     predicted margin that keeps clear of the inflated prisms and inside the height band wins.
     With ``keep`` (the rest of a fallback being flown) that path competes first, named
-    ``"keep"``, and a new one must beat it by :data:`GUARD_GAIN`.
+    ``"keep"``, and a new one must beat it by :data:`GUARD_GAIN`. ``at`` ``(3,)`` m: where the
+    UAV is (a simulated one is off its plan by its tracking error), the start of the straight
+    brake and the evasive stops (default: the plan's position at ``T``).
     """
     s = setup
     speed = float(np.linalg.norm(velocity))
     along = brake_along(plan, T, speed, s.decel)
-    point = plan.at(T)[0]
+    point = plan.at(T)[0] if at is None else np.asarray(at, float)
     candidates = [("along path", along),
                   ("straight", brake_straight(point, velocity, T, s.decel))]
     if pred is not None:

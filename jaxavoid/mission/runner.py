@@ -510,8 +510,8 @@ class ClosedLoop:
         c = path_conflict(rest, est.prediction)
         if not c.conflict:
             return
-        v = self.plan.velocity(T)
-        name, p, margin = choose_brake(s, self.plan.plan, T, v, est.prediction, keep=rest)
+        name, p, margin = choose_brake(s, self.plan.plan, T, self.uav.velocity(self.plan, T),
+                                       est.prediction, keep=rest, at=self.where(T))
         if name != "keep":
             self._log_check(T, c, est.prediction, path="fallback")
             self._fly_brake(T, name, p, margin, "an obstacle approaches the fallback")
@@ -520,13 +520,13 @@ class ClosedLoop:
         """No verified plan: brake to rest (along the plan, or an evasive stop when that is
         predicted safer), or hold where the UAV is at rest when holding is predicted safe."""
         s = self.setup
-        v = self.plan.velocity(T)
-        speed = float(np.linalg.norm(v))
+        speed = float(np.linalg.norm(self.plan.velocity(T)))  # at rest: the plan hovers
         at = self.plan.position(T)
         if speed <= 1e-6 and (pred is None or path_conflict(
                 hover(at, T, s.hold_s), pred).margin >= 0.0):
             return self._hold(at, T, why)
-        self._fly_brake(T, *choose_brake(s, self.plan.plan, T, v, pred), why)
+        self._fly_brake(T, *choose_brake(s, self.plan.plan, T, self.uav.velocity(self.plan, T),
+                                         pred, at=self.where(T)), why)
 
     def _fly_brake(self, T: float, mode: str, path: Path, margin: float, why: str) -> None:
         speed = float(np.linalg.norm(self.plan.velocity(T)))

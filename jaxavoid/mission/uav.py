@@ -103,11 +103,16 @@ class SimulatedUAV:
     def report(self, plan: PlanState, log: MissionLog) -> dict:
         """Tracking, attitude, thrust and contact figures of the flight
         (:func:`~jaxavoid.dynamics.flight_report`), with the plans' own clearances beside the
-        flown ones (``planned_obstacles``, ``planned_prisms``)."""
-        from ..dynamics import flight_report
+        flown ones (``planned_obstacles``, ``planned_prisms``) and the flatness check of every
+        adopted NLP plan (``plan_flyability``, :func:`~jaxavoid.dynamics.flyability`, each
+        plan continued before its start with its own first segment's velocity)."""
+        from ..dynamics import flight_report, flyability
 
         s, planned = self.setup, plan.flown()
         report = flight_report(self.sim.record, self.vehicle)
+        report["plan_flyability"] = [
+            {"kind": p["kind"], "t0": p["t0"], **flyability(
+                p["path"], self.vehicle, v_start=None)._asdict()} for p in log.plans]
         report["planned_obstacles"] = obstacle_summaries(s.scenario, planned, s.t_origin, log)
         report["planned_prisms"] = prism_summaries(s.scenario, planned, s.prism_centers,
                                                    s.prism_halves)
