@@ -323,6 +323,31 @@ def gauss_newton_band(lin: dict[str, Group], sigma: dict[str, jnp.ndarray], prob
                 border[1:-1], corner)
 
 
+def _pad(v: jnp.ndarray, before: int, after: int) -> jnp.ndarray:
+    return jnp.pad(v, (before, after))
+
+
+def _add_stencil(band: Band, dg: jnp.ndarray, s1: jnp.ndarray, s2: jnp.ndarray,
+                 config: Config, dtype: jnp.dtype) -> Band:
+    """Adds node weights over all ``nstep`` points (``dg`` on the diagonal, ``s1`` and ``s2``
+    coupling a point with the one and two before it) times the identity in the free axes; the
+    fixed end points drop out."""
+    axes = jnp.array([1.0, 1.0, 0.0 if config.horizontal_only else 1.0], dtype)
+    eye = jnp.diag(axes)
+    s1 = s1[1:-1].at[0].set(0.0)
+    s2 = s2[1:-1].at[:2].set(0.0)
+    return band._replace(diag=band.diag + dg[1:-1, None, None] * eye,
+                         sub1=band.sub1 + s1[:, None, None] * eye,
+                         sub2=band.sub2 + s2[:, None, None] * eye)
+
+
+def _triplets(w: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    """``(diag, sub1, sub2)`` node weights of ``sum_i w_i |P[i+1] - 2 P[i] + P[i-1]|^2 / 2``'s
+    Hessian, ``w (nstep - 2,)`` one weight per triplet."""
+    return (_pad(w, 0, 2) + 4.0 * _pad(w, 1, 1) + _pad(w, 2, 0),
+            -2.0 * _pad(w, 1, 1) - 2.0 * _pad(w, 2, 0), _pad(w, 2, 0))
+
+
 def difference_curvature(band: Band, lam: dict[str, jnp.ndarray], x: jnp.ndarray,
                          problem: Problem, config: Config) -> Band:
     """Adds the convex curvature of the speed, acceleration and ghost rows, weighted by their
@@ -332,25 +357,13 @@ def difference_curvature(band: Band, lam: dict[str, jnp.ndarray], x: jnp.ndarray
     n = config.nstep
     dt = x[-1] / (n - 1)
     lim = problem.limits
-    axes = jnp.array([1.0, 1.0, 0.0 if config.horizontal_only else 1.0], x.dtype)
-    eye = jnp.diag(axes)
     wv = 2.0 * lam["speed"][0] / (lim.v_max * dt) ** 2  # (n-1,): segments
     scale = 2.0 / (lim.a_max * dt * dt) ** 2
-    wa = scale * lam["accel"][0]  # (n-2,): triplets
     wg = jnp.zeros(n, x.dtype).at[1].add(scale * lam["ghost_start"][0, 0] * problem.leg.fix_v_start)
     wg = wg.at[n - 2].add(scale * lam["ghost_end"][0, 0] * problem.leg.fix_v_end)
-
-    def pad(v, before, after):
-        return jnp.pad(v, (before, after))
-
-    dg = pad(wv, 0, 1) + pad(wv, 1, 0) + pad(wa, 0, 2) + 4.0 * pad(wa, 1, 1) + pad(wa, 2, 0) + wg
-    s1 = -pad(wv, 1, 0) - 2.0 * pad(wa, 1, 1) - 2.0 * pad(wa, 2, 0)
-    s2 = pad(wa, 2, 0)
-    s1 = s1[1:-1].at[0].set(0.0)
-    s2 = s2[1:-1].at[:2].set(0.0)
-    return band._replace(diag=band.diag + dg[1:-1, None, None] * eye,
-                         sub1=band.sub1 + s1[:, None, None] * eye,
-                         sub2=band.sub2 + s2[:, None, None] * eye)
+    dg, s1, s2 = _triplets(scale * lam["accel"][0])  # (n-2,): triplets
+    return _add_stencil(band, dg + _pad(wv, 0, 1) + _pad(wv, 1, 0) + wg, s1 - _pad(wv, 1, 0),
+                        s2, config, x.dtype)
 
 
 def cost_hessian_band(band: Band, x: jnp.ndarray, problem: Problem, config: Config) -> Band:
@@ -376,21 +389,8 @@ def smoothness_hessian_band(band: Band, x: jnp.ndarray, config: Config) -> Band:
     difference stencil ``D^T D`` scaled by ``2 c / nstep``, in the free axes, over the interior
     points (the triplets' fixed end points drop out)."""
     n = config.nstep
-    axes = jnp.array([1.0, 1.0, 0.0 if config.horizontal_only else 1.0], x.dtype)
-    eye = jnp.diag(axes)
     w = jnp.full((n - 2,), 2.0 * config.smoothness / n, x.dtype)  # one weight per triplet
-
-    def pad(v, before, after):
-        return jnp.pad(v, (before, after))
-
-    dg = pad(w, 0, 2) + 4.0 * pad(w, 1, 1) + pad(w, 2, 0)
-    s1 = -2.0 * pad(w, 1, 1) - 2.0 * pad(w, 2, 0)
-    s2 = pad(w, 2, 0)
-    s1 = s1[1:-1].at[0].set(0.0)
-    s2 = s2[1:-1].at[:2].set(0.0)
-    return band._replace(diag=band.diag + dg[1:-1, None, None] * eye,
-                         sub1=band.sub1 + s1[:, None, None] * eye,
-                         sub2=band.sub2 + s2[:, None, None] * eye)
+    return _add_stencil(band, *_triplets(w), config, x.dtype)
 
 
 def rows_map(fn: Callable[..., jnp.ndarray],
