@@ -186,9 +186,14 @@ def test_a_vehicle_file_changes_the_airframe(tmp_path):
     assert v == dataclasses.replace(Vehicle(), name="heavy", mass=2.5, max_thrust=12.0)
 
 
-def test_mission_options_name_a_bad_dynamics_mode():
+def test_mission_options_name_a_bad_dynamics_mode_or_vehicle(tmp_path):
     with pytest.raises(MissionOptionsError, match="options.dynamics"):
         run_mission(load_scenario("hall_static"), MissionOptions(dynamics="rigid"))
+    with pytest.raises(MissionOptionsError, match="options.vehicle"):
+        run_mission(load_scenario("hall_static"), MissionOptions(dynamics="mujoco", vehicle=3))
+    with pytest.raises(VehicleFileError, match="file not found"):
+        run_mission(load_scenario("hall_static"),
+                    MissionOptions(dynamics="mujoco", vehicle=str(tmp_path / "none.toml")))
 
 
 def test_cli_rejects_a_bad_vehicle_file_before_flying(tmp_path, capsys):

@@ -14,8 +14,11 @@ mission time, and for the straight leg it flies when no maneuver is needed. Two 
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
+from ..errors import MissionOptionsError
 from ..world.path import Path, straight
 from .log import MissionLog, json_ready
 from .plan import PlanState
@@ -67,6 +70,9 @@ class SimulatedUAV:
         from ..dynamics import Quadrotor, Vehicle, load_vehicle
 
         o, sc = setup.options, setup.scenario
+        if not isinstance(o.vehicle, (Vehicle, str, os.PathLike, type(None))):
+            raise MissionOptionsError("options.vehicle", o.vehicle,
+                                      "must be a vehicle file's path, a Vehicle or None")
         self.vehicle = o.vehicle if isinstance(o.vehicle, Vehicle) else load_vehicle(o.vehicle)
         prisms = [(p.name, p.center, p.half) for p in sc.room.prisms]
         movers = [(spec.name, spec.radius,
