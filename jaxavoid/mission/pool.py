@@ -57,7 +57,9 @@ def run_missions(jobs: Sequence[tuple[Scenario, MissionOptions]], workers: int |
     """Flies every ``(scenario, options)`` of ``jobs`` with :func:`run_mission`, in
     ``workers`` processes (default: the CPU count, at most the number of jobs); returns the
     results in the order of ``jobs``. ``workers=1`` flies them in this process (which must
-    have float64 on). ``warm``: a process flies the first job of each shape (room type, nstep,
+    have float64 on). ``cache_dir``: the workers' persistent compilation cache (None: off;
+    the calling process's settings are not inherited by spawned workers). ``warm``: a process
+    flies the first job of each shape (room type, nstep,
     dynamics) twice and returns the second flight, so every result's ``wall_time`` leaves
     compilation out.
 
