@@ -59,9 +59,8 @@ def run_missions(jobs: Sequence[tuple[Scenario, MissionOptions]], workers: int |
     results in the order of ``jobs``. ``workers=1`` flies them in this process (which must
     have float64 on). ``cache_dir``: the workers' persistent compilation cache (None: off;
     the calling process's settings are not inherited by spawned workers). ``warm``: a process
-    flies the first job of each shape (room type, nstep,
-    dynamics) twice and returns the second flight, so every result's ``wall_time`` leaves
-    compilation out.
+    flies the first job of each shape (room type, nstep, dynamics) twice and returns the
+    second flight, so every result's ``wall_time`` leaves compilation out.
 
     ``errors``: ``"raise"`` re-raises the first typed error of a job (a
     :class:`~jaxavoid.errors.PreflightError`, say), in job order; ``"return"`` puts each
