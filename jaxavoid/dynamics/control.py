@@ -83,11 +83,11 @@ class Controller:
         """Rotor thrusts for the state (position ``p``, velocity ``v`` in the room frame,
         ``rotation`` ``(3, 3)`` body to room, body rates ``omega`` rad/s) and the reference."""
         f = self.desired_force(p, v, p_ref, v_ref, a_ref)
-        b3 = f / np.linalg.norm(f)
+        b3 = f / math.sqrt(f @ f)
         b1c = np.array([math.cos(yaw_ref), math.sin(yaw_ref), 0.0])
         b2 = _cross(b3, b1c)
-        b2 /= np.linalg.norm(b2)
-        r_d = np.stack([_cross(b2, b3), b2, b3], -1)
+        b2 /= math.sqrt(b2 @ b2)
+        r_d = np.array([_cross(b2, b3), b2, b3]).T
         e_r = 0.5 * _vee(r_d.T @ rotation - rotation.T @ r_d)
         moments = -self.kr * e_r - self.kw * omega + _cross(omega, self.inertia * omega)
         thrust = float(f @ rotation[:, 2])
