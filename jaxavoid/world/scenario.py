@@ -50,7 +50,11 @@ SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
 EXTRA = "extra"  # the key of user metadata, allowed in every table and ignored
 ROOM_KEYS = ("h_max", "clearance", "prism")
-PRISM_KEYS = ("name", "center", "half")
+PRISM_KEYS = ("name", "center", "half", "kind", "fill")
+PRISM_KINDS = ("object", "wall", "unknown", "column", "slab", "beam", "door", "stair",
+               "furniture")
+"""What a prism stands for. ``unknown`` is space no sensor ray passed through: the planner
+treats it as an obstacle unless told to ignore it; every other kind is always an obstacle."""
 SCENARIO_KEYS = ("name", "description", "room", "horizontal_only", "avoid_leg", "route", "leg",
                  "limits", "weights", "sensing", "obstacle")
 TABLE_KEYS = {
@@ -88,11 +92,17 @@ def check_keys(path: str | Path, table: dict, allowed: Collection[str], where: s
 
 @dataclasses.dataclass(frozen=True)
 class Prism:
-    """One axis-aligned prism: ``center`` and ``half`` sizes in metres."""
+    """One axis-aligned prism: ``center`` and ``half`` sizes in metres.
+
+    ``kind`` is one of :data:`PRISM_KINDS`; ``fill`` is the fraction of the prism's volume
+    that the scan saw occupied (None when the prism did not come from a scan).
+    """
 
     name: str
     center: tuple
     half: tuple
+    kind: str = "object"
+    fill: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,6 +113,11 @@ class RoomSpec:
     clearance: float
     prisms: tuple
     path: str = ""
+
+    def without_unknown(self) -> RoomSpec:
+        """The room without its ``kind = "unknown"`` prisms (unseen space taken as free)."""
+        kept = tuple(p for p in self.prisms if p.kind != "unknown")
+        return dataclasses.replace(self, prisms=kept)
 
     def to_room(self, pad_to: int | None = None, dtype: npt.DTypeLike = "float64") -> Room:
         """The :class:`~jaxavoid.problem.Room` pytree, padded to ``pad_to`` prisms."""
@@ -356,7 +371,16 @@ def parse_room(data: dict, path: str | Path = "<room>") -> RoomSpec:
         name = _text(path, p, "name", f"prism[{i}].name", f"prism {i}")
         center = _vector(path, p, "center", f"prism[{i}].center")
         half = _vector(path, p, "half", f"prism[{i}].half", nonneg=True)
-        out.append(Prism(name=name, center=center, half=half))
+        kind = _text(path, p, "kind", f"prism[{i}].kind", "object")
+        if kind not in PRISM_KINDS:
+            raise ScenarioFileError(path, f"prism[{i}].kind", kind,
+                                    f"must be one of {', '.join(PRISM_KINDS)}")
+        fill = None
+        if "fill" in p:
+            fill = _number(path, p, "fill", f"prism[{i}].fill", nonneg=True)
+            if fill > 1.0:
+                raise ScenarioFileError(path, f"prism[{i}].fill", fill, "must be at most 1")
+        out.append(Prism(name=name, center=center, half=half, kind=kind, fill=fill))
     return RoomSpec(h_max=h_max, clearance=clearance, prisms=tuple(out), path=str(path))
 
 
@@ -375,8 +399,12 @@ def room_to_toml(room: RoomSpec, header: str = "") -> str:
             f"name = {_toml_string(p.name)}",
             f"center = [{', '.join(repr(float(v)) for v in p.center)}]",
             f"half = [{', '.join(repr(float(v)) for v in p.half)}]",
-            "",
         ]
+        if p.kind != "object":
+            lines.append(f"kind = {_toml_string(p.kind)}")
+        if p.fill is not None:
+            lines.append(f"fill = {round(float(p.fill), 4)!r}")
+        lines.append("")
     return "\n".join(lines)
 
 
