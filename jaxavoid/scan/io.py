@@ -142,6 +142,32 @@ def is_organized(path: str | os.PathLike) -> bool:
         return False
 
 
+def pcd_viewpoint(path: str | os.PathLike) -> np.ndarray | None:
+    """The ``VIEWPOINT`` header field of a PCD file: ``(7,)`` float64 ``(tx, ty, tz, qw, qx,
+    qy, qz)`` (sensor position in metres, orientation quaternion), or None when ``path`` is not
+    a readable PCD file or its header has no VIEWPOINT line.
+
+    Raises ScanError when the field is not 7 finite numbers.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".pcd" or not path.is_file():
+        return None
+    try:
+        text = _pcd_header(path).get("VIEWPOINT")
+    except OSError:
+        return None
+    if text is None:
+        return None
+    try:
+        values = np.array([float(v) for v in text.split()], dtype=float)
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (7,) or not np.all(np.isfinite(values)):
+        raise ScanError(f"{path}: VIEWPOINT = {text!r}: expected 7 finite numbers "
+                        "(tx ty tz qw qx qy qz)")
+    return values
+
+
 def _xyz_data_lines(path: Path) -> int:
     with open(path, "rb") as f:
         return sum(1 for line in f if line.strip() and not line.lstrip().startswith(b"#"))

@@ -97,6 +97,84 @@ def find_floor(points: np.ndarray, normals: np.ndarray, up: np.ndarray | None, *
     return None
 
 
+def _canonical(axis: np.ndarray) -> np.ndarray:
+    """``axis`` or ``-axis``: the one pointing along +z, else along -y, else along +x."""
+    for ref in ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0)):
+        d = float(np.dot(axis, ref))
+        if abs(d) > 1e-6:
+            return axis if d > 0 else -axis
+    return axis
+
+
+def _axial_mode(pool: np.ndarray, cos_win: float, seeds: int = 128) -> np.ndarray:
+    """The densest axis (sign-free direction) of unit vectors ``pool`` ``(M, 3)``: the seed
+    (an evenly spaced subset of ``pool``) with most vectors within the window, refined by
+    axial mean shift (principal axis of the window's members) until it stops moving."""
+    pick = pool[np.linspace(0, pool.shape[0] - 1, min(seeds, pool.shape[0])).astype(np.int64)]
+    support = (np.abs(np.einsum("sj,nj->sn", pick, pool)) > cos_win).sum(axis=1)
+    axis = pick[int(np.argmax(support))]
+    for _ in range(30):
+        member = pool[np.abs(np.einsum("nj,j->n", pool, axis)) > cos_win]
+        _, vec = np.linalg.eigh(np.einsum("ni,nj->ij", member, member))
+        new = vec[:, -1] * (1.0 if vec[:, -1] @ axis >= 0 else -1.0)
+        done = float(new @ axis) > 1 - 1e-12
+        axis = new / np.linalg.norm(new)
+        if done:
+            break
+    return axis
+
+
+def up_candidates(normals: np.ndarray, *, count: int = 6, window_deg: float = 15.0,
+                  max_normals: int = 20000) -> list[np.ndarray]:
+    """Candidate up directions ``(3,)`` (unit vectors, best first) of an unorganized cloud
+    in any orientation, from the dominant directions of its ``(N, 3)`` surface normals.
+
+    Indoors, floor/ceiling and walls make a few dense clusters of (sign-free) normal axes. The
+    densest axis is found by a mode search on the sphere: among evenly spaced seed normals,
+    the one with most normals within ``window_deg`` of its axis, refined by axial mean shift
+    (the principal eigenvector of the scatter matrix of the normals in the window, repeated
+    until it stops moving; sign-free, so arbitrary normal signs do not matter). Normals
+    within ``2 window_deg`` of that axis are then removed and the next axis is sought, until
+    ``count / 2`` axes are found or fewer than 2 % of the normals remain in a window. Unlike
+    the eigenvectors of the whole scatter matrix, this stays well defined when two clusters
+    hold as many normals (a square room, walls as large as the floor).
+
+    The axes are ranked by support (normals in the window: area, for a voxel-downsampled
+    cloud), each given as both signs, the one pointing along +z (else -y, else +x) first.
+    The normals alone cannot tell the floor from the ceiling or a wall: try each candidate
+    (e.g. with :func:`find_floor`) and judge the planes found. At most ``count`` vectors are
+    returned (none without usable normals); the result is deterministic. ``max_normals``
+    caps the normals used (an evenly spaced subset). Raises ScanError for a non-``(N, 3)``
+    input or ``count < 1``.
+    """
+    arr = np.asarray(normals, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ScanError(f"normals must be an (N, 3) array, got shape {arr.shape}")
+    if count < 1:
+        raise ScanError(f"count = {count!r}: must be >= 1")
+    arr = arr[np.isfinite(arr).all(axis=1)]
+    length = np.linalg.norm(arr, axis=1)
+    arr = arr[length > 0.5] / length[length > 0.5, None]
+    if arr.shape[0] > max_normals:
+        arr = arr[np.linspace(0, arr.shape[0] - 1, max_normals).astype(np.int64)]
+    cos_win = np.cos(np.deg2rad(window_deg))
+    cos_out = np.cos(np.deg2rad(min(2 * window_deg, 89.0)))
+    min_support = max(3, int(0.02 * arr.shape[0]))
+    free = np.ones(arr.shape[0], bool)
+    found = []
+    while 2 * len(found) < count and free.sum() >= min_support:
+        axis = _axial_mode(arr[free], cos_win)
+        near = np.abs(np.einsum("nj,j->n", arr, axis))
+        support = int(np.sum(near[free] > cos_win))
+        if support < min_support:
+            break
+        found.append((support, _canonical(axis)))
+        free &= near < cos_out
+    found.sort(key=lambda item: -item[0])
+    out = [v for _, axis in found for v in (axis, -axis)]
+    return out[:count]
+
+
 def rotation_between(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """The smallest rotation taking unit vector ``a`` to unit vector ``b``, ``(3, 3)``."""
     a = np.asarray(a, float) / np.linalg.norm(a)
