@@ -70,6 +70,17 @@ def setup_jax(args: argparse.Namespace | None = None) -> ModuleType:
     return jax
 
 
+def point_argument(text: str) -> tuple:
+    """An ``x,y,z`` command-line point in metres (argparse ``type``)."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected x,y,z in metres, e.g. 1.0,2.5,1.2")
+    return values
+
+
 def add_cache_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache-dir", default=None,
                    help=f"persistent XLA compilation cache (default $JAXAVOID_CACHE_DIR or "

@@ -4,17 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from .common import Spinner, Subparsers, add_cache_options, setup_jax, write_or_fallback
-
-
-def _point(text: str) -> tuple:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected x,y,z in metres, e.g. 1.0,2.5,1.2")
-    return values
+from .common import (
+    Spinner,
+    Subparsers,
+    add_cache_options,
+    point_argument,
+    setup_jax,
+    write_or_fallback,
+)
 
 
 def register(subparsers: Subparsers) -> None:
@@ -23,11 +20,14 @@ def register(subparsers: Subparsers) -> None:
         description="Voxelizes the room with the UAV clearance, runs 3D A* within the flight "
                     "band 0..h_max and prunes the path to waypoints in line of sight.")
     p.add_argument("room", help="room file (TOML)")
-    p.add_argument("--start", required=True, type=_point, help="x,y,z in metres")
-    p.add_argument("--goal", required=True, type=_point, help="x,y,z in metres")
+    p.add_argument("--start", required=True, type=point_argument, help="x,y,z in metres")
+    p.add_argument("--goal", required=True, type=point_argument, help="x,y,z in metres")
     p.add_argument("--voxel", type=float, default=0.15, help="lattice spacing, m (0.15)")
     p.add_argument("--speed", type=float, default=1.0, help="cruise speed, m/s (1.0)")
     p.add_argument("--out", help="write the route as a TOML [route] table")
+    p.add_argument("--ignore-unknown", action="store_true",
+                   help='treat kind = "unknown" prisms (space no scanner ray passed through) as '
+                        "free; by default they are obstacles")
     add_cache_options(p)
     p.set_defaults(func=run)
 
@@ -43,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
         check_file(args.out, "--out")  # before the work
     setup_jax(args)
     room = load_room(args.room)
+    if args.ignore_unknown:
+        room = room.without_unknown()
     with Spinner("planning the route (voxel A*)"):
         route = plan_route(room, args.start, args.goal, voxel=args.voxel, speed=args.speed)
     print(f"{len(route.waypoints)} waypoints, {route.length:.2f} m, {route.total_time:.2f} s at "

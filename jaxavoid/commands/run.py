@@ -74,6 +74,9 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument("--plan-around", action="store_true",
                    help="detour route legs that cross a prism (voxel A*, hovering at each turn) "
                         "instead of refusing the route")
+    p.add_argument("--ignore-unknown", action="store_true",
+                   help='treat the room\'s kind = "unknown" prisms (space no scanner ray passed '
+                        "through) as free; by default they are obstacles")
     p.set_defaults(func=main)
 
 
@@ -195,6 +198,10 @@ def main(args: argparse.Namespace) -> int:
 
         vehicle = load_vehicle(args.vehicle)
     scenario = load_scenario(args.scenario)
+    if args.ignore_unknown:
+        import dataclasses
+
+        scenario = dataclasses.replace(scenario, room=scenario.room.without_unknown())
     if scenario.route is None:
         print(f"note: {scenario.name} has no [route]; flying its avoidance leg alone")
     options = MissionOptions(nstep=args.nstep, a=args.a, b=args.b, seed=args.seed,

@@ -149,11 +149,20 @@ def cluster_boxes(points: np.ndarray, *, cell: float = 0.1, floor_map: FloorMap 
     for r in rects:
         inside = ((grid.ij[:, 0] >= r[0]) & (grid.ij[:, 0] < r[1])
                   & (grid.ij[:, 1] >= r[2]) & (grid.ij[:, 1] < r[3]))
-        p = points[inside]
-        lo, hi = p.min(axis=0), p.max(axis=0)
-        if lo[2] < floor_snap:
-            lo[2] = 0.0
-        if ceiling is not None and hi[2] > ceiling - ceiling_snap:
-            hi[2] = ceiling
-        boxes.append((lo, hi))
+        boxes.append(snap_box(points[inside], floor_snap=floor_snap, ceiling=ceiling,
+                              ceiling_snap=ceiling_snap))
     return boxes
+
+
+def snap_box(points: np.ndarray, *, floor_snap: float, ceiling: float | None,
+             ceiling_snap: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo (3,), hi (3,))`` around ``(N, 3)`` points; a bottom within ``floor_snap`` m of the
+    floor drops to z = 0 and a top within ``ceiling_snap`` of the ``ceiling`` rises to it.
+    Anything else keeps its true extent: a beam hanging from the ceiling is a box from its
+    bottom up, not a column from the floor."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    if lo[2] < floor_snap:
+        lo[2] = 0.0
+    if ceiling is not None and hi[2] > ceiling - ceiling_snap:
+        hi[2] = ceiling
+    return lo, hi

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import ScanError
 from ..world.scenario import RoomSpec
+from .cloud import Cloud
 
 FLOOR, CEILING = -1, -2
 """Labels of floor and ceiling points (prism points carry their prism index)."""
@@ -36,11 +37,17 @@ class SyntheticScan:
       points: ``(N, 3)`` points, metres, room frame.
       labels: ``(N,)`` int, prism index hit, or FLOOR (-1) / CEILING (-2).
       stations: ``(S, 3)`` scanner positions, metres.
+      station: ``(N,)`` int, the row of ``stations`` each point was measured from.
     """
 
     points: np.ndarray
     labels: np.ndarray
     stations: np.ndarray
+    station: np.ndarray
+
+    def to_cloud(self) -> Cloud:
+        """The scan as a :class:`~jaxavoid.scan.cloud.Cloud` with its sensor positions."""
+        return Cloud(self.points, self.station, self.stations)
 
 
 def room_bounds(room: RoomSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -137,8 +144,9 @@ def terrestrial_scan(room: RoomSpec, stations: ArrayLike, *, step_deg: float = 0
     dirs = sphere_directions(step_deg, step_deg)
     out = [_cast(scene, tri_labels, np.broadcast_to(s, dirs.shape), dirs, noise, max_range, rng)
            for s in stations]
+    station = np.concatenate([np.full(len(o[0]), k) for k, o in enumerate(out)])
     return SyntheticScan(np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
-                         stations)
+                         stations, station)
 
 
 def path_stations(path: ArrayLike, spacing: float) -> np.ndarray:
@@ -162,8 +170,8 @@ def mobile_scan(room: RoomSpec, path: ArrayLike, *, spacing: float = 0.5,
     _check_stations(room, stations)
     scene, tri_labels = _scene(room, ceiling)
     rng = np.random.default_rng(seed)
-    pts, labels = [], []
-    for s in stations:
+    pts, labels, station = [], [], []
+    for k, s in enumerate(stations):
         u = rng.uniform(np.sin(np.deg2rad(-60.0)), 1.0, rays_per_station)
         a = rng.uniform(0.0, 2 * np.pi, rays_per_station)
         r = np.sqrt(1.0 - u**2)
@@ -172,7 +180,9 @@ def mobile_scan(room: RoomSpec, path: ArrayLike, *, spacing: float = 0.5,
                        max_range, rng)
         pts.append(p)
         labels.append(lab)
-    return SyntheticScan(np.concatenate(pts), np.concatenate(labels), stations)
+        station.append(np.full(len(p), k))
+    return SyntheticScan(np.concatenate(pts), np.concatenate(labels), stations,
+                         np.concatenate(station))
 
 
 def free_stations(room: RoomSpec, count: int, *, height: float = 1.5, keep_out: float = 0.6,

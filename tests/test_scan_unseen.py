@@ -1,0 +1,167 @@
+"""Room models that never call unseen space free (issue 14): occluded synthetic scans.
+
+The warehouse (two 8 m racks 3 m apart, a machine, a column) is scanned from one station
+south of the racks and from two stations in opposite corners; the school hall (pillars,
+lockers, a low table, a beam 0.5 m below the ceiling) from two. The clouds are small (1 deg
+steps) so the default run stays fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxavoid.scan import ScanParams, box_iou, scan_to_room, synthetic
+from jaxavoid.scan.cover import coverage_report
+from jaxavoid.scan.occupancy import FREE
+from jaxavoid.world.scenario import load_room
+
+ROOMS = Path(__file__).resolve().parents[1] / "scenarios" / "rooms"
+PARAMS = ScanParams(voxel=0.08)
+ONE = [[7.0, 2.0, 1.5]]
+TWO = [[2.0, 2.0, 1.5], [14.0, 10.5, 1.5]]
+HALL = [[3.0, 3.0, 1.5], [11.0, 7.0, 1.5]]
+
+
+def _boxes(prisms):
+    return [(np.subtract(p.center, p.half), np.add(p.center, p.half)) for p in prisms]
+
+
+def _fit(room_name, stations, step_deg=0.7, **overrides):
+    truth = load_room(ROOMS / f"{room_name}.toml")
+    scan = synthetic.terrestrial_scan(truth, stations, step_deg=step_deg, noise=0.003, seed=1)
+    return truth, scan_to_room(scan.to_cloud(), PARAMS, **overrides)
+
+
+@pytest.fixture(scope="module")
+def warehouse_one():
+    return _fit("warehouse", ONE)
+
+
+@pytest.fixture(scope="module")
+def warehouse_two():
+    return _fit("warehouse", TWO)
+
+
+@pytest.fixture(scope="module")
+def hall_two():
+    return _fit("school_hall", HALL)
+
+
+def _inside_lo_hi(truth):
+    lo, hi = synthetic.room_bounds(truth)
+    return lo + [0.2, 0.2, 0.0], hi - [0.2, 0.2, 0.0]
+
+
+def _modelled(truth, result):
+    """The true boxes clipped to the model's room (a scan that never saw the far end of the
+    room models it up to the edge of what it saw, and closes it there)."""
+    lo, hi = result.interior
+    lo, hi = lo - 0.2, hi + 0.2  # the walls' and edge slabs' thickness
+    out = []
+    for a, b in _boxes(truth.prisms):
+        a, b = np.maximum(a, lo), np.minimum(b, hi)
+        out.append((a, b) if np.all(b > a) else None)
+    return out
+
+
+@pytest.mark.parametrize("case", ["warehouse_one", "warehouse_two", "hall_two"])
+def test_no_true_box_is_left_outside_the_prisms(case, request):
+    truth, result = request.getfixturevalue(case)
+    lo, hi = _inside_lo_hi(truth)
+    clipped = _modelled(truth, result)
+    names = [p.name for p, box in zip(truth.prisms, clipped, strict=True) if box is not None]
+    report = coverage_report([b for b in clipped if b is not None],
+                             _boxes(result.room.prisms), lo, hi)
+    worst = {n: round(float(u), 4) for n, u in zip(names, report.uncovered, strict=True)
+             if u > 0.02}
+    assert not worst, f"true boxes more than 2 % outside the prisms: {worst}"
+    if case != "warehouse_one":  # two stations see the whole room
+        assert len(names) == len(truth.prisms)
+
+
+def test_two_stations_cover_little_free_space(warehouse_one, warehouse_two):
+    truth, one = warehouse_one
+    _, two = warehouse_two
+    lo, hi = _inside_lo_hi(truth)
+    f1 = coverage_report(_boxes(truth.prisms), _boxes(one.room.prisms), lo, hi)
+    f2 = coverage_report(_boxes(truth.prisms), _boxes(two.room.prisms), lo, hi)
+    assert f2.free_covered_fraction <= 0.15, f2.free_covered_fraction
+    assert f2.free_covered_fraction < f1.free_covered_fraction
+
+
+def test_unseen_space_is_written_as_unknown_prisms(warehouse_one):
+    truth, result = warehouse_one
+    kinds = [p.kind for p in result.room.prisms]
+    assert kinds.count("unknown") > 0
+    # the aisle between the racks, low down, is hidden from the southern station
+    aisle = np.array([7.0, 6.5, 1.0])
+    held = [p for p in result.room.prisms
+            if np.all(np.abs(aisle - np.asarray(p.center)) <= np.asarray(p.half))]
+    assert held, "the hidden aisle is inside no prism"
+    assert result.occupancy.state[tuple(result.occupancy.index(aisle[None])[0])] != FREE
+    # the open floor in front of the station was seen: no prism there
+    front = np.array([7.0, 3.0, 1.0])
+    assert not any(np.all(np.abs(front - np.asarray(p.center)) < np.asarray(p.half))
+                   for p in result.room.prisms)
+    assert all(p.fill is not None and 0.0 <= p.fill <= 1.0 for p in result.room.prisms)
+
+
+def test_a_rack_seen_from_the_front_is_deep_not_a_slab(warehouse_one):
+    truth, result = warehouse_one
+    rack = next(p for p in truth.prisms if p.name == "rack A")
+    objects = [p for p in result.room.prisms if p.kind == "object"]
+    best = max(objects, key=lambda p: box_iou(_boxes([rack])[0], _boxes([p])[0]))
+    assert 2 * best.half[1] >= 0.9, best
+
+
+@pytest.mark.parametrize("case", ["warehouse_one", "warehouse_two", "hall_two"])
+def test_walls_are_closed(case, request):
+    _, result = request.getfixturevalue(case)
+    boxes = _boxes(result.room.prisms)
+    lo, hi = result.interior
+    ring = []  # just outside the modelled room, where its walls or edge slabs must be
+    for z in np.arange(0.3, result.room.h_max, 0.5):
+        for x in np.arange(lo[0] - 0.1, hi[0] + 0.1, 0.1):
+            ring += [[x, lo[1] - 0.1, z], [x, hi[1] + 0.1, z]]
+        for y in np.arange(lo[1] - 0.1, hi[1] + 0.1, 0.1):
+            ring += [[lo[0] - 0.1, y, z], [hi[0] + 0.1, y, z]]
+    ring = np.array(ring)
+    held = np.zeros(len(ring), bool)
+    for blo, bhi in boxes:
+        held |= np.all((ring >= blo - 0.05) & (ring <= bhi + 0.05), axis=1)
+    assert held.all(), f"{(~held).sum()} of {len(ring)} points on the walls' line are free: " \
+                       f"{ring[~held][:5].round(2).tolist()}"
+
+
+def test_a_hanging_beam_keeps_its_true_extent(hall_two):
+    truth, result = hall_two
+    beam = _boxes([next(p for p in truth.prisms if p.kind == "beam")])[0]
+    best = max(_boxes([p for p in result.room.prisms if p.kind == "object"]),
+               key=lambda b: box_iou(beam, b))
+    assert box_iou(beam, best) > 0.6
+    assert best[0][2] > 3.2, "the beam became a column from the floor"
+
+
+def test_the_room_file_round_trips_with_kinds_and_fill(warehouse_one, tmp_path):
+    from jaxavoid.world.scenario import load_room as load, save_room
+
+    _, result = warehouse_one
+    save_room(result.room, tmp_path / "room.toml")
+    back = load(tmp_path / "room.toml")
+    assert [p.kind for p in back.prisms] == [p.kind for p in result.room.prisms]
+    assert back.without_unknown().prisms == tuple(p for p in back.prisms
+                                                  if p.kind != "unknown")
+
+
+def test_without_origins_nothing_unseen_is_modelled():
+    truth = load_room(ROOMS / "warehouse.toml")
+    scan = synthetic.terrestrial_scan(truth, ONE, step_deg=1.0, noise=0.003, seed=1)
+    result = scan_to_room(scan.points, PARAMS)
+    assert result.occupancy is None
+    assert all(p.kind != "unknown" for p in result.room.prisms)
+    with_origin = scan_to_room(scan.points, PARAMS, origin=ONE[0])
+    assert with_origin.occupancy is not None
+    assert any(p.kind == "unknown" for p in with_origin.room.prisms)
