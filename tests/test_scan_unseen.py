@@ -165,3 +165,93 @@ def test_without_origins_nothing_unseen_is_modelled():
     with_origin = scan_to_room(scan.points, PARAMS, origin=ONE[0])
     assert with_origin.occupancy is not None
     assert any(p.kind == "unknown" for p in with_origin.room.prisms)
+
+
+PUMP = Path(__file__).resolve().parent / "data" / "e57" / "pumpAVisualReferenceImage.e57"
+
+
+def test_the_pump_e57_scan_reads_directly_and_its_pipe_is_inside_prisms(tmp_path, capsys):
+    from jaxavoid.cli import main
+    from jaxavoid.world.route import plan_route
+
+    out, fig = tmp_path / "pump.toml", tmp_path / "pump.png"
+    assert main(["scan", str(PUMP), "--h-max", "3.6", "--out", str(out),
+                 "--figure", str(fig)]) == 0
+    printed = capsys.readouterr().out
+    assert "unknown" in printed and "warning" not in printed  # the E57 file holds the pose
+    room = load_room(out)
+    assert sum(p.kind == "unknown" for p in room.prisms) > 0 and fig.stat().st_size > 10000
+    result = scan_to_room(PUMP, h_max=3.6)
+    pipe = result.points[result.points[:, 2] > 2.9]  # the arching pipe over the pump
+    held = np.zeros(len(pipe), bool)
+    for lo, hi in _boxes([p for p in room.prisms if p.kind != "unknown"]):
+        held |= np.all((pipe >= lo - 1e-6) & (pipe <= hi + 1e-6), axis=1)
+    assert held.all(), f"{(~held).sum()} pipe points outside every object prism"
+    # from one station the pump room is almost all unseen: route in the model with unseen
+    # space taken as free, between the two observed-free points farthest apart; the route
+    # keeps the clearance from every pipe point
+    seen = room.without_unknown()
+    start, goal = _far_pair(result.occupancy, seen)
+    route = plan_route(seen, start, goal, voxel=0.1)
+    w = np.asarray(route.waypoints)
+    path = np.concatenate([w[i] + np.linspace(0, 1, 50)[:, None] * (w[i + 1] - w[i])
+                           for i in range(len(w) - 1)])
+    gap = np.linalg.norm(path[:, None] - pipe[None], axis=2).min()
+    assert gap >= seen.clearance
+
+
+def _far_pair(occ, room):
+    """The two observed-free voxel centres farthest apart, clear of every prism by the
+    clearance and a voxel, inside the flight band."""
+    cells = occ.centers(occ.state == FREE)
+    cells = cells[(cells[:, 2] > 0.4) & (cells[:, 2] < room.h_max - 0.2)]
+    lo, hi = synthetic.room_bounds(room)  # the planning volume
+    cells = cells[np.all((cells[:, :2] > lo[:2] + 0.2) & (cells[:, :2] < hi[:2] - 0.2), axis=1)]
+    for lo, hi in _boxes(room.prisms):
+        cells = cells[~np.all((cells > lo - room.clearance - 0.1)
+                              & (cells < hi + room.clearance + 0.1), axis=1)]
+    cells = cells[:: max(len(cells) // 1000, 1)]
+    far = np.linalg.norm(cells[:, None] - cells[None], axis=2)
+    i, j = np.unravel_index(np.argmax(far), far.shape)
+    return cells[i], cells[j]
+
+
+def test_a_las_scan_with_an_origin_becomes_the_expected_room(tmp_path):
+    import laspy
+
+    truth = load_room(ROOMS / "school_hall.toml")
+    scan = synthetic.terrestrial_scan(truth, HALL[:1], step_deg=0.8, noise=0.003, seed=2)
+    header = laspy.LasHeader(point_format=3, version="1.4")
+    header.scales, header.offsets = [0.001] * 3, [0.0] * 3
+    data = laspy.LasData(header)
+    data.x, data.y, data.z = scan.points.T
+    data.write(tmp_path / "hall.las")
+    result = scan_to_room(tmp_path / "hall.las", PARAMS, origin=HALL[0])
+    assert result.occupancy is not None
+    found = _boxes([p for p in result.room.prisms if p.kind == "object"])
+    for name in ("pillar west", "lockers", "low table"):
+        box = _boxes([next(p for p in truth.prisms if p.name == name)])[0]
+        assert max(box_iou(box, f) for f in found) > 0.5, name
+
+
+def test_an_arch_is_split_into_boxes_that_leave_its_opening_free():
+    from jaxavoid.world.scenario import Prism, RoomSpec
+
+    walls = [p for p in load_room(ROOMS / "school_hall.toml").prisms if p.kind == "wall"]
+    arch = [Prism("leg west", (6.15, 5.0, 1.25), (0.15, 0.25, 1.25)),
+            Prism("leg east", (7.85, 5.0, 1.25), (0.15, 0.25, 1.25)),
+            Prism("lintel", (7.0, 5.0, 2.65), (1.0, 0.25, 0.15))]
+    truth = RoomSpec(3.7, 0.3, tuple(walls + arch))
+    scan = synthetic.terrestrial_scan(truth, [[7.0, 2.0, 1.5], [7.0, 8.0, 1.5]], step_deg=0.6,
+                                      noise=0.003, seed=3)
+    result = scan_to_room(scan.to_cloud(), PARAMS)
+    objects = [p for p in result.room.prisms if p.kind == "object"]
+    assert len(objects) >= 3
+    opening = np.array([7.0, 5.0, 1.2])  # under the lintel, between the legs
+    assert not any(np.all(np.abs(opening - np.asarray(p.center)) < np.asarray(p.half))
+                   for p in result.room.prisms)
+    pts = scan.points[scan.labels >= len(walls)]
+    held = np.zeros(len(pts), bool)
+    for lo, hi in _boxes(objects):
+        held |= np.all((pts >= lo - 0.02) & (pts <= hi + 0.02), axis=1)
+    assert held.mean() > 0.999

@@ -52,6 +52,8 @@ class ScanParams:
         space is not modelled either: what is not a wall is left to obstacle detection).
       cluster_eps: DBSCAN radius (None: 2.5 voxels). min_cluster_points: smaller clusters drop.
       cell: occupancy grid cell of the box splitter. min_fill: split boxes filled less.
+      min_seen_fill: with an occupancy grid, split boxes of which less than this share is
+        not observed free (occupied or unknown).
       seed: RANSAC seed (results are deterministic for a given seed).
       unknown: model unseen space when the sensor origins are known: rays classify a voxel
         grid into free, occupied and unknown; object boxes grow over the unknown space behind
@@ -91,6 +93,7 @@ class ScanParams:
     unknown: bool = True
     unknown_voxel: float = 0.1
     unknown_depth: float = 1.5
+    min_seen_fill: float = 0.9
     min_gap: float = 0.3
     min_opening: float = 0.6
     min_pocket: float = 0.3
@@ -222,7 +225,7 @@ def scan_to_room(cloud: str | os.PathLike | ArrayLike | Cloud,
     if p.unknown and p.objects and origins.shape[0] and np.any(scan.station >= 0):
         hits = level.rotate(scan.points[scan.station >= 0], rot) + shift
         band = (hits[:, 2] > -p.plane_dist) & (hits[:, 2] < top + p.plane_dist)
-        inside = unseen.interior(found, hits[band], top)
+        inside = unseen.interior(found, hits[band], origins, top)
         occ = _occupancy(scan, hits, origins, inside, p)
         tick("free space")
         closing = unseen.close_walls(found, occ, inside, thickness=p.wall_thickness, top=top,
@@ -237,7 +240,7 @@ def scan_to_room(cloud: str | os.PathLike | ArrayLike | Cloud,
             prisms.append(_prism(f"object {k + 1}", lo, hi, "object"))
     tick("objects")
     if occ is not None:
-        prisms += _unknown_prisms(occ, inside, prisms, P[labels == NOISE], p)
+        prisms += _unseen_prisms(occ, inside, prisms, P[labels == NOISE], p)
         free = FreeGrid(occ.state == occupancy.FREE, occ.origin, occ.voxel)
         prisms = [dataclasses.replace(q, fill=_fill(free, q)) for q in prisms]
         tick("unknown")
@@ -308,13 +311,17 @@ def _occupancy(scan: Cloud, hits, origins, inside, p: ScanParams) -> Occupancy:
                               max_rays=p.max_rays, seed=p.seed)
 
 
-def _unknown_prisms(occ, inside, prisms, unexplained, p: ScanParams):
-    """``kind = "unknown"`` prisms over the room's voxels no ray saw free and no prism holds."""
+def _unseen_prisms(occ, inside, prisms, unexplained, p: ScanParams):
+    """Object prisms over the hits of points no prism explains, then ``kind = "unknown"``
+    prisms over the room's voxels no ray saw free and no prism holds."""
     held = [(np.subtract(q.center, q.half), np.add(q.center, q.half)) for q in prisms]
-    found = unseen.unknown_boxes(occ, inside, held, unexplained=unexplained,
-                                 floor_layer=max(2 * p.plane_dist, p.unknown_voxel),
-                                 min_pocket=p.min_pocket)
-    return [_prism(f"unknown {k + 1}", lo, hi, "unknown") for k, (lo, hi) in enumerate(found)]
+    small = unseen.unexplained_boxes(occ, inside, held, unexplained,
+                                     floor_layer=max(2 * p.plane_dist, p.unknown_voxel))
+    out = [_prism(f"points {k + 1} (no object)", lo, hi, "object")
+           for k, (lo, hi) in enumerate(small)]
+    found = unseen.unknown_boxes(occ, inside, held + small, min_pocket=p.min_pocket)
+    return out + [_prism(f"unknown {k + 1}", lo, hi, "unknown") for k, (lo, hi) in
+                  enumerate(found)]
 
 
 def _fill(grid: FreeGrid, prism: Prism) -> float:
@@ -382,7 +389,7 @@ def _objects(P, labels, ceiling, p: ScanParams, occ: Occupancy | None, inside):
                                         min_fill=p.min_fill, ceiling=ceiling, floor_snap=snap)
         else:
             found = [boxes.snap_box(P[members[g]], floor_snap=snap, ceiling=ceiling)
-                     for g in split_cluster(P[members], grid, min_fill=p.min_fill)]
+                     for g in split_cluster(P[members], grid, min_fill=p.min_seen_fill)]
         for lo, hi in found:
             lo, hi = _thicken(lo, hi, p.voxel)
             if occ is not None:

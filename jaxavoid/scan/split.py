@@ -60,7 +60,10 @@ def _tight(ijk):
 
 
 def _best_cut(grid, ijk, min_voxels):
-    """``(score, mask of the lower half)`` of the cut with the highest fill, or None."""
+    """``(free voxels left, mask of the lower half)`` of the cut that leaves the fewest
+    observed-free voxels inside the two halves' boxes, or None. The absolute count, not the
+    fill ratio, is what matters: a cut that shaves a thin, full slab off a box raises its
+    ratio without removing any free space."""
     best = None
     for axis in range(3):
         order = np.argsort(ijk[:, axis], kind="stable")
@@ -76,13 +79,11 @@ def _best_cut(grid, ijk, min_voxels):
             right = (hi_min[k + 1], hi_max[k + 1] + 1)
             if min(left[1][axis] - left[0][axis], right[1][axis] - right[0][axis]) < min_voxels:
                 continue
-            vol = [int(np.prod(b - a)) for a, b in (left, right)]
-            free = [grid.free_count(*left), grid.free_count(*right)]
-            score = 1.0 - sum(free) / sum(vol)
-            if best is None or score > best[0]:
+            free = grid.free_count(*left) + grid.free_count(*right)
+            if best is None or free < best[0]:
                 mask = np.zeros(len(ijk), bool)
                 mask[order[:k + 1]] = True
-                best = (score, mask)
+                best = (free, mask)
     return best
 
 
@@ -92,7 +93,7 @@ def _split(grid, ijk, min_fill, min_voxels, depth):
     if fill >= min_fill or depth <= 0 or len(ijk) < 2:
         return [np.arange(len(ijk))]
     best = _best_cut(grid, ijk, min_voxels)
-    if best is None or best[0] < fill - 1e-12:
+    if best is None or best[0] > grid.free_count(lo, hi):
         return [np.arange(len(ijk))]
     out = []
     for part in (np.flatnonzero(best[1]), np.flatnonzero(~best[1])):
@@ -127,9 +128,9 @@ def split_cluster(points: np.ndarray, grid: FreeGrid, *, min_fill: float = 0.65,
     """Groups of the cluster's ``(N, 3)`` points, one box each: index arrays into ``points``.
 
     A group's box (its points' extent) is cut while its fill is below ``min_fill``, down to
-    ``max_depth`` levels, at the cut with the highest fill of the two halves. A cut that does
-    not lower the fill is taken too, because an arch needs two cuts before its fill rises (the
-    first separates a leg or the top bar and leaves the total volume unchanged). No half is
+    ``max_depth`` levels, at the cut that leaves the fewest observed-free voxels in the two
+    halves. A cut that removes no free space is taken too, because an arch needs two cuts
+    before any goes (the first separates a leg or the top bar). No half is
     thinner than ``min_voxels`` voxels along the cut. Groups whose joint box is filled at
     least ``min_fill`` are merged again afterwards. Every point is in exactly one group.
     """

@@ -23,12 +23,14 @@ from .occupancy import FREE, OCCUPIED, UNKNOWN, Occupancy
 from .walls import Wall
 
 
-def interior(walls: list[Wall], points: np.ndarray, top: float) -> tuple[np.ndarray, np.ndarray]:
+def interior(walls: list[Wall], points: np.ndarray, origins: np.ndarray,
+             top: float) -> tuple[np.ndarray, np.ndarray]:
     """``(lo (3,), hi (3,))`` of the room's inside: bounded by the outermost face on each side
-    that has walls, else by the extent of the ``(N, 3)`` hit points (the edge of what the
-    scanner saw); from the floor to ``top``."""
-    lo = np.append(points[:, :2].min(axis=0), 0.0)
-    hi = np.append(points[:, :2].max(axis=0), top)
+    that has walls, else by the extent of the ``(N, 3)`` hit points and the ``(S, 3)`` sensor
+    positions (the edge of what the scanner saw); from the floor to ``top``."""
+    seen = np.concatenate([points[:, :2], origins[:, :2]])
+    lo = np.append(seen.min(axis=0), 0.0)
+    hi = np.append(seen.max(axis=0), top)
     for a in (0, 1):
         neg = [w.position for w in walls if w.axis == a and w.outward < 0]
         pos = [w.position for w in walls if w.axis == a and w.outward > 0]
@@ -136,31 +138,40 @@ def in_boxes(occ: Occupancy, boxes: list[tuple[np.ndarray, np.ndarray]]) -> np.n
     return mask
 
 
-def unknown_boxes(occ: Occupancy, inside: tuple[np.ndarray, np.ndarray],
-                  prisms: list[tuple[np.ndarray, np.ndarray]], *, unexplained: np.ndarray,
-                  floor_layer: float, min_pocket: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Boxes over the room's voxels that no ray showed free and no prism holds.
-
-    ``inside`` bounds the room; ``unexplained`` are ``(K, 3)`` points no prism, wall, floor or
-    ceiling explains (their voxels are covered as well, as occupied); voxels below
-    ``floor_layer`` m hold the floor's own hits and are left out unless unknown. Unknown
-    pockets thinner than ``min_pocket`` m in every direction that lie in observed free space
-    (the gaps between far, sparse rays) are taken as free: an object that size would have
-    stopped the rays around it. The rest is covered on the voxel grid.
-    """
+def _region(occ: Occupancy, inside: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     a, b = _index_box(occ, *inside)
     region = np.zeros(occ.state.shape, bool)
     region[tuple(slice(i, j) for i, j in zip(a, b, strict=True))] = True
+    return region
+
+
+def unexplained_boxes(occ: Occupancy, inside: tuple[np.ndarray, np.ndarray],
+                      prisms: list[tuple[np.ndarray, np.ndarray]], points: np.ndarray, *,
+                      floor_layer: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Boxes over the occupied voxels of ``(K, 3)`` points that no prism, wall, floor or
+    ceiling explains (clusters too small to be objects), inside the room and at least
+    ``floor_layer`` m above the floor: they were seen, so they are obstacles."""
     state = occ.state
-    mask = region & (state == UNKNOWN)
-    size = max(int(round(min_pocket / occ.voxel)), 1)
-    mask = ndimage.binary_opening(mask, structure=np.ones((size,) * 3, bool)) & mask
-    if len(unexplained):
-        hit = np.zeros(state.shape, bool)
-        ijk = occ.index(unexplained)
+    hit = np.zeros(state.shape, bool)
+    if len(points):
+        ijk = occ.index(points)
         ijk = ijk[np.all((ijk >= 0) & (ijk < np.asarray(state.shape)), axis=1)]
         hit[tuple(ijk.T)] = True
-        z = occ.origin[2] + (np.arange(state.shape[2]) + 0.5) * occ.voxel
-        mask |= region & hit & (state == OCCUPIED) & (z >= floor_layer)[None, None, :]
-    mask &= ~in_boxes(occ, prisms)
-    return cover_boxes(mask, occ.origin, occ.voxel)
+    z = occ.origin[2] + (np.arange(state.shape[2]) + 0.5) * occ.voxel
+    mask = _region(occ, inside) & hit & (state == OCCUPIED) & (z >= floor_layer)[None, None, :]
+    return cover_boxes(mask & ~in_boxes(occ, prisms), occ.origin, occ.voxel)
+
+
+def unknown_boxes(occ: Occupancy, inside: tuple[np.ndarray, np.ndarray],
+                  prisms: list[tuple[np.ndarray, np.ndarray]], *,
+                  min_pocket: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Boxes over the room's (``inside``) voxels that no ray reached and no prism holds.
+
+    Unknown pockets thinner than ``min_pocket`` m in every direction that lie in observed free
+    space (the gaps between far, sparse rays) are taken as free: an object that size would
+    have stopped the rays around it. The rest is covered on the voxel grid.
+    """
+    mask = _region(occ, inside) & (occ.state == UNKNOWN)
+    size = max(int(round(min_pocket / occ.voxel)), 1)
+    mask = ndimage.binary_opening(mask, structure=np.ones((size,) * 3, bool)) & mask
+    return cover_boxes(mask & ~in_boxes(occ, prisms), occ.origin, occ.voxel)
