@@ -255,3 +255,19 @@ def test_an_arch_is_split_into_boxes_that_leave_its_opening_free():
     for lo, hi in _boxes(objects):
         held |= np.all((pts >= lo - 0.02) & (pts <= hi + 0.02), axis=1)
     assert held.mean() > 0.999
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_rotated_scan_with_its_stations_is_levelled_the_right_way_up(seed):
+    from scipy.spatial.transform import Rotation
+
+    from jaxavoid.scan import Cloud
+
+    truth = load_room(ROOMS / "school_hall.toml")
+    scan = synthetic.terrestrial_scan(truth, HALL, step_deg=1.0, noise=0.003, seed=seed)
+    turn = Rotation.random(random_state=seed + 10).as_matrix()
+    cloud = Cloud(scan.points @ turn.T + [5.0, -3.0, 2.0], scan.station,
+                  scan.stations @ turn.T + [5.0, -3.0, 2.0])
+    result = scan_to_room(cloud, PARAMS)
+    assert result.up @ (turn @ [0.0, 0.0, 1.0]) > np.cos(np.deg2rad(2.0))
+    assert abs(result.room.h_max - truth.h_max) < 0.05

@@ -83,8 +83,8 @@ def _fit_cloud(args: argparse.Namespace):
           f"({sum(result.timings.values()):.2f} s)")
     if result.occupancy is None:
         print("warning: the sensor positions are not known, so space the scanner never saw is "
-              "NOT modelled and may be called free; give --origin x,y,z (or a file that stores "
-              "them, such as E57)")
+              "NOT modelled and may be called free (and a cloud not stored z-up may be levelled "
+              "upside down); give --origin x,y,z (or a file that stores them, such as E57)")
     rows = "\n".join("  " + " ".join(f"{v: .6f}" for v in row) for row in result.transform)
     header = (f"Fitted by `jaxavoid scan` from {args.cloud}.\n"
               f"Room frame -> scan frame (4x4, p_scan = T @ p_room):\n{rows}")

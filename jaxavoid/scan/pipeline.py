@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import ScanError
 from ..world.scenario import Prism, RoomSpec
-from . import boxes, level, occupancy, prep, unseen, walls
+from . import boxes, level, occupancy, prep, unseen, upright, walls
 from .cloud import Cloud, read_scan
 from .io import is_organized
 from .occupancy import Occupancy
@@ -206,7 +206,7 @@ def scan_to_room(cloud: str | os.PathLike | ArrayLike | Cloud,
     tick("downsample")
     nrm = prep.normals(pts, radius=p.normal_radius or 2.5 * p.voxel)
     tick("normals")
-    P, N, rot, shift = _level(pts, nrm, p, path)
+    P, N, rot, shift = _level(pts, nrm, p, path, scan.origins)
     tick("level")
     ceiling, h_max, top, labels = _ceiling(P, N, p)
     tick("ceiling")
@@ -330,12 +330,23 @@ def _fill(grid: FreeGrid, prism: Prism) -> float:
     return round(grid.fill(lo, hi), 4)
 
 
-def _level(pts, nrm, p: ScanParams, path):
-    """Levelled, wall-aligned ``(points, normals, rotation, shift)``; ScanError without floor."""
+def _level(pts, nrm, p: ScanParams, path, origins):
+    """Levelled, wall-aligned ``(points, normals, rotation, shift)``; ScanError without floor.
+
+    A camera frame (organized PCD) or a given ``up`` takes the first floor found along the
+    priors; any other cloud is judged in every orientation (:func:`upright.choose_floor`,
+    with the ``(S, 3)`` sensor ``origins`` when known)."""
     floor = None
-    for up in _priors(p, path):
+    min_points = max(int(0.5 / p.voxel**2), 20)
+    priors = _priors(p, path)
+    camera = path is not None and is_organized(path)
+    if level.check_up(p.up) is None and not camera:
+        floor = upright.choose_floor(pts, nrm, origins, priors, dist=p.plane_dist,
+                                     min_points=min_points, max_tilt_deg=p.max_tilt_deg,
+                                     seed=p.seed)
+    for up in priors if floor is None else ():
         floor = level.find_floor(pts, nrm, up, dist=p.plane_dist, max_tilt_deg=p.max_tilt_deg,
-                                 min_points=max(int(0.5 / p.voxel**2), 20), seed=p.seed)
+                                 min_points=min_points, seed=p.seed)
         if floor is not None:
             break
     if floor is None:
