@@ -155,3 +155,32 @@ def read_e57(path: str | os.PathLike, *, min_points: int = 10) -> Cloud:
     if points.shape[0] < min_points:
         raise ScanError(f"{path}: only {points.shape[0]} valid points (need {min_points})")
     return Cloud(points, station, origins, str(path))
+
+
+def write_e57(cloud: Cloud, path: str | os.PathLike) -> None:
+    """Writes a :class:`Cloud` as an E57 file of one scan per station (pye57).
+
+    Each scan holds its station's points relative to the station (float32 coordinates, as
+    pye57 writes them) and a pose with the station as translation and no rotation, so
+    :func:`read_e57` gives back the points and the origins (stations without points are left
+    out). Raises ScanError when some point has no station or the file cannot be written.
+    """
+    import pye57
+
+    path = Path(path)
+    if np.any(cloud.station < 0):
+        raise ScanError(f"{path}: every point needs a station to be written as E57 "
+                        f"({int(np.sum(cloud.station < 0))} have none)")
+    try:
+        with pye57.E57(str(path), mode="w") as f:
+            for k, at in enumerate(cloud.origins):
+                local = cloud.points[cloud.station == k] - at
+                if len(local) == 0:
+                    continue
+                data = {"cartesianX": local[:, 0], "cartesianY": local[:, 1],
+                        "cartesianZ": local[:, 2]}
+                f.write_scan_raw(data, name=f"station {k + 1}",
+                                 rotation=np.array([1.0, 0.0, 0.0, 0.0]),
+                                 translation=np.asarray(at, float))
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise ScanError(f"{path}: could not be written ({_reason(exc)})") from None
