@@ -257,6 +257,19 @@ def test_room_file_round_trip(reference, tmp_path):
                                [p.center + p.half for p in result.room.prisms])
 
 
+def test_cli_scan_turns_an_ifc_model_into_a_room_file(reference, tmp_path, capsys):
+    from jaxavoid.cli import main
+
+    path, _ = reference
+    out, fig = tmp_path / "room.toml", tmp_path / "room.png"
+    assert main(["scan", str(path), "--out", str(out), "--figure", str(fig)]) == 0
+    assert_reference(load_room(out))
+    assert "storey 'Ground floor'" in capsys.readouterr().out
+    assert fig.stat().st_size > 10000
+    assert main(["scan", str(tmp_path / "missing.ifc")]) == 2
+    assert "missing.ifc" in capsys.readouterr().err
+
+
 def test_storey_by_name_and_given_h_max(reference):
     path, _ = reference
     result = ifc_to_room(path, storey="Ground floor", h_max=2.0, clearance=0.2)
