@@ -143,6 +143,21 @@ def test_a_hanging_beam_keeps_its_true_extent(hall_two):
                key=lambda b: box_iou(beam, b))
     assert box_iou(beam, best) > 0.6
     assert best[0][2] > 3.2, "the beam became a column from the floor"
+    assert best[1][2] > result.room.h_max + 0.2, "the beam was cut at the flight band"
+
+
+def test_an_object_above_the_flight_band_is_kept():
+    from jaxavoid.world.scenario import Prism, RoomSpec
+
+    hall = load_room(ROOMS / "school_hall.toml")
+    duct = Prism("duct", (3.0, 5.0, 3.85), (1.5, 0.2, 0.1))  # 3.75-3.95 m, above h_max 3.7
+    truth = RoomSpec(hall.h_max, hall.clearance, hall.prisms + (duct,))
+    scan = synthetic.terrestrial_scan(truth, HALL, step_deg=0.7, noise=0.003, seed=4)
+    result = scan_to_room(scan.to_cloud(), PARAMS)
+    box = _boxes([duct])[0]
+    best = max(_boxes([p for p in result.room.prisms if p.kind == "object"]),
+               key=lambda b: box_iou(box, b))
+    assert box_iou(box, best) > 0.5 and best[0][2] > result.room.h_max
 
 
 def test_the_room_file_round_trips_with_kinds_and_fill(warehouse_one, tmp_path):
