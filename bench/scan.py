@@ -39,7 +39,8 @@ from jaxavoid.world.scenario import load_room  # noqa: E402
 
 STEPS = ("read", "downsample", "normals", "level", "ceiling", "walls", "free space", "objects",
          "unknown")
-OCCLUSION = (("warehouse", "one station", [[7.0, 2.0, 1.5]]),
+OCCLUSION = (("warehouse", "one station", [[1.5, 2.0, 1.5]]),
+             ("warehouse", "one station, in front of rack A", [[7.0, 2.0, 1.5]]),
              ("warehouse", "two stations", [[2.0, 2.0, 1.5], [14.0, 10.5, 1.5]]),
              ("school_hall", "one station", [[3.0, 3.0, 1.5]]),
              ("school_hall", "two stations", [[3.0, 3.0, 1.5], [11.0, 7.0, 1.5]]))

@@ -1,7 +1,7 @@
 """Room models that never call unseen space free (issue 14): occluded synthetic scans.
 
-The warehouse (two 8 m racks 3 m apart, a machine, a column) is scanned from one station
-south of the racks and from two stations in opposite corners; the school hall (pillars,
+The warehouse (two 8 m racks 3 m apart, a machine, a column) is scanned from one station in
+its south-west corner and from two stations in opposite corners; the school hall (pillars,
 lockers, a low table, a beam 0.5 m below the ceiling) from two. The clouds are small (1 deg
 steps) so the default run stays fast.
 """
@@ -20,7 +20,7 @@ from jaxavoid.world.scenario import load_room
 
 ROOMS = Path(__file__).resolve().parents[1] / "scenarios" / "rooms"
 PARAMS = ScanParams(voxel=0.08)
-ONE = [[7.0, 2.0, 1.5]]
+ONE = [[1.5, 2.0, 1.5]]
 TWO = [[2.0, 2.0, 1.5], [14.0, 10.5, 1.5]]
 HALL = [[3.0, 3.0, 1.5], [11.0, 7.0, 1.5]]
 
@@ -78,8 +78,7 @@ def test_no_true_box_is_left_outside_the_prisms(case, request):
     worst = {n: round(float(u), 4) for n, u in zip(names, report.uncovered, strict=True)
              if u > 0.02}
     assert not worst, f"true boxes more than 2 % outside the prisms: {worst}"
-    if case != "warehouse_one":  # two stations see the whole room
-        assert len(names) == len(truth.prisms)
+    assert len(names) == len(truth.prisms)  # these stations see to every wall
 
 
 def test_two_stations_cover_little_free_space(warehouse_one, warehouse_two):
@@ -96,14 +95,14 @@ def test_unseen_space_is_written_as_unknown_prisms(warehouse_one):
     truth, result = warehouse_one
     kinds = [p.kind for p in result.room.prisms]
     assert kinds.count("unknown") > 0
-    # the aisle between the racks, low down, is hidden from the southern station
+    # the aisle between the racks, low down, is hidden from the corner station
     aisle = np.array([7.0, 6.5, 1.0])
     held = [p for p in result.room.prisms
             if np.all(np.abs(aisle - np.asarray(p.center)) <= np.asarray(p.half))]
     assert held, "the hidden aisle is inside no prism"
     assert result.occupancy.state[tuple(result.occupancy.index(aisle[None])[0])] != FREE
     # the open floor in front of the station was seen: no prism there
-    front = np.array([7.0, 3.0, 1.0])
+    front = np.array([5.0, 3.0, 1.0])
     assert not any(np.all(np.abs(front - np.asarray(p.center)) < np.asarray(p.half))
                    for p in result.room.prisms)
     assert all(p.fill is not None and 0.0 <= p.fill <= 1.0 for p in result.room.prisms)
