@@ -76,6 +76,10 @@ class PerceptionError(FieldError):
     """Sensor samples, motions or fit settings that perception cannot use (field, value, reason)."""
 
 
+class FleetError(FieldError):
+    """A fleet input (paths, separations) that cannot be used."""
+
+
 class MissionOptionsError(FieldError):
     """A :class:`~jaxavoid.mission.MissionOptions` field the mission runner cannot use."""
 
