@@ -118,7 +118,9 @@ class ScanResult:
       points: ``(M, 3)`` downsampled, levelled points, metres.
       labels: ``(M,)`` prism index per point, or FLOOR/CEILING/WALL_OR_OUTSIDE/NOISE.
       ceiling: ceiling height found in the data (m), or None.
-      n_walls: the first ``n_walls`` prisms of ``room`` are walls.
+      n_walls: the first ``n_walls`` prisms of ``room`` close the room: the walls found,
+        then (with an occupancy grid) the walls closing their gaps and the unknown slabs at
+        the edge of the scan; objects follow, then the unknown prisms.
       up: unit up vector in the scan frame.
       timings: seconds per step.
       occupancy: free / occupied / unknown voxels in the room frame, or None when the sensor
@@ -230,9 +232,10 @@ def scan_to_room(cloud: str | os.PathLike | ArrayLike | Cloud,
         tick("free space")
         closing = unseen.close_walls(found, occ, inside, thickness=p.wall_thickness, top=top,
                                      min_gap=p.min_gap, min_opening=p.min_opening)
-        for k, ((lo, hi), kind) in enumerate(closing):
-            what = "closes a gap" if kind == "wall" else "edge of the scan"
-            prisms.append(_prism(f"{kind} {k + 1} ({what})", lo, hi, kind))
+        for (lo, hi), kind in closing:
+            name = (f"wall {len(prisms) + 1} (closes a gap)" if kind == "wall"
+                    else f"unknown {len(prisms) + 1} (edge of the scan)")
+            prisms.append(_prism(name, lo, hi, kind))
     n_walls = len(prisms)
     if p.objects:
         for k, (members, lo, hi) in enumerate(_objects(P, labels, ceiling, p, occ, inside)):
@@ -320,7 +323,8 @@ def _unseen_prisms(occ, inside, prisms, unexplained, p: ScanParams):
     out = [_prism(f"points {k + 1} (no object)", lo, hi, "object")
            for k, (lo, hi) in enumerate(small)]
     found = unseen.unknown_boxes(occ, inside, held + small, min_pocket=p.min_pocket)
-    return out + [_prism(f"unknown {k + 1}", lo, hi, "unknown") for k, (lo, hi) in
+    first = len(prisms) + len(out) + 1
+    return out + [_prism(f"unknown {first + k}", lo, hi, "unknown") for k, (lo, hi) in
                   enumerate(found)]
 
 
