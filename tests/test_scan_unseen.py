@@ -193,9 +193,10 @@ def test_the_pump_e57_scan_reads_directly_and_its_pipe_is_inside_prisms(tmp_path
                  "--figure", str(fig)]) == 0
     printed = capsys.readouterr().out
     assert "unknown" in printed and "warning" not in printed  # the E57 file holds the pose
-    room = load_room(out)
-    assert sum(p.kind == "unknown" for p in room.prisms) > 0 and fig.stat().st_size > 10000
+    assert sum(p.kind == "unknown" for p in load_room(out).prisms) > 0
+    assert fig.stat().st_size > 10000
     result = scan_to_room(PUMP, h_max=3.6)
+    room = result.room  # the points and the prisms of one fit
     pipe = result.points[result.points[:, 2] > 2.9]  # the arching pipe over the pump
     held = np.zeros(len(pipe), bool)
     for lo, hi in _boxes([p for p in room.prisms if p.kind != "unknown"]):
