@@ -223,12 +223,13 @@ def scan_to_room(cloud: str | os.PathLike | ArrayLike | Cloud,
     labels[on_wall & (labels == NOISE)] = WALL_OR_OUTSIDE
     tick("walls")
     origins = level.rotate(scan.origins, rot) + shift
-    occ = inside = None
+    occ = inside = free = None
     if p.unknown and p.objects and origins.shape[0] and np.any(scan.station >= 0):
         hits = level.rotate(scan.points[scan.station >= 0], rot) + shift
         band = (hits[:, 2] > -p.plane_dist) & (hits[:, 2] < top + p.plane_dist)
         inside = unseen.interior(found, hits[band], origins, top)
         occ = _occupancy(scan, hits, origins, inside, p)
+        free = FreeGrid(occ.state == occupancy.FREE, occ.origin, occ.voxel)
         tick("free space")
         closing = unseen.close_walls(found, occ, inside, thickness=p.wall_thickness, top=top,
                                      min_gap=p.min_gap, min_opening=p.min_opening)
@@ -238,13 +239,13 @@ def scan_to_room(cloud: str | os.PathLike | ArrayLike | Cloud,
             prisms.append(_prism(name, lo, hi, kind))
     n_walls = len(prisms)
     if p.objects:
-        for k, (members, lo, hi) in enumerate(_objects(P, labels, ceiling, p, occ, inside)):
+        for k, (members, lo, hi) in enumerate(_objects(P, labels, ceiling, p, occ, free,
+                                                        inside)):
             labels[members[_inside(P[members], lo, hi, 1e-9)]] = len(prisms)
             prisms.append(_prism(f"object {k + 1}", lo, hi, "object"))
     tick("objects")
     if occ is not None:
         prisms += _unseen_prisms(occ, inside, prisms, P[labels == NOISE], p)
-        free = FreeGrid(occ.state == occupancy.FREE, occ.origin, occ.voxel)
         prisms = [dataclasses.replace(q, fill=_fill(free, q)) for q in prisms]
         tick("unknown")
     back = np.eye(4)
@@ -379,7 +380,8 @@ def _walls(P, N, rot, rest, p: ScanParams, min_top: float):
     return found, P, N, rot
 
 
-def _objects(P, labels, ceiling, p: ScanParams, occ: Occupancy | None, inside):
+def _objects(P, labels, ceiling, p: ScanParams, occ: Occupancy | None,
+             grid: FreeGrid | None, inside):
     """``[(member indices, lo, hi), ...]``: boxes of the DBSCAN clusters of unlabelled points.
 
     With an occupancy grid a cluster is split on observed free space in 3D
@@ -391,7 +393,6 @@ def _objects(P, labels, ceiling, p: ScanParams, occ: Occupancy | None, inside):
         return []
     cl = boxes.cluster(P[idx], eps=p.cluster_eps or 2.5 * p.voxel, min_points=5)
     fmap = boxes.FloorMap.from_points(P[labels == FLOOR], p.cell)
-    grid = None if occ is None else FreeGrid(occ.state == occupancy.FREE, occ.origin, occ.voxel)
     snap = max(0.15, 3 * p.plane_dist)
     ids, counts = np.unique(cl[cl >= 0], return_counts=True)
     out = []
