@@ -72,6 +72,19 @@ class Occupancy:
         p = np.asarray(points, float).reshape(-1, 3)
         return np.floor((p - self.origin) / self.voxel).astype(np.int64)
 
+    def voxel_range(self, lo: ArrayLike, hi: ArrayLike, *,
+                    whole: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Index range ``[a, b)`` (``(3,)`` int64 each, clipped to the grid) of the voxels the
+        box ``lo..hi`` (metres) meets, or with ``whole`` of those wholly inside it."""
+        shape = np.asarray(self.state.shape)
+        u0 = (np.asarray(lo, float) - self.origin) / self.voxel
+        u1 = (np.asarray(hi, float) - self.origin) / self.voxel
+        if whole:
+            a, b = np.ceil(u0 - 1e-9), np.floor(u1 + 1e-9)
+        else:
+            a, b = np.floor(u0 + 1e-9), np.ceil(u1 - 1e-9)
+        return (np.clip(a.astype(np.int64), 0, shape), np.clip(b.astype(np.int64), 0, shape))
+
     def lookup(self, points: ArrayLike) -> np.ndarray:
         """``(N,)`` uint8 state at ``(N, 3)`` points (metres); UNKNOWN off the grid."""
         idx = self.index(points)
@@ -326,15 +339,12 @@ def _box_index(occ, lo, hi):
     overlaps, ``inner`` those wholly inside it (or, on an axis where there is none, the voxel
     holding its middle)."""
     shape = np.asarray(occ.state.shape)
+    n0, n1 = occ.voxel_range(lo, hi, whole=True)
     u0, u1 = (lo - occ.origin) / occ.voxel, (hi - occ.origin) / occ.voxel
-    o0 = np.clip(np.floor(u0 + 1e-9).astype(np.int64), 0, shape)
-    o1 = np.clip(np.ceil(u1 - 1e-9).astype(np.int64), 0, shape)
-    n0 = np.ceil(u0 - 1e-9).astype(np.int64)
-    n1 = np.floor(u1 + 1e-9).astype(np.int64)
     mid = np.floor((u0 + u1) / 2).astype(np.int64)
     thin = n1 <= n0
     n0, n1 = np.where(thin, mid, n0), np.where(thin, mid + 1, n1)
-    return (o0, o1), (np.clip(n0, 0, shape), np.clip(n1, 0, shape))
+    return occ.voxel_range(lo, hi), (np.clip(n0, 0, shape), np.clip(n1, 0, shape))
 
 
 def _slab(state, i0, i1, axis, layer):

@@ -94,11 +94,8 @@ def close_walls(walls: list[Wall], occ: Occupancy, inside: tuple[np.ndarray, np.
 
 def _index_box(occ: Occupancy, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Voxel index range ``[a, b)`` of the voxels meeting the metric box (at least one)."""
-    shape = np.asarray(occ.state.shape)
-    a = np.floor((lo - occ.origin) / occ.voxel + 1e-9).astype(np.int64)
-    b = np.ceil((hi - occ.origin) / occ.voxel - 1e-9).astype(np.int64)
-    a = np.clip(a, 0, shape)
-    return a, np.clip(np.maximum(b, a + 1), 0, shape)
+    a, b = occ.voxel_range(lo, hi)
+    return a, np.minimum(np.maximum(b, a + 1), np.asarray(occ.state.shape))
 
 
 def _cover_not_free(occ, lo, hi, across, min_opening):
@@ -128,11 +125,8 @@ def _cover_not_free(occ, lo, hi, across, min_opening):
 def in_boxes(occ: Occupancy, boxes: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """``(X, Y, Z)`` bool: voxels wholly inside one of the boxes."""
     mask = np.zeros(occ.state.shape, bool)
-    shape = np.asarray(occ.state.shape)
     for lo, hi in boxes:
-        a = np.ceil((np.asarray(lo) - occ.origin) / occ.voxel - 1e-9).astype(np.int64)
-        b = np.floor((np.asarray(hi) - occ.origin) / occ.voxel + 1e-9).astype(np.int64)
-        a, b = np.clip(a, 0, shape), np.clip(b, 0, shape)
+        a, b = occ.voxel_range(lo, hi, whole=True)
         if np.all(b > a):
             mask[tuple(slice(i, j) for i, j in zip(a, b, strict=True))] = True
     return mask
