@@ -23,11 +23,13 @@ from .problem import (
     Leg as Leg,
     Limits as Limits,
     Obstacles as Obstacles,
+    Paths as Paths,
     Problem as Problem,
     Room as Room,
     Weights as Weights,
     make_leg as make_leg,
     make_obstacles as make_obstacles,
+    make_paths as make_paths,
     make_problem as make_problem,
     make_room as make_room,
 )

@@ -164,14 +164,36 @@ class Obstacles(NamedTuple):
     mask: jnp.ndarray
 
 
+class Paths(NamedTuple):
+    """U other UAVs' plans, known exactly: each flies straight at constant velocity between
+    its nodes, hovers at its first node before them and at its last node after them.
+
+    Times are this problem's maneuver times (0 at the leg start, seconds). A path with fewer
+    nodes than M is padded with hover nodes at later times; unused slots have ``mask`` False.
+
+    Attributes:
+      times: ``(U, M)`` non-decreasing node times, seconds.
+      nodes: ``(U, M, 3)`` node positions, metres.
+      separation: ``(U,)`` required distance to each UAV (both radii plus a margin), metres.
+      mask: ``(U,)`` bool, True for real paths.
+    """
+
+    times: jnp.ndarray
+    nodes: jnp.ndarray
+    separation: jnp.ndarray
+    mask: jnp.ndarray
+
+
 class Problem(NamedTuple):
-    """All dynamic data of one avoidance NLP."""
+    """All dynamic data of one avoidance NLP; ``paths`` (other UAVs' plans) is ``None`` for a
+    single UAV, which adds no constraint rows."""
 
     room: Room
     leg: Leg
     limits: Limits
     weights: Weights
     obstacles: Obstacles
+    paths: Paths | None = None
 
 
 def _arr(value, dtype, shape=None):
@@ -285,10 +307,61 @@ def make_obstacles(
     )
 
 
+def make_paths(paths: Sequence[tuple[npt.ArrayLike, npt.ArrayLike]],
+               separation: npt.ArrayLike, *, start_time: float = 0.0,
+               pad_to: int | None = None, nodes_to: int | None = None,
+               dtype: npt.DTypeLike = "float64") -> Paths:
+    """Builds :class:`Paths` from ``[(times (m,), nodes (m, 3)), ...]``.
+
+    Args:
+      paths: each UAV's node times (seconds, strictly increasing, on the clock of
+        ``start_time``) and node positions (metres).
+      separation: one required distance per path, or one for all, metres (> 0).
+      start_time: the clock time of this problem's leg start; it is subtracted from the times.
+      pad_to: number of path slots U (default: as many as given, at least 1).
+      nodes_to: nodes per path M (default: the most given, at least 2).
+    """
+    items = [(np.asarray(t, dtype=float).reshape(-1), np.asarray(q, dtype=float))
+             for t, q in paths]
+    n = len(items)
+    sep = np.broadcast_to(np.asarray(separation, dtype=float).reshape(-1), (n,)) if n else []
+    for i, (t, q) in enumerate(items):
+        if q.shape != (t.size, 3) or t.size == 0:
+            raise InvalidProblemError(f"paths[{i}].nodes", q.shape,
+                                      f"must be ({t.size}, 3): one node per time")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
+            raise InvalidProblemError(f"paths[{i}]", "non-finite", "times and nodes must be finite")
+        if np.any(np.diff(t) <= 0):
+            raise InvalidProblemError(f"paths[{i}].times", t.tolist()[:6], "must increase")
+        if not (np.isfinite(sep[i]) and sep[i] > 0):
+            raise InvalidProblemError(f"paths[{i}].separation", float(sep[i]), "must be > 0 m")
+    size = max(n, 1) if pad_to is None else pad_to
+    longest = max([2] + [t.size for t, _ in items])
+    m = longest if nodes_to is None else nodes_to
+    if size < n:
+        raise InvalidProblemError("paths.pad_to", pad_to, f"smaller than the {n} paths given")
+    if m < longest:
+        raise InvalidProblemError("paths.nodes_to", nodes_to, f"smaller than {longest} nodes")
+    times = np.tile(np.arange(m, dtype=float), (size, 1))
+    nodes = np.zeros((size, m, 3))
+    nodes[:, :, :] = 1.0e6
+    d = np.ones(size)
+    for i, (t, q) in enumerate(items):
+        t = t - start_time
+        times[i, : t.size] = t
+        times[i, t.size:] = t[-1] + np.arange(1, m - t.size + 1)
+        nodes[i, : t.size] = q
+        nodes[i, t.size:] = q[-1]
+        d[i] = sep[i]
+    return Paths(times=_arr(times, dtype), nodes=_arr(nodes, dtype), separation=_arr(d, dtype),
+                 mask=jnp.asarray(np.arange(size) < n))
+
+
 def make_problem(room: Room, leg: Leg, *, v_max: float, a_max: float, a: float = 1.0,
                  b: float = 0.0, obstacles: Obstacles | None = None,
-                 dtype: npt.DTypeLike = "float64") -> Problem:
-    """Assembles a :class:`Problem`; ``obstacles=None`` gives one masked-out slot."""
+                 paths: Paths | None = None, dtype: npt.DTypeLike = "float64") -> Problem:
+    """Assembles a :class:`Problem`; ``obstacles=None`` gives one masked-out slot and
+    ``paths=None`` no other UAVs."""
     if obstacles is None:
         obstacles = make_obstacles(dtype=dtype)
     return Problem(
@@ -297,6 +370,7 @@ def make_problem(room: Room, leg: Leg, *, v_max: float, a_max: float, a: float =
         limits=Limits(v_max=_arr(v_max, dtype, ()), a_max=_arr(a_max, dtype, ())),
         weights=Weights(a=_arr(a, dtype, ()), b=_arr(b, dtype, ())),
         obstacles=obstacles,
+        paths=paths,
     )
 
 

@@ -10,7 +10,7 @@ import jax
 import numpy as np
 
 from .errors import InvalidProblemError
-from .problem import Config, Leg, Limits, Obstacles, Problem, Room, Weights
+from .problem import Config, Leg, Limits, Obstacles, Paths, Problem, Room, Weights
 
 
 def _first_bad(mask):
@@ -44,12 +44,15 @@ def check_problem(problem: Problem, config: Config) -> None:
     ):
         return
     _check_finite(problem)
-    room, leg, lim, w, obs = problem
+    room, leg, lim, w, obs = (problem.room, problem.leg, problem.limits, problem.weights,
+                              problem.obstacles)
     _check_scalars(room, leg, lim, w)
     _check_sizes(room, obs)
     _check_end_points(room, leg)
     _check_static_obstacles(leg, obs)
     _check_resolution(room, leg, obs, config)
+    if problem.paths is not None:
+        _check_paths(leg, problem.paths)
 
 
 def _check_finite(problem: Problem) -> None:
@@ -155,6 +158,35 @@ def _check_static_obstacles(leg: Leg, obs: Obstacles) -> None:
                 f"within the safety distance {float(dsafe[bad])} m of static obstacle {k} at "
                 f"{centre0[bad].tolist()} (distance {float(dist[bad]):.3f} m)",
             )
+
+
+def _check_paths(leg: Leg, paths: Paths) -> None:
+    """Other UAVs' plans: positive separations, non-decreasing times, and neither end point
+    within the separation of the UAV that sits there (at the start at time 0, at the end
+    after its plan: a fixed end point cannot move away)."""
+    mask = np.asarray(paths.mask)
+    sep = np.asarray(paths.separation)
+    bad = _first_bad(mask & ~(sep > 0))
+    if bad is not None:
+        _fail("paths.separation", bad[:-1], float(sep[bad]), f"path {bad[-1]}: must be > 0 m")
+    times, nodes = np.asarray(paths.times), np.asarray(paths.nodes)
+    bad = _first_bad(mask & np.any(np.diff(times, axis=-1) < 0, axis=-1))
+    if bad is not None:
+        _fail("paths.times", bad[:-1], times[bad].tolist()[:6],
+              f"path {bad[-1]}: must not decrease")
+    first = np.stack([np.array([np.interp(0.0, t, q[:, a]) for a in range(3)])
+                      for t, q in zip(times.reshape(-1, times.shape[-1]),
+                                      nodes.reshape(-1, *nodes.shape[-2:]), strict=True)])
+    first = first.reshape(nodes.shape[:-2] + (3,))
+    for name, point, other in (("leg.start", np.asarray(leg.start), first),
+                               ("leg.end", np.asarray(leg.end), nodes[..., -1, :])):
+        dist = np.linalg.norm(point[..., None, :] - other, axis=-1)
+        bad = _first_bad(mask & (dist < sep))
+        if bad is not None:
+            b, u = bad[:-1], bad[-1]
+            _fail(name, b, point[b].tolist(),
+                  f"within the separation {float(sep[bad])} m of UAV path {u} at "
+                  f"{other[bad].tolist()} (distance {float(dist[bad]):.3f} m)")
 
 
 def _check_resolution(room: Room, leg: Leg, obs: Obstacles, config: Config) -> None:

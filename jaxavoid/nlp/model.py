@@ -17,6 +17,8 @@ paper's equation and is scaled so that its unit is natural:
 * height (Eq. 9):       ``Z`` and ``h_max - Z``, metres;                       (nstep - 2, 2)
 * obstacles (Eq. 11, intended sign): ``|P[i] - O_k(t_i)| - d_k(t_i)``, metres  (nstep - 2, K)
 * duration:             ``tf - tf_min`` with ``tf_min = 1e-3 tf_sched``        (1,)
+* other UAVs (``problem.paths``): ``|P[i] - Q_u(t_i)| - separation_u``, metres  (nstep - 2, U)
+  and, hovering at the end point after tf, ``min_{t >= tf} |end - Q_u(t)| - separation_u`` (U,)
 
 Inactive entries (padding, masked prisms or obstacles, horizontal-only height) are the constant
 1 so every group keeps a fixed shape.
@@ -28,7 +30,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..problem import Config, Leg, Obstacles, Problem, Room
+from ..problem import Config, Leg, Obstacles, Paths, Problem, Room
 from .numerics import powers as time_powers, safe_norm, smooth_max
 
 INACTIVE = 1.0
@@ -43,6 +45,8 @@ class Constraints(NamedTuple):
     height: jnp.ndarray
     obstacle: jnp.ndarray
     duration: jnp.ndarray
+    uav: jnp.ndarray
+    uav_end: jnp.ndarray
 
 
 def num_variables(nstep: int) -> int:
@@ -240,6 +244,47 @@ def obstacle_margin(points: jnp.ndarray, t: jnp.ndarray, obstacles: Obstacles) -
     return jnp.where(obstacles.mask[None], margin, INACTIVE)
 
 
+def path_positions(paths: Paths, t: jnp.ndarray) -> jnp.ndarray:
+    """Positions ``(len(t), U, 3)`` metres of the other UAVs at times ``t`` (seconds): straight
+    between nodes, held at the first and last node outside them."""
+    span = paths.times[:, 1:] - paths.times[:, :-1]  # (U, M-1)
+    frac = jnp.clip((t[:, None, None] - paths.times[None, :, :-1])
+                    / jnp.where(span > 0, span, 1.0)[None], 0.0, 1.0)
+    step = paths.nodes[:, 1:] - paths.nodes[:, :-1]  # (U, M-1, 3)
+    return paths.nodes[None, :, 0] + jnp.einsum("nuj,uja->nua", frac, step)
+
+
+def path_margin(points: jnp.ndarray, t: jnp.ndarray, paths: Paths) -> jnp.ndarray:
+    """``|P - Q_u(t)| - separation_u`` per point ``(n, 3)`` (metres, at times ``t (n,)``
+    seconds) and other UAV, ``(n, U)`` metres."""
+    dist = safe_norm(points[:, None, :] - path_positions(paths, t))
+    return jnp.where(paths.mask[None], dist - paths.separation[None], INACTIVE)
+
+
+def end_hover_margin(end: jnp.ndarray, tf: float | jnp.ndarray, paths: Paths) -> jnp.ndarray:
+    """``min_{t >= tf} |end - Q_u(t)| - separation_u``, ``(U,)`` metres: after its plan the UAV
+    hovers at ``end`` (``(3,)`` metres) from ``tf`` (seconds) on, while the others fly on.
+
+    Each of a path's pieces after tf (the first one cut at tf, then the hover at its last
+    node) is a segment, and the point's distance to it is in closed form.
+    """
+    tf = jnp.asarray(tf, end.dtype)
+    span = paths.times[:, 1:] - paths.times[:, :-1]  # (U, M-1)
+    into = jnp.clip((tf - paths.times[:, :-1]) / jnp.where(span > 0, span, 1.0), 0.0, 1.0)
+    a = paths.nodes[:, :-1] + into[..., None] * (paths.nodes[:, 1:] - paths.nodes[:, :-1])
+    b = paths.nodes[:, 1:]
+    d = b - a
+    den = jnp.sum(d * d, -1)
+    ok = den > 1e-18
+    frac = jnp.where(ok, jnp.clip(jnp.sum((end - a) * d, -1) / jnp.where(ok, den, 1.0), 0, 1),
+                     0.0)
+    dist = safe_norm(end - (a + frac[..., None] * d))
+    dist = jnp.where(paths.times[:, 1:] > tf, dist, jnp.inf)
+    last = safe_norm(end - paths.nodes[:, -1])
+    margin = jnp.minimum(jnp.min(dist, axis=-1), last) - paths.separation
+    return jnp.where(paths.mask, margin, INACTIVE)
+
+
 def height_margin(points: jnp.ndarray, room: Room, horizontal_only: bool = False) -> jnp.ndarray:
     """Eq. (9): ``(Z, h_max - Z)`` per point of ``points (n, 3)``, ``(n, 2)`` metres; inactive
     in horizontal mode."""
@@ -294,6 +339,10 @@ def constraints(x: jnp.ndarray, problem: Problem, config: Config,
         height=height_margin(inner, problem.room, config.horizontal_only),
         obstacle=obstacle_margin(inner, t[1:-1], problem.obstacles),
         duration=duration_margin(tf, problem.leg),
+        uav=(jnp.full((config.nstep - 2, 1), INACTIVE, positions.dtype) if problem.paths is None
+             else path_margin(inner, t[1:-1], problem.paths)),
+        uav_end=(jnp.full((1,), INACTIVE, positions.dtype) if problem.paths is None
+                 else end_hover_margin(problem.leg.end, tf, problem.paths)),
     )
 
 
@@ -422,6 +471,32 @@ def segment_obstacle_margin(pa: jnp.ndarray, pb: jnp.ndarray, ta: float | jnp.nd
     accel = jnp.einsum("kad,d->ka", obstacles.coeffs, second)
     bow = safe_norm(accel) * (tb - ta) ** 2 / 8.0
     return jnp.where(obstacles.mask, dist - safety - bow, INACTIVE)
+
+
+def segment_path_margin(pa: jnp.ndarray, pb: jnp.ndarray, ta: float | jnp.ndarray,
+                        tb: float | jnp.ndarray, paths: Paths) -> jnp.ndarray:
+    """Conservative closest approach of the segment ``pa -> pb`` (``(3,)`` each, metres; flown
+    from ta to tb, seconds) to each other UAV, minus its separation, ``(U,)`` metres.
+
+    The other UAV's motion over the step is replaced by its chord ``Q(ta) -> Q(tb)``; the
+    largest distance of its nodes inside the step from the chord (the chord's exact worst
+    deviation from a piecewise-linear path) is subtracted, so the margin never exceeds the
+    true one.
+    """
+    ta = jnp.asarray(ta, pa.dtype)
+    tb = jnp.asarray(tb, pa.dtype)
+    q = path_positions(paths, jnp.stack([ta, tb]))  # (2, U, 3)
+    r0, dr = pa[None] - q[0], (pb - pa)[None] - (q[1] - q[0])
+    denom = jnp.sum(dr * dr, axis=-1)
+    ok = denom > 1e-18
+    frac = jnp.where(ok, jnp.clip(-jnp.sum(r0 * dr, -1) / jnp.where(ok, denom, 1.0), 0, 1), 0.0)
+    dist = safe_norm(r0 + frac[:, None] * dr)
+    h = jnp.where(tb > ta, tb - ta, 1.0)
+    s = (paths.times - ta) / h  # (U, M)
+    chord = q[0][:, None] + s[..., None] * (q[1] - q[0])[:, None]
+    inside = (paths.times > ta) & (paths.times < tb)
+    bow = jnp.max(jnp.where(inside, safe_norm(paths.nodes - chord), 0.0), axis=-1)
+    return jnp.where(paths.mask, dist - bow - paths.separation, INACTIVE)
 
 
 def segment_margins(pa: jnp.ndarray, pb: jnp.ndarray, ta: float | jnp.ndarray,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..problem import Obstacles, Room
+from ..problem import Obstacles, Paths, Room
 from .model import INACTIVE
 from .numerics import powers, smooth_max
 
@@ -222,6 +222,100 @@ def point_obstacle(points: _Vec, t: jax.Array,
     on = obstacles.mask[:, None]
     g_t = -sum(u * v for u, v in zip(unit, vel, strict=True)) - dsafety
     return (jnp.where(on, root - _EPS - safety, INACTIVE),
+            tuple(jnp.where(on, u, 0.0) for u in unit), jnp.where(on, g_t, 0.0))
+
+
+def path_states(paths: Paths, t: jax.Array) -> tuple[_Vec, _Vec]:
+    """Positions (metres) and velocities (m/s) of the other UAVs at times ``t (R,)`` (seconds),
+    tuples of three ``(U, R)``: straight at constant velocity between nodes, held outside
+    them (the velocity of a piece holds from its start up to its end)."""
+    start, end = paths.times[:, None, :-1], paths.times[:, None, 1:]  # (U, 1, M-1)
+    span = end - start
+    inv = 1.0 / jnp.where(span > 0, span, 1.0)
+    tq = t[None, :, None]
+    frac = jnp.clip((tq - start) * inv, 0.0, 1.0)  # (U, R, M-1)
+    rate = jnp.where((tq >= start) & (tq < end), inv, 0.0)
+    step = [paths.nodes[:, 1:, a] - paths.nodes[:, :-1, a] for a in range(3)]  # (U, M-1)
+    pos = tuple(paths.nodes[:, 0, a][:, None] + jnp.sum(frac * step[a][:, None], -1)
+                for a in range(3))
+    vel = tuple(jnp.sum(rate * step[a][:, None], -1) for a in range(3))
+    return pos, vel
+
+
+def _path_bow(paths: Paths, ta: jax.Array, tb: jax.Array, qa: _Vec, qb: _Vec, va: _Vec,
+              vb: _Vec) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Largest distance from the chord ``qa -> qb`` of the nodes inside each step
+    ``(ta, tb)`` (``(R,)`` seconds), ``(U, R)`` metres (0 without nodes inside), and its
+    derivatives in ta and tb, ``(U, R)`` m/s (the envelope of the largest)."""
+    h = jnp.where(tb > ta, tb - ta, 1.0)[None, :, None]
+    tau = paths.times[:, None, :]  # (U, 1, M)
+    s = (tau - ta[None, :, None]) / h  # (U, R, M)
+    chord_step = [(b - a)[..., None] for a, b in zip(qa, qb, strict=True)]
+    dev = [paths.nodes[:, None, :, a] - qa[a][..., None] - s * chord_step[a] for a in range(3)]
+    norm = jnp.sqrt(sum(e * e for e in dev) + _EPS * _EPS) - _EPS
+    inside = (tau > ta[None, :, None]) & (tau < tb[None, :, None])
+    norm = jnp.where(inside, norm, 0.0)
+    worst = jnp.argmax(norm, axis=-1)[..., None]
+
+    def at_worst(v):
+        return jnp.take_along_axis(v, worst, axis=-1)[..., 0]
+
+    bow, sk = at_worst(norm), at_worst(s)
+    unit = [at_worst(e) / jnp.maximum(bow + _EPS, 2.0 * _EPS) for e in dev]
+    rate = [c[..., 0] / h[..., 0] for c in chord_step]
+    d_ta = -(1.0 - sk) * sum(u * (v - r) for u, v, r in zip(unit, va, rate, strict=True))
+    d_tb = -sk * sum(u * (v - r) for u, v, r in zip(unit, vb, rate, strict=True))
+    on = bow > 0.0
+    return bow, jnp.where(on, d_ta, 0.0), jnp.where(on, d_tb, 0.0)
+
+
+def segment_path(pa: _Vec, pb: _Vec, t: jax.Array,
+                 paths: Paths) -> tuple[jax.Array, _Vec, _Vec, jax.Array, jax.Array]:
+    """Conservative segment closest approach of
+    :func:`jaxavoid.nlp.model.segment_path_margin` to the other UAVs.
+
+    Args:
+      pa, pb: tuples of three ``(R,)`` arrays, metres. t: ``(R + 1,)`` times of the points,
+        seconds.
+
+    Returns:
+      ``(margin (U, R), d/dpa, d/dpb, d/dta (U, R), d/dtb (U, R))`` as
+      :func:`segment_obstacle` (envelope derivatives of the closest approach and the bow).
+    """
+    pos, vel = path_states(paths, t)
+    qa, qb = tuple(v[:, :-1] for v in pos), tuple(v[:, 1:] for v in pos)
+    va, vb = tuple(v[:, :-1] for v in vel), tuple(v[:, 1:] for v in vel)
+    r0 = [p[None] - q for p, q in zip(pa, qa, strict=True)]
+    dr = [p1[None] - q1 - a for p1, q1, a in zip(pb, qb, r0, strict=True)]
+    den = sum(v * v for v in dr)
+    ok = den > 1e-18
+    num = -sum(a * b for a, b in zip(r0, dr, strict=True))
+    frac = jnp.where(ok, jnp.clip(num / jnp.where(ok, den, 1.0), 0.0, 1.0), 0.0)
+    closest = [a + frac * b for a, b in zip(r0, dr, strict=True)]
+    root = jnp.sqrt(sum(v * v for v in closest) + _EPS * _EPS)
+    unit = [v / root for v in closest]
+    bow, dbow_a, dbow_b = _path_bow(paths, t[:-1], t[1:], qa, qb, va, vb)
+    margin = root - _EPS - bow - paths.separation[:, None]
+    g_pa = [(1.0 - frac) * u for u in unit]
+    g_pb = [frac * u for u in unit]
+    g_ta = -sum(g * v for g, v in zip(g_pa, va, strict=True)) - dbow_a
+    g_tb = -sum(g * v for g, v in zip(g_pb, vb, strict=True)) - dbow_b
+    on = paths.mask[:, None]
+    return (jnp.where(on, margin, INACTIVE), tuple(jnp.where(on, g, 0.0) for g in g_pa),
+            tuple(jnp.where(on, g, 0.0) for g in g_pb), jnp.where(on, g_ta, 0.0),
+            jnp.where(on, g_tb, 0.0))
+
+
+def point_path(points: _Vec, t: jax.Array, paths: Paths) -> tuple[jax.Array, _Vec, jax.Array]:
+    """Point distance of :func:`jaxavoid.nlp.model.path_margin` for ``points`` (tuple of three
+    ``(R,)``, metres) at times ``t (R,)`` (seconds): ``(margin (U, R), d/dpoint, d/dt)``."""
+    pos, vel = path_states(paths, t)
+    rel = [p[None] - q for p, q in zip(points, pos, strict=True)]
+    root = jnp.sqrt(sum(v * v for v in rel) + _EPS * _EPS)
+    unit = [v / root for v in rel]
+    on = paths.mask[:, None]
+    g_t = -sum(u * v for u, v in zip(unit, vel, strict=True))
+    return (jnp.where(on, root - _EPS - paths.separation[:, None], INACTIVE),
             tuple(jnp.where(on, u, 0.0) for u in unit), jnp.where(on, g_t, 0.0))
 
 

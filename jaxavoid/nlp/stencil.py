@@ -8,10 +8,12 @@ tf. Constraints of one *kind* share a stencil: row ``r`` of a kind touches the p
   ``(r, r+1)``, else the paper's point constraint at every interior point, on the candidate
   prisms of the row (:mod:`jaxavoid.nlp.broadphase`); smoothed with a length s, or exact;
 * ``obstacle``: closest approach of each segment to the obstacle's chord (between nodes) or the
-  point distance; ``speed`` (segments), ``accel`` (triplets ``r, r+1, r+2``), ``height``
-  (interior points, 3D only), the ghost-node rows ``ghost_start`` / ``ghost_end`` of the
-  boundary velocities (points 1 / nstep-2; inactive unless the velocity is fixed) and
-  ``duration`` (tf only).
+  point distance; ``uav`` (only with ``problem.paths``): the same for the other UAVs' plans,
+  the chord's bow taken from their nodes inside the step; ``uav_end``: hovering at the end
+  point after tf, clear of the others' plans (tf only); ``speed`` (segments), ``accel``
+  (triplets ``r, r+1, r+2``), ``height`` (interior points, 3D only), the ghost-node rows
+  ``ghost_start`` / ``ghost_end`` of the boundary velocities (points 1 / nstep-2; inactive
+  unless the velocity is fixed) and ``duration`` (tf only).
 
 A row quantity of a kind is an ``(m, R)`` array (m constraints per row, R rows, rows minor). A
 *row vector* (constraint values, slacks, multipliers) is a dict ``kind -> (m, R)``; a
@@ -30,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from ..problem import Config, Problem
-from . import broadphase, rows
+from . import broadphase, model, rows
 from .model import INACTIVE, unpack
 
 
@@ -59,8 +61,10 @@ class Group(NamedTuple):
     jac_tf: jnp.ndarray
 
 
-def kinds(config: Config, num_prisms: int, num_obstacles: int) -> dict[str, Kind]:
-    """The constraint kinds of a problem with ``num_prisms`` prism slots and K obstacles."""
+def kinds(config: Config, num_prisms: int, num_obstacles: int,
+          num_paths: int = 0) -> dict[str, Kind]:
+    """The constraint kinds of a problem with ``num_prisms`` prism slots, K obstacles and
+    ``num_paths`` other UAVs (a ``uav`` kind, shaped as the obstacle kind, when above 0)."""
     n = config.nstep
     kc = broadphase.num_candidates(config, num_prisms)
     out = {}
@@ -70,6 +74,9 @@ def kinds(config: Config, num_prisms: int, num_obstacles: int) -> dict[str, Kind
     else:
         out["prism"] = Kind((1,), n - 2, kc, True)
         out["obstacle"] = Kind((1,), n - 2, num_obstacles, True)
+    if num_paths > 0:
+        out["uav"] = out["obstacle"]._replace(size=num_paths)
+        out["uav_end"] = Kind((), 1, num_paths, True)
     out["speed"] = Kind((0, 1), n - 1, 1, False)
     out["accel"] = Kind((0, 1, 2), n - 2, 1, False)
     if not config.horizontal_only:
@@ -82,7 +89,8 @@ def kinds(config: Config, num_prisms: int, num_obstacles: int) -> dict[str, Kind
 
 def problem_kinds(problem: Problem, config: Config) -> dict[str, Kind]:
     """:func:`kinds` of ``problem``'s shapes."""
-    return kinds(config, problem.room.centers.shape[0], problem.obstacles.coeffs.shape[0])
+    paths = 0 if problem.paths is None else problem.paths.nodes.shape[0]
+    return kinds(config, problem.room.centers.shape[0], problem.obstacles.coeffs.shape[0], paths)
 
 
 def count(spec: dict[str, Kind]) -> int:
@@ -179,6 +187,10 @@ def linearize(x: jnp.ndarray, problem: Problem, config: Config,
         om, oga, ogb, ogta, ogtb = rows.segment_obstacle(a_pts, b_pts, t, obs)
         ot = ogta * frac[None, :-1] + ogtb * frac[None, 1:]
         groups["obstacle"] = _group(om, (oga, ogb), ot, obstacle, config)
+        if problem.paths is not None:
+            um, uga, ugb, ugta, ugtb = rows.segment_path(a_pts, b_pts, t, problem.paths)
+            ut = ugta * frac[None, :-1] + ugtb * frac[None, 1:]
+            groups["uav"] = _group(um, (uga, ugb), ut, spec["uav"], config)
     else:
         if config.prism_form == "closest" and candidates is None:
             raise ValueError("prism_form='closest' needs candidates (one prism per point)")
@@ -187,6 +199,13 @@ def linearize(x: jnp.ndarray, problem: Problem, config: Config,
         groups["prism"] = _group(pm, (pg,), 0.0, prism, config)
         om, og, ogt = rows.point_obstacle(inner, t[1:-1], obs)
         groups["obstacle"] = _group(om, (og,), ogt * frac[None, 1:-1], obstacle, config)
+        if problem.paths is not None:
+            um, ug, ugt = rows.point_path(inner, t[1:-1], problem.paths)
+            groups["uav"] = _group(um, (ug,), ugt * frac[None, 1:-1], spec["uav"], config)
+    if problem.paths is not None:
+        hover, slope = jax.jvp(lambda t_end: model.end_hover_margin(leg.end, t_end, problem.paths),
+                               (tf,), (jnp.ones_like(tf),))
+        groups["uav_end"] = _group(hover[:, None], (), slope[:, None], spec["uav_end"], config)
     for name, (value, jac, jac_tf) in _difference_rows(positions, tf, problem, config).items():
         groups[name] = _group(value, jac, jac_tf, spec[name], config)
     if "height" in spec:

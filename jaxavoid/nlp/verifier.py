@@ -9,6 +9,10 @@ The UAV is taken to fly straight, at constant speed, from each collocation point
 * obstacles: the closest approach between each UAV segment and each obstacle's polynomial motion
   over the same time step, minus the safety distance at that time (dense sampling, then a
   golden-section refinement around the best sample);
+* other UAVs (``problem.paths``): the exact closest approach between each UAV segment and
+  each other UAV's plan over the same time step, split at that plan's node times (on each
+  piece both move at constant velocity, so the distance's minimum is in closed form), minus
+  the required separation;
 * the discrete speed and acceleration limits of Eqs. (6)-(7), the height band and the end points.
 
 Everything is ``jax.numpy`` with fixed shapes, so ``verify`` runs under ``jit`` and ``vmap``.
@@ -18,6 +22,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy.typing as npt
 
@@ -42,6 +47,9 @@ class VerifyReport(NamedTuple):
       min_obstacle_clearance: smallest ``distance(t) - d(t)`` over continuous time, metres
         (``inf`` without obstacles).
       finite: ``()`` bool, the trajectory and tf are finite.
+      uav_intrusion: largest ``separation - distance(t)`` to another UAV's plan, metres.
+      min_uav_clearance: smallest ``distance(t) - separation`` to another UAV's plan over
+        continuous time, metres (``inf`` without other UAVs).
     """
 
     passed: jnp.ndarray
@@ -55,6 +63,8 @@ class VerifyReport(NamedTuple):
     min_prism_clearance: jnp.ndarray
     min_obstacle_clearance: jnp.ndarray
     finite: jnp.ndarray
+    uav_intrusion: jnp.ndarray
+    min_uav_clearance: jnp.ndarray
 
 
 def point_box_signed_distance(points: jnp.ndarray, center: jnp.ndarray,
@@ -174,6 +184,49 @@ def obstacle_clearance(problem: Problem, positions: jnp.ndarray, tf: float | jnp
     return jnp.where(problem.obstacles.mask[None], jnp.minimum(refined, sampled), jnp.inf)
 
 
+def uav_clearance(problem: Problem, positions: jnp.ndarray,
+                  tf: float | jnp.ndarray) -> jnp.ndarray:
+    """Smallest ``distance(t) - separation`` per other UAV over each segment, then over the
+    hover at the end point after tf, ``(nstep, U)`` metres, of ``positions (nstep, 3)`` flown in
+    ``tf`` seconds (``inf`` for masked slots and without ``problem.paths``).
+
+    Each step is cut at the other plan's node times into pieces (and the held parts before its
+    first and after its last node); on a piece both UAVs fly straight at constant velocity, so
+    the relative position is linear and its smallest norm is found in closed form.
+    """
+    nstep = positions.shape[0]
+    paths = problem.paths
+    if paths is None:
+        return jnp.full((nstep, 1), jnp.inf, positions.dtype)
+    t = jnp.linspace(0.0, 1.0, nstep, dtype=positions.dtype) * tf
+    # The hover: a last "segment" from the end point to itself, until every plan has ended.
+    t = jnp.concatenate([t, jnp.maximum(jnp.max(paths.times), tf)[None] + 1.0])
+    positions = jnp.concatenate([positions, positions[-1:]])
+    ta, tb = t[:-1, None, None], t[1:, None, None]  # (S, 1, 1)
+    big = jnp.asarray(jnp.finfo(positions.dtype).max, positions.dtype)
+    knots = jnp.concatenate([jnp.full_like(paths.times[:, :1], -big), paths.times,
+                             jnp.full_like(paths.times[:, :1], big)], axis=1)  # (U, M + 2)
+    lo = jnp.maximum(ta, knots[None, :, :-1])  # (S, U, M + 1) pieces
+    hi = jnp.minimum(tb, knots[None, :, 1:])
+    present = hi >= lo
+
+    def relative(tq):
+        span = jnp.where(tb > ta, tb - ta, 1.0)
+        own = positions[:-1, None, None] + jnp.clip((tq - ta) / span, 0.0, 1.0)[..., None] * (
+            positions[1:] - positions[:-1])[:, None, None]
+        interp = jax.vmap(jnp.interp, in_axes=(1, 0, 0), out_axes=1)
+        other = jnp.stack([interp(tq, paths.times, paths.nodes[..., a]) for a in range(3)], -1)
+        return own - other
+
+    r0 = relative(jnp.where(present, lo, ta))
+    dr = relative(jnp.where(present, hi, ta)) - r0
+    den = jnp.sum(dr * dr, axis=-1)
+    s = jnp.where(den > 0, -jnp.sum(r0 * dr, -1) / jnp.where(den > 0, den, 1.0), 0.0)
+    gap = jnp.sqrt(jnp.sum((r0 + jnp.clip(s, 0.0, 1.0)[..., None] * dr) ** 2, axis=-1))
+    gap = jnp.min(jnp.where(present, gap, jnp.inf), axis=-1) - paths.separation[None]
+    return jnp.where(paths.mask[None], gap, jnp.inf)
+
+
 def prism_clearance(problem: Problem, positions: jnp.ndarray,
                     tol: float = 0.0) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Minimum signed distance of each segment of ``positions (nstep, 3)`` (metres) to each
@@ -215,6 +268,10 @@ def verify(problem: Problem, positions: npt.ArrayLike, tf: npt.ArrayLike, *, tol
     min_obs = jnp.min(gaps)
     intrusion = jnp.maximum(-min_obs, 0.0)
 
+    uav_gaps = uav_clearance(problem, safe_pos, safe_tf)
+    min_uav = jnp.min(uav_gaps)
+    uav_intrusion = jnp.maximum(-min_uav, 0.0)
+
     speed = jnp.sqrt(jnp.sum((safe_pos[1:] - safe_pos[:-1]) ** 2, axis=-1)) / dt
     speed_excess = jnp.maximum(jnp.max(speed) - lim.v_max, 0.0)
     inner = safe_pos[2:] - 2 * safe_pos[1:-1] + safe_pos[:-2]
@@ -237,6 +294,7 @@ def verify(problem: Problem, positions: npt.ArrayLike, tf: npt.ArrayLike, *, tol
         & (n_hits == 0)
         & (penetration <= tol)
         & (intrusion <= tol)
+        & (uav_intrusion <= tol)
         & (speed_excess <= rel_tol * lim.v_max)
         & (accel_excess <= rel_tol * lim.a_max)
         & (height_excess <= tol)
@@ -259,4 +317,6 @@ def verify(problem: Problem, positions: npt.ArrayLike, tf: npt.ArrayLike, *, tol
         min_prism_clearance=guard(min_prism),
         min_obstacle_clearance=guard(min_obs),
         finite=finite,
+        uav_intrusion=guard(uav_intrusion),
+        min_uav_clearance=guard(min_uav),
     )
