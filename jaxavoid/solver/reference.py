@@ -31,7 +31,11 @@ Eqs. (8) and (11) corrected:
   only x and y enter the max and a prism counts only where the fixed height lies strictly inside
   its inflated z range (:func:`jaxavoid.nlp.prism_ratio`);
 * obstacles, Eq. (11): ``|P_i - O_k(t_i)|^2 - d_k(t_i)^2 >= 0`` at the interior points,
-  ``d_k(t) = d_safety + inflation * sigma_k(t)`` (:func:`jaxavoid.nlp.obstacle_safety`).
+  ``d_k(t) = d_safety + inflation * sigma_k(t)`` (:func:`jaxavoid.nlp.obstacle_safety`);
+* other UAVs (only with ``problem.paths``): ``|P_i - Q_u(t_i)| - separation_u >= 0`` at the
+  interior points (``(nstep - 2) * U`` rows, metres; :func:`jaxavoid.nlp.model.path_margin`),
+  ``Q_u`` the plan straight between its nodes (clipped fractions, ``fmin``/``fmax``) and held
+  at its first and last node outside them.
 
 ``between_nodes=True`` (the default of :class:`~jaxavoid.problem.Config`): the prism and
 obstacle constraints hold on every one of the ``nstep - 1`` straight segments ``P_i -> P_i+1``
@@ -47,12 +51,18 @@ obstacle constraints hold on every one of the ``nstep - 1`` straight segments ``
 * obstacles: ``|r0 + s* (r1 - r0)| - max(d_k(t_i), d_k(t_i+1)) - |O_k''(t_mid)| dt^2 / 8 >= 0``
   (``(nstep - 1) * K`` rows), with ``r0 = P_i - O_k(t_i)``, ``r1 = P_i+1 - O_k(t_i+1)`` and
   ``s*`` the closest-approach fraction clipped to ``[0, 1]`` (``fmin``/``fmax``; 0 where
-  ``|r1 - r0|^2 <= 1e-18``), norms ``sqrt(|v|^2 + 1e-18) - 1e-9`` as in :mod:`jaxavoid.nlp`.
+  ``|r1 - r0|^2 <= 1e-18``), norms ``sqrt(|v|^2 + 1e-18) - 1e-9`` as in :mod:`jaxavoid.nlp`;
+* other UAVs (only with ``problem.paths``): the same closest approach to the other plan's
+  chord ``Q_u(t_i) -> Q_u(t_i+1)``, minus the bow (the largest distance from the chord of the
+  plan's nodes strictly inside ``(t_i, t_i+1)``, ``fmax`` over ``if_else``; 0 without any),
+  minus ``separation_u`` (``(nstep - 1) * U`` rows, metres;
+  :func:`jaxavoid.nlp.model.segment_path_margin`).
 
 All problem data are CasADi parameters, so one :class:`IpoptReference` serves every problem of
-the same static shape (nstep, horizontal_only, prism_form, between_nodes, P, K, D). Padding
-prisms and obstacles (``mask`` False) are multiplied out: their rows are constants that always
-hold.
+the same static shape (nstep, horizontal_only, prism_form, between_nodes, P, K, D, and the U
+paths of M nodes, :func:`path_shape`; a problem without paths has U = 0, no uav rows and the
+parameter layout it always had). Padding prisms, obstacles and paths (``mask`` False) are
+multiplied out: their rows are constants that always hold.
 
 The code is in three modules, re-exported here: :mod:`.reference_nlp` builds the CasADi graph
 (parameter layout, cost, constraint rows and their bounds), :mod:`.reference_ipopt` runs IPOPT
@@ -69,6 +79,7 @@ from .reference_ipopt import (
     IpoptReference as IpoptReference,
     ReferenceSolution as ReferenceSolution,
     clear_cache as clear_cache,
+    path_shape as path_shape,
     reference_for as reference_for,
     solve_ipopt as solve_ipopt,
     static_shape as static_shape,

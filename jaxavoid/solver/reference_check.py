@@ -26,19 +26,21 @@ class CrossCheck(NamedTuple):
     Attributes:
       objective_nlp, objective_reference: Eq. (5) from :mod:`jaxavoid.nlp` and from CasADi.
       nlp: margins per group from :mod:`jaxavoid.nlp` (numpy, feasible where >= 0): those of
-        :func:`jaxavoid.nlp.constraints`, except that with ``between_nodes`` ``prism`` and
-        ``obstacle`` are :func:`jaxavoid.nlp.segment_prism_margin` and
-        :func:`jaxavoid.nlp.segment_obstacle_margin` on every segment, ``(nstep - 1, P)`` and
-        ``(nstep - 1, K)``.
+        :func:`jaxavoid.nlp.constraints`, except that with ``between_nodes`` ``prism``,
+        ``obstacle`` and ``uav`` are :func:`jaxavoid.nlp.segment_prism_margin`,
+        :func:`jaxavoid.nlp.segment_obstacle_margin` and
+        :func:`jaxavoid.nlp.model.segment_path_margin` on every segment, ``(nstep - 1, P)``,
+        ``(nstep - 1, K)`` and ``(nstep - 1, U)`` (``uav`` the inactive 1 in ``(rows, 1)``
+        without ``problem.paths``).
       reference: the CasADi constraint values per group (see the module docstring; ``height``
         stacks ``(Z, h_max - Z)`` from the bounds, ``duration`` is ``tf - 1e-3 tf_sched``).
       feasible_nlp, feasible_reference: per group, boolean arrays of the same shape: is each
         entry satisfied?
       between_nodes: which NLP was compared (``config.between_nodes``).
       jacobian_nlp, jacobian_reference: with ``jacobians=True``, the Jacobians of the groups of
-        :attr:`comparable_groups` that depend on ``x`` (``prism`` and ``obstacle`` with
-        ``between_nodes``), ``(rows, 3 (nstep - 2) + 1)`` in the nlp layout (z columns zero in
-        horizontal-only mode); else None.
+        :attr:`comparable_groups` that depend on ``x`` (``prism``, ``obstacle`` and, with
+        paths, ``uav``, with ``between_nodes``), ``(rows, 3 (nstep - 2) + 1)`` in the nlp
+        layout (z columns zero in horizontal-only mode); else None.
     """
 
     objective_nlp: float
@@ -54,11 +56,11 @@ class CrossCheck(NamedTuple):
     @property
     def comparable_groups(self) -> tuple:
         """Groups whose two codes compute the same quantity in the same unit (not only the same
-        feasible set): ``height`` and ``duration``, and with ``between_nodes`` the segment
-        ``prism`` and ``obstacle`` groups (metres)."""
+        feasible set): ``height``, ``duration`` and ``uav`` (metres in both forms), and with
+        ``between_nodes`` the segment ``prism`` and ``obstacle`` groups (metres)."""
         if self.between_nodes:
-            return ("prism", "height", "obstacle", "duration")
-        return ("height", "duration")
+            return ("prism", "height", "obstacle", "duration", "uav")
+        return ("height", "duration", "uav")
 
     def value_errors(self) -> dict:
         """Largest absolute difference per group of :attr:`comparable_groups`."""
@@ -95,8 +97,9 @@ _NLP_EVAL: dict = {}
 
 
 def _nlp_segment_groups(x, problem: Problem, config: Config):
-    """:func:`jaxavoid.nlp.segment_prism_margin` and :func:`~jaxavoid.nlp.segment_obstacle_margin`
-    on every segment ``i -> i+1`` of ``x``: ``(nstep - 1, P)`` and ``(nstep - 1, K)``."""
+    """:func:`jaxavoid.nlp.segment_prism_margin`, :func:`~jaxavoid.nlp.segment_obstacle_margin`
+    and, with paths, :func:`~jaxavoid.nlp.model.segment_path_margin` on every segment
+    ``i -> i+1`` of ``x``: ``(nstep - 1, P)``, ``(nstep - 1, K)`` (and ``(nstep - 1, U)``)."""
     import jax
 
     positions, tf = nlp.unpack(x, problem, config)
@@ -108,7 +111,12 @@ def _nlp_segment_groups(x, problem: Problem, config: Config):
     obstacle = jax.vmap(
         lambda a, b, s, e: nlp.segment_obstacle_margin(a, b, s, e, problem.obstacles)
     )(pa, pb, ta, tb)
-    return prism, obstacle
+    if problem.paths is None:
+        return prism, obstacle
+    uav = jax.vmap(
+        lambda a, b, s, e: nlp.segment_path_margin(a, b, s, e, problem.paths)
+    )(pa, pb, ta, tb)
+    return prism, obstacle, uav
 
 
 def _nlp_eval(kind: str):
@@ -137,13 +145,16 @@ def check_against_nlp(problem: Problem, config: Config, x: npt.ArrayLike, *,
                       jacobians: bool = False) -> CrossCheck:
     """Evaluates the objective and every constraint group with :mod:`jaxavoid.nlp` and CasADi.
 
-    With ``config.between_nodes`` the ``prism`` and ``obstacle`` groups on the JAX side are the
-    segment margins of :func:`jaxavoid.nlp.segment_prism_margin` and
-    :func:`jaxavoid.nlp.segment_obstacle_margin` on every segment (what :mod:`jaxavoid.solver`
-    constrains), else the node margins of :func:`jaxavoid.nlp.constraints`.
+    With ``config.between_nodes`` the ``prism``, ``obstacle`` and ``uav`` groups on the JAX side
+    are the segment margins of :func:`jaxavoid.nlp.segment_prism_margin`,
+    :func:`jaxavoid.nlp.segment_obstacle_margin` and
+    :func:`jaxavoid.nlp.model.segment_path_margin` on every segment (what
+    :mod:`jaxavoid.solver` constrains), else the node margins of
+    :func:`jaxavoid.nlp.constraints`. Without ``problem.paths`` ``uav`` is the inactive
+    constant 1 on both sides.
 
     Feasibility of each entry: nlp margin ``>= 0``; CasADi speed/accel ``<= 0``, prism ``>= 1``
-    (node form) or ``>= 0`` (segment form), obstacle/height/duration ``>= 0``.
+    (node form) or ``>= 0`` (segment form), obstacle/height/duration/uav ``>= 0``.
 
     Args:
       jacobians: also compute the Jacobians of the segment groups with both codes (only with
@@ -161,6 +172,8 @@ def check_against_nlp(problem: Problem, config: Config, x: npt.ArrayLike, *,
     if between:
         theirs["prism"] = np.asarray(segments[0], dtype=np.float64)
         theirs["obstacle"] = np.asarray(segments[1], dtype=np.float64)
+        theirs["uav"] = (np.asarray(segments[2], dtype=np.float64) if len(segments) > 2
+                         else np.full((config.nstep - 1, 1), nlp.INACTIVE))
     feasible_nlp = {k: theirs[k] >= 0 for k in GROUPS}
     feasible_ref = {
         "speed": ours["speed"] <= 0,
@@ -169,16 +182,17 @@ def check_against_nlp(problem: Problem, config: Config, x: npt.ArrayLike, *,
         "height": ours["height"] >= 0,
         "obstacle": ours["obstacle"] >= 0,
         "duration": ours["duration"] >= 0,
+        "uav": ours["uav"] >= 0,
     }
     jac_nlp = jac_ref = None
     if jacobians:
         if not between:
             raise InvalidProblemError("config.between_nodes", False,
                                       "jacobians=True compares the segment groups")
-        jp, jo = _nlp_eval("jac")(xj, problem, config)
+        jacs = _nlp_eval("jac")(xj, problem, config)
         jac_nlp = {
-            "prism": np.array(jp, dtype=np.float64).reshape(-1, x.size),
-            "obstacle": np.array(jo, dtype=np.float64).reshape(-1, x.size),
+            k: np.array(j, dtype=np.float64).reshape(-1, x.size)
+            for k, j in zip(("prism", "obstacle", "uav"), jacs, strict=False)
         }
         if config.horizontal_only:  # z entries of x are ignored by nlp.unpack
             for v in jac_nlp.values():

@@ -4,8 +4,8 @@
 (:func:`~jaxavoid.solver.reference_nlp.build_nlp`), converts between its variables and the
 decision vector of :mod:`jaxavoid.nlp`, evaluates the constraint groups and runs IPOPT, packing
 the answer into a :class:`ReferenceSolution` (metres, seconds, float64).
-:func:`solve_ipopt` caches one :class:`IpoptReference` per :func:`static_shape` and
-smoothness weight.
+:func:`solve_ipopt` caches one :class:`IpoptReference` per :func:`static_shape`,
+:func:`path_shape` and smoothness weight.
 """
 
 from __future__ import annotations
@@ -61,11 +61,20 @@ class ReferenceSolution(NamedTuple):
 
 def static_shape(problem: Problem, config: Config) -> tuple:
     """``(nstep, horizontal_only, prism_form, between_nodes, P, K, D)`` of a problem (the cache
-    key)."""
+    key, with :func:`path_shape` and the smoothness weight)."""
     P = int(np.shape(problem.room.centers)[0])
     K, _, D = (int(v) for v in np.shape(problem.obstacles.coeffs))
     return (config.nstep, bool(config.horizontal_only), config.prism_form,
             bool(config.between_nodes), P, K, D)
+
+
+def path_shape(problem: Problem) -> tuple[int, int]:
+    """``(U, M)``: other UAV path slots and nodes per path of ``problem.paths``, ``(0, 0)``
+    without paths."""
+    if problem.paths is None:
+        return 0, 0
+    U, M = (int(v) for v in np.shape(problem.paths.times))
+    return U, M
 
 
 class IpoptReference:
@@ -75,21 +84,23 @@ class IpoptReference:
       config: static configuration (``nstep``, ``horizontal_only``, ``prism_form``,
         ``between_nodes``; the dtype is ignored: CasADi computes in float64).
       P, K, D: number of (padded) prisms, obstacles and polynomial coefficients per axis.
+      U, M: number of other UAV path slots and nodes per path (``problem.paths``; 0 without).
 
     The symbolic graph is built once, in the constructor; an IPOPT instance is created lazily
     per set of solver options and reused by every later :meth:`solve` with those options.
     """
 
-    def __init__(self, config: Config, P: int, K: int, D: int):
+    def __init__(self, config: Config, P: int, K: int, D: int, U: int = 0, M: int = 0):
         import_casadi()
         t0 = time.perf_counter()
         self.config = config
         self.P, self.K, self.D = int(P), int(K), int(D)
-        self.graph = build_nlp(config, self.P, self.K, self.D)
+        self.U, self.M = (int(U), int(M)) if int(U) > 0 else (0, 0)
+        self.graph = build_nlp(config, self.P, self.K, self.D, self.U, self.M)
         self.params = self.graph.params
         self.horizontal = self.graph.horizontal
         self.nw = num_casadi_variables(config)
-        self.rows = self.graph.rows  # points or segments carrying the prism and obstacle rows
+        self.rows = self.graph.rows  # points or segments carrying the prism, obstacle, uav rows
         self.sizes = self.graph.sizes
         self.evaluate_fn = self.graph.evaluate_fn
         self._jacobian_fn = None
@@ -141,15 +152,18 @@ class IpoptReference:
     # -- evaluation and solve -----------------------------------------------------------------
 
     def jacobian(self, problem: Problem, x: npt.ArrayLike) -> dict[str, np.ndarray]:
-        """Jacobians of the ``prism`` and ``obstacle`` rows at nlp ``x``, in the nlp layout:
-        ``(rows, 3 (nstep - 2) + 1)`` per group (z columns zero in horizontal-only mode)."""
+        """Jacobians of the ``prism``, ``obstacle`` and (with paths) ``uav`` rows at nlp ``x``,
+        in the nlp layout: ``(rows, 3 (nstep - 2) + 1)`` per group (z columns zero in
+        horizontal-only mode)."""
         ca = import_casadi()
+        groups = {"prism": self.graph.g_prism, "obstacle": self.graph.g_obstacle}
+        if self.U > 0:
+            groups["uav"] = self.graph.g_uav
         if self._jacobian_fn is None:
             self._jacobian_fn = ca.Function(
                 "jaxavoid_reference_jac", [self.graph.w, self.graph.p],
-                [ca.jacobian(self.graph.g_prism, self.graph.w),
-                 ca.jacobian(self.graph.g_obstacle, self.graph.w)],
-                ["w", "p"], ["prism", "obstacle"],
+                [ca.jacobian(g, self.graph.w) for g in groups.values()],
+                ["w", "p"], list(groups),
             )
         out = self._jacobian_fn(w=self.to_casadi(x), p=self.params.pack(problem))
         m = self.config.nstep - 2
@@ -157,7 +171,7 @@ class IpoptReference:
         if self.horizontal:
             cols = np.concatenate([cols[:-1].reshape(m, 3)[:, :2].reshape(-1), cols[-1:]])
         res = {}
-        for k in ("prism", "obstacle"):
+        for k in groups:
             jac = np.asarray(ca.DM(out[k]).full(), dtype=np.float64)
             full = np.zeros((jac.shape[0], 3 * m + 1))
             full[:, cols] = jac
@@ -167,8 +181,9 @@ class IpoptReference:
     def evaluate(self, problem: Problem, x: npt.ArrayLike) -> dict:
         """Objective and constraint groups (see the module docstring) at nlp ``x``.
 
-        ``prism`` and ``obstacle`` have one row per interior point (node form) or per segment
-        (``between_nodes``).
+        ``prism``, ``obstacle`` and ``uav`` have one row per interior point (node form) or per
+        segment (``between_nodes``); ``uav`` is ``(rows, U)`` metres, or the inactive constant 1
+        in ``(rows, 1)`` without paths (as :func:`jaxavoid.nlp.constraints`).
         """
         w = self.to_casadi(x)
         out = self.evaluate_fn(w=w, p=self.params.pack(problem))
@@ -177,6 +192,10 @@ class IpoptReference:
         n = self.config.nstep
         res["prism"] = res["prism"].reshape(self.rows, -1)
         res["obstacle"] = res["obstacle"].reshape(self.rows, self.K)
+        if self.U > 0:
+            res["uav"] = res["uav"].reshape(self.rows, self.U)
+        else:
+            res["uav"] = np.ones((self.rows, 1))  # no paths: the inactive constant, as nlp
         lbx, ubx = self.bounds(problem)
         if self.horizontal:
             res["height"] = np.ones((n - 2, 2))  # no height rows: Z is fixed
@@ -235,6 +254,11 @@ class IpoptReference:
                 "problem (P, K, D)", static_shape(problem, self.config)[-3:],
                 f"this solver was built for {(self.P, self.K, self.D)}"
             )
+        if path_shape(problem) != (self.U, self.M):
+            raise InvalidProblemError(
+                "problem.paths (U, M)", path_shape(problem),
+                f"this solver was built for {(self.U, self.M)} (U = 0: no paths)"
+            )
         if init is None:
             init = warm.x if warm is not None else nlp.initial_guess(problem, self.config)
         w0 = self.to_casadi(init)
@@ -275,7 +299,8 @@ def reference_for(problem: Problem, config: Config) -> tuple[IpoptReference, flo
     """The cached :class:`IpoptReference` of this static shape, and the seconds spent building
     it now (0.0 when cached)."""
     shape = static_shape(problem, config)
-    key = (*shape, float(config.smoothness))  # the smoothness term changes the graph
+    U, M = path_shape(problem)
+    key = (*shape, U, M, float(config.smoothness))  # the smoothness term changes the graph
     ref = _CACHE.get(key)
     if ref is not None:
         return ref, 0.0
@@ -283,7 +308,7 @@ def reference_for(problem: Problem, config: Config) -> tuple[IpoptReference, flo
     ref = IpoptReference(
         Config(nstep=nstep, horizontal_only=horizontal, prism_form=form, between_nodes=between,
                smoothness=float(config.smoothness)),
-        P, K, D,
+        P, K, D, U, M,
     )
     _CACHE[key] = ref
     return ref, ref.build_time_s
@@ -300,8 +325,9 @@ def solve_ipopt(problem: Problem, config: Config, init: npt.ArrayLike | None = N
                 warm: ReferenceSolution | None = None) -> ReferenceSolution:
     """Solves the NLP of :mod:`jaxavoid.nlp` with IPOPT through CasADi.
 
-    The symbolic NLP is cached per static shape (:func:`static_shape`) and the IPOPT instance
-    per option set, so repeated calls rebuild nothing. See :meth:`IpoptReference.solve`.
+    The symbolic NLP is cached per static shape (:func:`static_shape`, :func:`path_shape`) and
+    the IPOPT instance per option set, so repeated calls rebuild nothing. See
+    :meth:`IpoptReference.solve`.
     """
     ref, build = reference_for(problem, config)
     sol = ref.solve(problem, init, max_iter=max_iter, tol=tol, print_level=print_level,

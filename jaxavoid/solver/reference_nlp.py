@@ -2,9 +2,9 @@
 
 :func:`build_nlp` builds the symbolic NLP described in :mod:`jaxavoid.solver.reference` for one
 static shape (``Config.nstep``, ``horizontal_only``, ``prism_form``, ``between_nodes`` and the
-padded counts P, K, D), with every problem datum a CasADi parameter packed by
-:class:`ParameterLayout`. Everything is float64 and in metres and seconds. CasADi is imported
-on first use (:func:`import_casadi`).
+padded counts P, K, D, and U other UAV paths of M nodes), with every problem datum a CasADi
+parameter packed by :class:`ParameterLayout`. Everything is float64 and in metres and seconds.
+CasADi is imported on first use (:func:`import_casadi`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 INSTALL_HINT = (
     "jaxavoid.reference needs CasADi (it ships IPOPT): pip install jaxavoid[reference]"
 )
-GROUPS = ("speed", "accel", "prism", "height", "obstacle", "duration")
+GROUPS = ("speed", "accel", "prism", "height", "obstacle", "duration", "uav")
 """Constraint groups of the NLP, in the order the cross-check reports them."""
 _BIG = 1.0e6  # ratio given to masked prisms in the closest-prism minimum
 _EPS = 1e-9  # as the safe norms of jaxavoid.nlp
@@ -56,20 +56,24 @@ def _f64(value: Any, shape: tuple, field: str) -> np.ndarray:
 
 
 class ParameterLayout:
-    """Layout of the flat parameter vector of P prisms, K obstacles and D coefficients per axis.
+    """Layout of the flat parameter vector of P prisms, K obstacles and D coefficients per axis,
+    and U other UAVs' paths of M nodes (``problem.paths``; U = M = 0 without paths, which adds
+    no entry, so the layout of a single-UAV problem is unchanged).
 
     ``pack`` turns a problem into the numpy vector; ``unpack`` splits a numpy or CasADi vector
     into named scalar entries.
     """
 
-    def __init__(self, P: int, K: int, D: int):
+    def __init__(self, P: int, K: int, D: int, U: int = 0, M: int = 0):
         self.P, self.K, self.D = P, K, D
+        self.U, self.M = (U, M) if U > 0 else (0, 0)
         fields = [
             ("start", 3), ("end", 3), ("tf_sched", 1), ("v_start", 3), ("v_end", 3),
             ("fix_v_start", 1), ("fix_v_end", 1), ("v_max", 1), ("a_max", 1), ("a", 1), ("b", 1),
             ("centers", 3 * P), ("halves", 3 * P), ("room_mask", P), ("clearance", 1),
             ("h_max", 1), ("coeffs", 3 * K * D), ("d_safety", K), ("cov", 3 * K * D * D),
-            ("inflation", K), ("obs_mask", K),
+            ("inflation", K), ("obs_mask", K), ("path_times", self.U * self.M),
+            ("path_nodes", 3 * self.U * self.M), ("separation", self.U), ("path_mask", self.U),
         ]
         self.slices = {}
         offset = 0
@@ -80,7 +84,7 @@ class ParameterLayout:
 
     def pack(self, problem: Problem) -> np.ndarray:
         """The ``(size,)`` float64 parameter vector of one unbatched ``problem``."""
-        P, K, D = self.P, self.K, self.D
+        P, K, D, U, M = self.P, self.K, self.D, self.U, self.M
         leg, room, obs = problem.leg, problem.room, problem.obstacles
         values = {
             "start": _f64(leg.start, (3,), "leg.start"),
@@ -105,6 +109,20 @@ class ParameterLayout:
             "inflation": _f64(obs.inflation, (K,), "obstacles.inflation"),
             "obs_mask": _f64(obs.mask, (K,), "obstacles.mask"),
         }
+        paths = problem.paths
+        if (paths is None) != (U == 0):
+            raise InvalidProblemError(
+                "problem.paths", "None" if paths is None else "given",
+                f"this layout was built for {U} other UAV paths"
+            )
+        if paths is not None:
+            values["path_times"] = _f64(paths.times, (U, M), "paths.times")
+            values["path_nodes"] = _f64(paths.nodes, (U, M, 3), "paths.nodes")
+            values["separation"] = _f64(paths.separation, (U,), "paths.separation")
+            values["path_mask"] = _f64(paths.mask, (U,), "paths.mask")
+        else:
+            values.update({k: np.empty(0) for k in ("path_times", "path_nodes", "separation",
+                                                    "path_mask")})
         out = np.empty(self.size)
         for name, (offset, size) in self.slices.items():
             out[offset : offset + size] = values[name]
@@ -126,16 +144,16 @@ class ReferenceNLP(NamedTuple):
         mode), then tf.
       p: ``(params.size,)`` parameters, see :class:`ParameterLayout`.
       f: Eq. (5) objective.
-      g: every constraint row: speed, accel, prism, obstacle, stacked in that order.
-      g_prism, g_obstacle: the prism and obstacle rows, row-major ``(rows, P or 1)`` and
-        ``(rows, K)``.
+      g: every constraint row: speed, accel, prism, obstacle, uav, stacked in that order.
+      g_prism, g_obstacle, g_uav: the prism, obstacle and other-UAV rows, row-major
+        ``(rows, P or 1)``, ``(rows, K)`` and ``(rows, U)`` (metres; empty without paths).
       lbg, ubg: ``(len(g),)`` bounds of ``g``.
       sizes: rows per group of ``g``.
-      rows: points (node form, ``nstep - 2``) or segments (``nstep - 1``) carrying the prism
-        and obstacle rows.
+      rows: points (node form, ``nstep - 2``) or segments (``nstep - 1``) carrying the prism,
+        obstacle and uav rows.
       params: the :class:`ParameterLayout` of ``p``.
       horizontal: horizontal-only mode (Z fixed on the schedule).
-      evaluate_fn: ``casadi.Function`` ``(w, p) -> (f, speed, accel, prism, obstacle)``.
+      evaluate_fn: ``casadi.Function`` ``(w, p) -> (f, speed, accel, prism, obstacle, uav)``.
     """
 
     w: casadi.SX
@@ -144,6 +162,7 @@ class ReferenceNLP(NamedTuple):
     g: casadi.SX
     g_prism: casadi.SX
     g_obstacle: casadi.SX
+    g_uav: casadi.SX
     lbg: np.ndarray
     ubg: np.ndarray
     sizes: dict
@@ -158,10 +177,11 @@ def num_casadi_variables(config: Config) -> int:
     return (2 if config.horizontal_only else 3) * (config.nstep - 2) + 1
 
 
-def build_nlp(config: Config, P: int, K: int, D: int) -> ReferenceNLP:
-    """The symbolic NLP of ``config``'s static shape with P prisms, K obstacles, D coefficients."""
+def build_nlp(config: Config, P: int, K: int, D: int, U: int = 0, M: int = 0) -> ReferenceNLP:
+    """The symbolic NLP of ``config``'s static shape with P prisms, K obstacles, D coefficients
+    and U other UAV paths of M nodes (U = 0: no paths, no uav rows)."""
     ca = import_casadi()
-    params = ParameterLayout(P, K, D)
+    params = ParameterLayout(P, K, D, U, M)
     n = config.nstep
     m = n - 2
     horizontal = bool(config.horizontal_only)
@@ -181,20 +201,25 @@ def build_nlp(config: Config, P: int, K: int, D: int) -> ReferenceNLP:
     if config.between_nodes:
         g_prism = _segment_prism_rows(ca, q, params, pos)
         g_obstacle = _segment_obstacle_rows(ca, q, params, pos, tf, n)
+        g_uav = _segment_path_rows(ca, q, params, pos, tf, n)
         rows = n - 1
     else:
         g_prism = _node_prism_rows(ca, q, params, config, interior, z_sched)
         g_obstacle = _node_obstacle_rows(ca, q, params, interior, tf * s)
+        g_uav = _node_path_rows(ca, q, params, interior, tf * s)
         rows = m
     sizes = {"speed": n - 1, "accel": n, "prism": int(g_prism.numel()),
-             "obstacle": int(g_obstacle.numel())}
+             "obstacle": int(g_obstacle.numel()), "uav": int(g_uav.numel())}
     lbg, ubg = _row_bounds(sizes, config.between_nodes)
     evaluate_fn = ca.Function(
-        "jaxavoid_reference", [w, p], [f, g_speed, g_accel, g_prism, g_obstacle],
-        ["w", "p"], ["f", "speed", "accel", "prism", "obstacle"],
+        "jaxavoid_reference", [w, p], [f, g_speed, g_accel, g_prism, g_obstacle, g_uav],
+        ["w", "p"], ["f", "speed", "accel", "prism", "obstacle", "uav"],
     )
-    return ReferenceNLP(w, p, f, ca.vertcat(g_speed, g_accel, g_prism, g_obstacle), g_prism,
-                        g_obstacle, lbg, ubg, sizes, rows, params, horizontal, evaluate_fn)
+    return ReferenceNLP(
+        w=w, p=p, f=f, g=ca.vertcat(g_speed, g_accel, g_prism, g_obstacle, g_uav),
+        g_prism=g_prism, g_obstacle=g_obstacle, g_uav=g_uav, lbg=lbg, ubg=ubg, sizes=sizes,
+        rows=rows, params=params, horizontal=horizontal, evaluate_fn=evaluate_fn,
+    )
 
 
 def _positions(ca: ModuleType, q: Symbols, w: casadi.SX, z_sched: casadi.SX, n: int,
@@ -251,16 +276,16 @@ def _accel_rows(ca: ModuleType, q: Symbols, pos: casadi.SX, dt: casadi.SX) -> ca
 
 def _row_bounds(sizes: dict, between_nodes: bool) -> tuple[np.ndarray, np.ndarray]:
     """``(lbg, ubg)``: speed, accel ``<= 0``; prism ``>= 1`` (node ratio) or ``>= 0`` (segment
-    margin, metres); obstacle ``>= 0``."""
+    margin, metres); obstacle, uav ``>= 0``."""
     prism_lb = 0.0 if between_nodes else 1.0
     inf = np.inf
     lbg = np.concatenate(
         [np.full(sizes["speed"], -inf), np.full(sizes["accel"], -inf),
-         np.full(sizes["prism"], prism_lb), np.zeros(sizes["obstacle"])]
+         np.full(sizes["prism"], prism_lb), np.zeros(sizes["obstacle"]), np.zeros(sizes["uav"])]
     )
     ubg = np.concatenate(
         [np.zeros(sizes["speed"]), np.zeros(sizes["accel"]), np.full(sizes["prism"], inf),
-         np.full(sizes["obstacle"], inf)]
+         np.full(sizes["obstacle"], inf), np.full(sizes["uav"], inf)]
     )
     return lbg, ubg
 
@@ -408,3 +433,80 @@ def _segment_obstacle_rows(ca: ModuleType, q: Symbols, params: ParameterLayout, 
         mask = q["obs_mask"][k]
         cols.append(mask * (dist - safety - bow) + (1 - mask) * 1.0)
     return ca.vec(ca.horzcat(*cols).T)  # row-major (n - 1, K)
+
+
+def _path_positions(ca: ModuleType, q: Symbols, params: ParameterLayout,
+                    t: casadi.SX) -> list[list[casadi.SX]]:
+    """Per other UAV, the ``[x, y, z]`` (each shaped as ``t``, metres) of its plan at times
+    ``t`` (seconds): :func:`jaxavoid.nlp.model.path_positions`, the first node plus every
+    piece's step times its clipped fraction (``fmin``/``fmax``), held outside the nodes."""
+    M = params.M
+    out = []
+    for u in range(params.U):
+        tau = q["path_times"][u * M : (u + 1) * M]
+        node = q["path_nodes"][3 * u * M : 3 * (u + 1) * M]  # row-major (M, 3)
+        acc = [0, 0, 0]
+        for j in range(M - 1):
+            span = tau[j + 1] - tau[j]
+            frac = ca.fmin(ca.fmax((t - tau[j]) / ca.if_else(span > 0, span, 1.0), 0.0), 1.0)
+            for a in range(3):
+                acc[a] = acc[a] + frac * (node[3 * (j + 1) + a] - node[3 * j + a])
+        out.append([node[a] + acc[a] for a in range(3)])
+    return out
+
+
+def _masked_path_columns(ca: ModuleType, q: Symbols, cols: list) -> casadi.SX:
+    """The per-path margins ``cols`` (U columns ``(rows, 1)``, metres) where the path is real,
+    the inactive constant 1 for padding slots, row-major ``(rows, U)``; ``(0, 1)`` without
+    paths."""
+    if not cols:
+        return ca.SX(0, 1)
+    masked = [q["path_mask"][u] * c + (1 - q["path_mask"][u]) * 1.0 for u, c in enumerate(cols)]
+    return ca.vec(ca.horzcat(*masked).T)
+
+
+def _node_path_rows(ca: ModuleType, q: Symbols, params: ParameterLayout, interior: casadi.SX,
+                    t: casadi.SX) -> casadi.SX:
+    """``|P_i - Q_u(t_i)| - separation_u >= 0`` (metres) at the interior points, ``t`` their
+    ``(n - 2, 1)`` times: :func:`jaxavoid.nlp.model.path_margin`, row-major ``(n - 2, U)``."""
+    cols = []
+    for u, other in enumerate(_path_positions(ca, q, params, t)):
+        dist2 = sum((interior[:, a] - other[a]) ** 2 for a in range(3))
+        cols.append(ca.sqrt(dist2 + _EPS * _EPS) - _EPS - q["separation"][u])
+    return _masked_path_columns(ca, q, cols)
+
+
+def _segment_path_rows(ca: ModuleType, q: Symbols, params: ParameterLayout, pos: casadi.SX,
+                       tf: casadi.SX, n: int) -> casadi.SX:
+    """Other-UAV margins (metres, ``>= 0``) on every segment, as
+    :func:`jaxavoid.nlp.model.segment_path_margin`: closest approach to the other plan's chord
+    ``Q(t_i) -> Q(t_i+1)``, minus the bow (largest distance from the chord of the plan's nodes
+    strictly inside the step, ``fmax``; 0 without any), minus the separation,
+    row-major ``(n - 1, U)``."""
+    M = params.M
+    pa, pb = pos[:-1, :], pos[1:, :]  # (n - 1, 3)
+    t = tf * ca.DM(np.linspace(0.0, 1.0, n).reshape(n, 1))  # as nlp.times
+    ta, tb = t[:-1], t[1:]
+    h = ca.if_else(tb > ta, tb - ta, 1.0)
+    cols = []
+    for u, other in enumerate(_path_positions(ca, q, params, t)):
+        q0 = [other[a][:-1] for a in range(3)]
+        chord = [other[a][1:] - q0[a] for a in range(3)]
+        r0 = [pa[:, a] - q0[a] for a in range(3)]
+        dr = [(pb[:, a] - pa[:, a]) - chord[a] for a in range(3)]
+        denom = dr[0] ** 2 + dr[1] ** 2 + dr[2] ** 2
+        ok = denom > _DENOM_TOL
+        raw = -(r0[0] * dr[0] + r0[1] * dr[1] + r0[2] * dr[2]) / ca.if_else(ok, denom, 1.0)
+        frac = ca.if_else(ok, ca.fmin(ca.fmax(raw, 0.0), 1.0), 0.0)
+        dist = ca.sqrt(sum((r0[a] + frac * dr[a]) ** 2 for a in range(3)) + _EPS * _EPS) - _EPS
+        bow = None
+        for j in range(M):
+            tau = q["path_times"][u * M + j]
+            node = q["path_nodes"][3 * (u * M + j) : 3 * (u * M + j) + 3]
+            s = (tau - ta) / h
+            dev2 = sum((node[a] - (q0[a] + s * chord[a])) ** 2 for a in range(3))
+            inside = ca.logic_and(tau > ta, tau < tb)
+            term = ca.if_else(inside, ca.sqrt(dev2 + _EPS * _EPS) - _EPS, 0.0)
+            bow = term if bow is None else ca.fmax(bow, term)
+        cols.append(dist - bow - q["separation"][u])
+    return _masked_path_columns(ca, q, cols)
