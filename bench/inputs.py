@@ -35,7 +35,8 @@ def run(per_file: int, clouds: int, seed: int) -> dict:
     from jaxavoid.campaign import inputs
     from jaxavoid.world.scenario import SCENARIO_DIR
 
-    files = sorted(p for p in SCENARIO_DIR.glob("**/*.toml") if "rooms" not in p.parts)
+    files = sorted(p for p in SCENARIO_DIR.glob("**/*.toml")
+                   if not {"rooms", "vehicles", "fleet"} & set(p.parts))
     rng = np.random.default_rng(seed)
     kinds: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
     untyped, accepted = [], collections.Counter()

@@ -32,7 +32,7 @@ def test_every_shipped_scenario_loads_and_validates():
         assert p.room.centers.shape[1] == 3
         assert s.tf_sched > 0 and len(s.obstacles) >= 1
     for path in SCENARIO_DIR.glob("**/*.toml"):
-        if not {"rooms", "vehicles"} & set(path.parts):
+        if not {"rooms", "vehicles", "fleet"} & set(path.parts):
             load_scenario(path)
 
 

@@ -38,7 +38,7 @@ def scenario_file(tmp_path, waypoints, tf_sched, *, room=HALL, horizontal=True, 
 
 def test_shipped_scenarios_pass_the_preflight():
     for path in SCENARIO_DIR.glob("**/*.toml"):
-        if not {"rooms", "vehicles"} & set(path.parts):
+        if not {"rooms", "vehicles", "fleet"} & set(path.parts):
             assert route_problems(load_scenario(path)) == [], path
 
 

@@ -25,14 +25,12 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import tomllib
 
 from ..errors import ScenarioFileError
 from ..problem import (
@@ -44,6 +42,14 @@ from ..problem import (
     make_obstacles,
     make_problem,
     make_room,
+)
+from .fields import (
+    check_plausible,
+    load_toml,
+    number_field,
+    table_field,
+    text_field,
+    vector_field,
 )
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
@@ -273,93 +279,25 @@ class Scenario:
         )
 
 
-def _load_toml(path):
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ScenarioFileError(path, None, None, "file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioFileError(path, None, None, f"not valid TOML ({e})") from None
-    except OSError as e:
-        raise ScenarioFileError(path, None, None, f"cannot be read ({e})") from None
-
-
-MAX_MAGNITUDE = 1e6
-"""Largest magnitude a number in a room or scenario file may have (metres, seconds, m/s):
-anything larger is a typo, not a building."""
-
-
-def _text(path, table, key, field, default):
-    value = table.get(key, default)
-    if not isinstance(value, str):
-        raise ScenarioFileError(path, field, value, "must be a string")
-    return value
-
-
-def _plausible(path, field, value):
-    if abs(value) > MAX_MAGNITUDE:
-        raise ScenarioFileError(path, field, value,
-                                f"is implausibly large (more than {MAX_MAGNITUDE:g} in "
-                                "metres, seconds or m/s)")
-
-
-def _number(path, table, key, field, *, default=None, positive=False, nonneg=False):
-    if key not in table:
-        if default is None:
-            raise ScenarioFileError(path, field, None, "is required")
-        return default
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioFileError(path, field, value, "must be a number")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ScenarioFileError(path, field, value, "must be finite")
-    _plausible(path, field, value)
-    if positive and value <= 0:
-        raise ScenarioFileError(path, field, value, "must be > 0")
-    if nonneg and value < 0:
-        raise ScenarioFileError(path, field, value, "must be >= 0")
-    return value
-
-
-def _vector(path, table, key, field, *, default=None, size=3, nonneg=False):
-    if key not in table:
-        if default is None:
-            raise ScenarioFileError(path, field, None, "is required")
-        return default
-    value = table[key]
-    ok = isinstance(value, list) and len(value) == size
-    ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-    if not ok:
-        raise ScenarioFileError(path, field, value, f"must be a list of {size} numbers")
-    value = tuple(float(v) for v in value)
-    if not all(math.isfinite(v) for v in value):
-        raise ScenarioFileError(path, field, list(value), "must be finite")
-    for v in value:
-        _plausible(path, field, v)
-    if nonneg and any(v < 0 for v in value):
-        raise ScenarioFileError(path, field, list(value), "must be >= 0 (half sizes)")
-    return value
-
-
-def _table(path, data, key, field, required=True):
-    value = data.get(key)
-    if value is None:
-        if required:
-            raise ScenarioFileError(path, field, None, "table is required")
-        return {}
-    if not isinstance(value, dict):
-        raise ScenarioFileError(path, field, value, "must be a table")
-    return value
+def sensing_spec(path: str | Path, sensing: dict) -> SensingSpec:
+    """The ``[sensing]`` table (rate in Hz, window in seconds, noise and range in metres) as a
+    :class:`SensingSpec`, defaults for missing keys."""
+    return SensingSpec(
+        rate_hz=number_field(path, sensing, "rate_hz", "sensing.rate_hz", default=10.0,
+                             positive=True),
+        window_s=number_field(path, sensing, "window_s", "sensing.window_s", default=2.0,
+                              positive=True),
+        sigma=number_field(path, sensing, "sigma", "sensing.sigma", default=0.05, nonneg=True),
+        range_m=number_field(path, sensing, "range_m", "sensing.range_m", default=15.0,
+                             positive=True),
+    )
 
 
 def parse_room(data: dict, path: str | Path = "<room>") -> RoomSpec:
     """Validates a parsed room document (unknown keys are errors, see :func:`check_keys`)."""
     check_keys(path, data, ROOM_KEYS)
-    h_max = _number(path, data, "h_max", "h_max", positive=True)
-    clearance = _number(path, data, "clearance", "clearance", default=0.0, nonneg=True)
+    h_max = number_field(path, data, "h_max", "h_max", positive=True)
+    clearance = number_field(path, data, "clearance", "clearance", default=0.0, nonneg=True)
     prisms = data.get("prism", [])
     if not isinstance(prisms, list):
         raise ScenarioFileError(path, "prism", prisms, "must be an array of tables [[prism]]")
@@ -368,16 +306,16 @@ def parse_room(data: dict, path: str | Path = "<room>") -> RoomSpec:
         if not isinstance(p, dict):
             raise ScenarioFileError(path, f"prism[{i}]", p, "must be a table")
         check_keys(path, p, PRISM_KEYS, f"prism[{i}]")
-        name = _text(path, p, "name", f"prism[{i}].name", f"prism {i}")
-        center = _vector(path, p, "center", f"prism[{i}].center")
-        half = _vector(path, p, "half", f"prism[{i}].half", nonneg=True)
-        kind = _text(path, p, "kind", f"prism[{i}].kind", "object")
+        name = text_field(path, p, "name", f"prism[{i}].name", f"prism {i}")
+        center = vector_field(path, p, "center", f"prism[{i}].center")
+        half = vector_field(path, p, "half", f"prism[{i}].half", nonneg=True)
+        kind = text_field(path, p, "kind", f"prism[{i}].kind", "object")
         if kind not in PRISM_KINDS:
             raise ScenarioFileError(path, f"prism[{i}].kind", kind,
                                     f"must be one of {', '.join(PRISM_KINDS)}")
         fill = None
         if "fill" in p:
-            fill = _number(path, p, "fill", f"prism[{i}].fill", nonneg=True)
+            fill = number_field(path, p, "fill", f"prism[{i}].fill", nonneg=True)
             if fill > 1.0:
                 raise ScenarioFileError(path, f"prism[{i}].fill", fill, "must be at most 1")
         out.append(Prism(name=name, center=center, half=half, kind=kind, fill=fill))
@@ -386,7 +324,7 @@ def parse_room(data: dict, path: str | Path = "<room>") -> RoomSpec:
 
 def load_room(path: str | Path) -> RoomSpec:
     """Reads and validates a room file."""
-    return parse_room(_load_toml(path), path)
+    return parse_room(load_toml(path), path)
 
 
 def room_to_toml(room: RoomSpec, header: str = "") -> str:
@@ -419,12 +357,13 @@ def save_room(room: RoomSpec, path: str | Path, header: str = "") -> None:
     write_text(path, room_to_toml(room, header))
 
 
-def _obstacle(path, i, data) -> ObstacleSpec:
+def obstacle_spec(path: str | Path, i: int, data: dict) -> ObstacleSpec:
+    """The ``[[obstacle]]`` table number ``i`` as an :class:`ObstacleSpec`."""
     field = f"obstacle[{i}]"
     if not isinstance(data, dict):
         raise ScenarioFileError(path, field, data, "must be a table")
     check_keys(path, data, OBSTACLE_KEYS, field)
-    name = _text(path, data, "name", f"{field}.name", f"obstacle {i}")
+    name = text_field(path, data, "name", f"{field}.name", f"obstacle {i}")
     if "coeffs" in data:
         coeffs = data["coeffs"]
         ok = isinstance(coeffs, list) and len(coeffs) == 3
@@ -437,11 +376,12 @@ def _obstacle(path, i, data) -> ObstacleSpec:
         if not np.all(np.isfinite(arr)):
             raise ScenarioFileError(path, f"{field}.coeffs", coeffs, "must be finite")
         for v in arr.ravel():
-            _plausible(path, f"{field}.coeffs", float(v))
+            check_plausible(path, f"{field}.coeffs", float(v))
     else:
-        p = _vector(path, data, "position", f"{field}.position")
-        v = _vector(path, data, "velocity", f"{field}.velocity", default=(0.0, 0.0, 0.0))
-        a = _vector(path, data, "acceleration", f"{field}.acceleration", default=(0.0, 0.0, 0.0))
+        p = vector_field(path, data, "position", f"{field}.position")
+        v = vector_field(path, data, "velocity", f"{field}.velocity", default=(0.0, 0.0, 0.0))
+        a = vector_field(path, data, "acceleration", f"{field}.acceleration",
+                         default=(0.0, 0.0, 0.0))
         arr = np.stack([np.asarray(p), np.asarray(v), 0.5 * np.asarray(a)], axis=1)
     changes = []
     if not isinstance(data.get("change", []), list):
@@ -454,9 +394,9 @@ def _obstacle(path, i, data) -> ObstacleSpec:
         check_keys(path, c, CHANGE_KEYS, cf)
         changes.append(
             MotionChange(
-                time=_number(path, c, "time", f"{cf}.time"),
-                velocity=_vector(path, c, "velocity", f"{cf}.velocity"),
-                acceleration=_vector(
+                time=number_field(path, c, "time", f"{cf}.time"),
+                velocity=vector_field(path, c, "velocity", f"{cf}.velocity"),
+                acceleration=vector_field(
                     path, c, "acceleration", f"{cf}.acceleration", default=(0.0, 0.0, 0.0)
                 ),
             )
@@ -468,12 +408,13 @@ def _obstacle(path, i, data) -> ObstacleSpec:
         name=name,
         coeffs=tuple(tuple(float(v) for v in row) for row in arr),
         changes=tuple(changes),
-        radius=_number(path, data, "radius", f"{field}.radius", default=0.3, nonneg=True),
-        d_safety=_number(path, data, "d_safety", f"{field}.d_safety", default=1.0, nonneg=True),
+        radius=number_field(path, data, "radius", f"{field}.radius", default=0.3, nonneg=True),
+        d_safety=number_field(path, data, "d_safety", f"{field}.d_safety", default=1.0,
+                              nonneg=True),
     )
 
 
-def _named_room(path: Path, room_name) -> RoomSpec:
+def named_room(path: Path, room_name: Any) -> RoomSpec:
     """The room file a scenario names (relative to the scenario file)."""
     if not isinstance(room_name, str):
         raise ScenarioFileError(path, "room", room_name, "must name a room file")
@@ -493,12 +434,12 @@ def parse_scenario(data: dict, path: str | Path = "<scenario>",
     path = Path(path) if not isinstance(path, Path) else path
     check_keys(path, data, SCENARIO_KEYS)
     if room is None:
-        room = _named_room(path, data.get("room"))
-    leg = _table(path, data, "leg", "leg")
-    limits = _table(path, data, "limits", "limits")
-    weights = _table(path, data, "weights", "weights", required=False)
-    sensing = _table(path, data, "sensing", "sensing", required=False)
-    route = _table(path, data, "route", "route", required=False)
+        room = named_room(path, data.get("room"))
+    leg = table_field(path, data, "leg", "leg")
+    limits = table_field(path, data, "limits", "limits")
+    weights = table_field(path, data, "weights", "weights", required=False)
+    sensing = table_field(path, data, "sensing", "sensing", required=False)
+    route = table_field(path, data, "route", "route", required=False)
     for name, table in (("leg", leg), ("limits", limits), ("weights", weights),
                         ("sensing", sensing), ("route", route)):
         check_keys(path, table, TABLE_KEYS[name], name)
@@ -513,12 +454,13 @@ def parse_scenario(data: dict, path: str | Path = "<scenario>",
         wps = route.get("waypoints")
         if not isinstance(wps, list) or len(wps) < 2:
             raise ScenarioFileError(path, "route.waypoints", wps, "needs at least 2 waypoints")
-        wps = tuple(_vector(path, {"w": w}, "w", f"route.waypoints[{i}]") for i, w in enumerate(wps))
+        wps = tuple(vector_field(path, {"w": w}, "w", f"route.waypoints[{i}]")
+                    for i, w in enumerate(wps))
         tfs = route.get("tf_sched")
         if not isinstance(tfs, list) or len(tfs) != len(wps) - 1:
             raise ScenarioFileError(path, "route.tf_sched", tfs, "needs one duration per leg")
         tfs = tuple(
-            _number(path, {"t": t}, "t", f"route.tf_sched[{i}]", positive=True)
+            number_field(path, {"t": t}, "t", f"route.tf_sched[{i}]", positive=True)
             for i, t in enumerate(tfs)
         )
         hover = route.get("hover_at", [])
@@ -528,32 +470,30 @@ def parse_scenario(data: dict, path: str | Path = "<scenario>",
             raise ScenarioFileError(path, "route.hover_at", hover, "must list waypoint indices")
         route_spec = Route(waypoints=wps, tf_sched=tfs, hover_at=tuple(hover))
     avoid_leg = data.get("avoid_leg", 0)
-    if not isinstance(avoid_leg, int) or (route_spec and not 0 <= avoid_leg < len(route_spec.tf_sched)):
+    if not isinstance(avoid_leg, int) or (
+            route_spec and not 0 <= avoid_leg < len(route_spec.tf_sched)):
         raise ScenarioFileError(path, "avoid_leg", avoid_leg, "must index a leg of the route")
     detect = sensing.get("detect_time") if sensing else None
     if detect is not None:
-        detect = _number(path, sensing, "detect_time", "sensing.detect_time", nonneg=True)
+        detect = number_field(path, sensing, "detect_time", "sensing.detect_time", nonneg=True)
     return Scenario(
-        name=_text(path, data, "name", "name", path.stem),
-        description=_text(path, data, "description", "description", ""),
+        name=text_field(path, data, "name", "name", path.stem),
+        description=text_field(path, data, "description", "description", ""),
         room=room,
-        start=_vector(path, leg, "start", "leg.start"),
-        end=_vector(path, leg, "end", "leg.end"),
-        tf_sched=_number(path, leg, "tf_sched", "leg.tf_sched", positive=True),
-        v_start=_vector(path, leg, "v_start", "leg.v_start", default=None) if "v_start" in leg else None,
-        v_end=_vector(path, leg, "v_end", "leg.v_end", default=None) if "v_end" in leg else None,
-        v_max=_number(path, limits, "v_max", "limits.v_max", positive=True),
-        a_max=_number(path, limits, "a_max", "limits.a_max", positive=True),
-        a=_number(path, weights, "a", "weights.a", default=1.0, nonneg=True),
-        b=_number(path, weights, "b", "weights.b", default=0.0, nonneg=True),
+        start=vector_field(path, leg, "start", "leg.start"),
+        end=vector_field(path, leg, "end", "leg.end"),
+        tf_sched=number_field(path, leg, "tf_sched", "leg.tf_sched", positive=True),
+        v_start=(vector_field(path, leg, "v_start", "leg.v_start", default=None)
+                 if "v_start" in leg else None),
+        v_end=(vector_field(path, leg, "v_end", "leg.v_end", default=None)
+               if "v_end" in leg else None),
+        v_max=number_field(path, limits, "v_max", "limits.v_max", positive=True),
+        a_max=number_field(path, limits, "a_max", "limits.a_max", positive=True),
+        a=number_field(path, weights, "a", "weights.a", default=1.0, nonneg=True),
+        b=number_field(path, weights, "b", "weights.b", default=0.0, nonneg=True),
         horizontal_only=horizontal,
-        obstacles=tuple(_obstacle(path, i, o) for i, o in enumerate(obstacles)),
-        sensing=SensingSpec(
-            rate_hz=_number(path, sensing, "rate_hz", "sensing.rate_hz", default=10.0, positive=True),
-            window_s=_number(path, sensing, "window_s", "sensing.window_s", default=2.0, positive=True),
-            sigma=_number(path, sensing, "sigma", "sensing.sigma", default=0.05, nonneg=True),
-            range_m=_number(path, sensing, "range_m", "sensing.range_m", default=15.0, positive=True),
-        ),
+        obstacles=tuple(obstacle_spec(path, i, o) for i, o in enumerate(obstacles)),
+        sensing=sensing_spec(path, sensing),
         route=route_spec,
         avoid_leg=avoid_leg,
         detect_time=detect,
@@ -566,7 +506,7 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     if not path.exists() and not path.suffix and (SCENARIO_DIR / f"{path}.toml").exists():
         path = SCENARIO_DIR / f"{path}.toml"
-    return parse_scenario(_load_toml(path), path)
+    return parse_scenario(load_toml(path), path)
 
 
 PAPER_CASES = (
