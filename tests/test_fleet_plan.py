@@ -8,7 +8,7 @@ import pytest
 
 from jaxavoid import Config, make_leg, make_problem, make_room
 from jaxavoid.errors import FleetError
-from jaxavoid.fleet import SCHEMES, FleetMember, TimedPath, plan_fleet, random_fleet
+from jaxavoid.fleet import SCHEMES, FixedPlan, FleetMember, TimedPath, plan_fleet, random_fleet
 
 CONFIG = Config(nstep=30)
 CAPACITY = 8  # one compiled program for every fleet in this module
@@ -37,7 +37,7 @@ def _check_honest(plan) -> None:
         assert plan.min_clearance() >= -1e-9
     else:
         assert plan.min_clearance() < 0
-    for k, sol in enumerate(plan.solutions):
+    for k, sol in enumerate(plan.solutions):  # the members; fixed plans come after them
         if not plan.aborted[k]:
             assert int(sol.status) == 0 and bool(sol.report.passed)
             np.testing.assert_allclose(plan.paths[k].nodes, sol.positions)
@@ -139,3 +139,15 @@ def test_bad_members_are_refused_by_name():
     with pytest.raises(FleetError, match="members"):
         plan_fleet([FleetMember(problem)], CONFIG)
     assert isinstance(FleetMember(problem).hover(), TimedPath)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_members_keep_clear_of_fixed_plans_that_never_change(scheme):
+    members = _crossing(4)
+    committed = TimedPath([0.0, 10.0], [[0.0, 6.0, 1.52], [0.0, -6.0, 1.52]])  # member 1's leg
+    plan = plan_fleet([members[0], members[2]], CONFIG, scheme=scheme, capacity=CAPACITY,
+                      fixed=[FixedPlan(committed, radius=0.3, name="in flight")])
+    assert plan.deconflicted and len(plan.paths) == 3
+    assert plan.paths[2] is committed
+    assert plan.rounds[0].conflicts > 0 and plan.distances[2, 2] == np.inf
+    _check_honest(plan)

@@ -9,10 +9,10 @@ exact separation check between their plans.
 """
 
 from .generator import random_fleet
-from .members import FleetMember, member_problems, plan_of, required_separation
+from .members import FixedPlan, FleetMember, member_problems, plan_of, required_separation
 from .plan import SCHEMES, FleetPlan, RoundReport, plan_fleet
 from .separation import Approach, TimedPath, closest_approach, conflicts, pairwise_approaches
 
-__all__ = ["SCHEMES", "Approach", "FleetMember", "FleetPlan", "RoundReport", "TimedPath",
-           "closest_approach", "conflicts", "member_problems", "pairwise_approaches", "plan_fleet",
-           "plan_of", "random_fleet", "required_separation"]
+__all__ = ["SCHEMES", "Approach", "FixedPlan", "FleetMember", "FleetPlan", "RoundReport",
+           "TimedPath", "closest_approach", "conflicts", "member_problems", "pairwise_approaches",
+           "plan_fleet", "plan_of", "random_fleet", "required_separation"]

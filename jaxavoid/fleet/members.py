@@ -53,11 +53,34 @@ class FleetMember:
         return TimedPath([self.start_time], np.asarray(self.problem.leg.start)[None])
 
 
-def required_separation(members: Sequence[FleetMember], margin: float) -> np.ndarray:
-    """``(U, U)`` required distances ``r_i + r_j + margin`` (metres; 0 on the diagonal)."""
+@dataclasses.dataclass(frozen=True)
+class FixedPlan:
+    """A UAV that does not plan now (its plan is committed) but that planners keep clear of.
+
+    Attributes:
+      path: its plan on the fleet clock (held at its ends).
+      radius: its radius, metres (> 0).
+      name: a label.
+    """
+
+    path: TimedPath
+    radius: float = 0.3
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.path, TimedPath):
+            raise FleetError("fixed.path", type(self.path).__name__, "must be a TimedPath")
+        if isinstance(self.radius, bool) or not (np.isfinite(self.radius) and self.radius > 0):
+            raise FleetError("fixed.radius", self.radius, "must be > 0 m")
+
+
+def required_separation(members: Sequence[FleetMember], margin: float,
+                        others: Sequence[float] = ()) -> np.ndarray:
+    """``(N, N)`` required distances ``r_i + r_j + margin`` (metres; 0 on the diagonal) of the
+    members, then of ``others`` (the radii of UAVs with fixed plans), N = U + len(others)."""
     if isinstance(margin, bool) or not (np.isfinite(margin) and margin >= 0):
         raise FleetError("margin", margin, "must be a finite number >= 0 (m)")
-    radii = np.array([m.radius for m in members], dtype=float)
+    radii = np.array([m.radius for m in members] + list(others), dtype=float)
     need = radii[:, None] + radii[None, :] + margin
     np.fill_diagonal(need, 0.0)
     return need
@@ -69,17 +92,18 @@ def member_problems(members: Sequence[FleetMember], plans: Sequence[TimedPath],
     """Every member's problem with the plans it must keep clear of.
 
     Args:
-      plans: each member's current plan on the fleet clock.
-      visible: ``(U, U)`` bool, ``visible[k, j]``: member k plans against member j's plan.
-      required: ``(U, U)`` separations, metres (:func:`required_separation`).
+      plans: each member's current plan on the fleet clock, then the fixed plans of UAVs
+        that do not plan now (N plans in all).
+      visible: ``(U, N)`` bool, ``visible[k, j]``: member k plans against plan j.
+      required: ``(N, N)`` separations, metres (:func:`required_separation`).
       nodes: nodes per path slot (at least the longest plan).
-      slots: path slots per problem (default ``U - 1``, at least one).
+      slots: path slots per problem (default ``N - 1``, at least one).
 
     Returns:
       one problem per member, the invisible plans' slots masked, times on the member's own
       maneuver clock.
     """
-    count = len(members)
+    count = len(plans)
     out = []
     for k, member in enumerate(members):
         others = [j for j in range(count) if j != k and visible[k, j]]

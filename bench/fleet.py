@@ -1,0 +1,214 @@
+"""Fleet deconfliction: solve time for 8 UAVs, priority against Jacobi, and a study of 200
+random crossing fleets.
+
+1. **Eight UAVs** (:func:`jaxavoid.fleet.random_fleet`, ``--seeds`` fleets of ``--count``):
+   :func:`jaxavoid.fleet.plan_fleet` with each scheme: the rounds, each round's batch size
+   and wall time, the total, the mission time (last arrival), the added path length and the
+   exact minimum clearance. Next to it, in the same run, the priority scheme with sequential
+   IPOPT solves (:func:`jaxavoid.solver.reference.solve_ipopt`, each member against the
+   plans above it; solver calls only). Compilation is measured apart (a first fleet of
+   another seed).
+2. **Study** (``--study`` fleets of 2..6 UAVs, seeded): how often each scheme reaches a
+   deconflicted set, how often every member flies, the rounds and the time; every claim is
+   checked again by dense sampling of the plans (5 ms), and a deconflicted claim that the
+   sampling contradicts is counted as a false success (it must stay 0).
+
+Threads: XLA's CPU client single-threaded, OpenBLAS/OpenMP one thread (``bench/machine.py``).
+Not a test: timings depend on the machine.
+
+    python bench/fleet.py                    # 3 fleets of 8, the 200-fleet study
+    python bench/fleet.py --study 0 --seeds 1 --no-ipopt   # the 8-UAV timing only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from machine import describe, pin_threads  # noqa: E402
+
+pin_threads()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+from jaxavoid import Config, verify  # noqa: E402
+from jaxavoid.fleet import (  # noqa: E402
+    SCHEMES,
+    TimedPath,
+    conflicts,
+    member_problems,
+    plan_fleet,
+    plan_of,
+    random_fleet,
+    required_separation,
+)
+from jaxavoid.solver.reference import solve_ipopt  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def path_length(path: TimedPath) -> float:
+    """Length of a plan, metres."""
+    return float(np.sum(np.linalg.norm(np.diff(path.nodes, axis=0), axis=1)))
+
+
+def dense_gap(paths, required) -> float:
+    """Smallest ``distance - required`` over all pairs, sampled every 5 ms (metres)."""
+    t0 = min(p.times[0] for p in paths)
+    t1 = max(p.times[-1] for p in paths)
+    t = np.linspace(t0, t1, int((t1 - t0) / 0.005) + 2)
+    pos = [np.stack([np.interp(t, p.times, p.nodes[:, a]) for a in range(3)], 1) for p in paths]
+    return min(float(np.min(np.linalg.norm(pos[i] - pos[j], axis=1) - required[i, j]))
+               for i in range(len(pos)) for j in range(i + 1, len(pos)))
+
+
+def summary(plan, members) -> dict:
+    """The numbers of one planned fleet."""
+    straight = sum(float(np.linalg.norm(np.asarray(m.problem.leg.end)
+                                        - np.asarray(m.problem.leg.start))) for m in members)
+    return dict(status=plan.status, rounds=len(plan.rounds),
+                batches=[r.batch_size for r in plan.rounds],
+                retried=sum(len(r.retried) for r in plan.rounds),
+                round_ms=[round(1e3 * r.solve_seconds, 1) for r in plan.rounds],
+                solve_s=plan.solve_seconds,
+                mission_s=max(p.times[-1] for p in plan.paths),
+                added_m=sum(path_length(p) for p in plan.paths) - straight,
+                min_clearance_m=plan.min_clearance())
+
+
+def ipopt_priority(members, config) -> dict:
+    """The priority scheme with one IPOPT solve after another (solver time only)."""
+    required = required_separation(members, 0.2)
+    plans = [m.hover() for m in members]
+    count = len(members)
+    above = np.tril(np.ones((count, count), bool), -1)
+    seconds, ok = 0.0, 0
+    for k in range(count):
+        problem = member_problems(members, plans, above, required, config.nstep)[k]
+        sol = solve_ipopt(problem, config)
+        seconds += sol.solve_time_s
+        report = verify(problem, sol.positions, sol.tf)
+        if sol.success and bool(report.passed):
+            ok += 1
+            plans[k] = plan_of(members[k], sol.positions, model_times(sol.tf, config.nstep))
+    return dict(solve_s=seconds, flown=ok,
+                conflicts=len(conflicts(plans, required, hold=True)))
+
+
+def model_times(tf: float, nstep: int) -> np.ndarray:
+    """Node times of a plan of duration ``tf`` seconds."""
+    return np.linspace(0.0, float(tf), nstep)
+
+
+def eight(args, config) -> dict:
+    """Part 1: fleets of ``args.count`` UAVs, both schemes and the IPOPT priority loop."""
+    t = time.perf_counter()
+    for scheme in SCHEMES:
+        plan_fleet(random_fleet(10_000, args.count), config, scheme=scheme)
+    compile_s = time.perf_counter() - t
+    rows = []
+    for seed in range(args.seeds):
+        members = random_fleet(seed, args.count)
+        row = dict(seed=seed)
+        for scheme in SCHEMES:
+            row[scheme] = summary(plan_fleet(members, config, scheme=scheme), members)
+        if args.ipopt:
+            row["ipopt_priority"] = ipopt_priority(members, config)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return dict(compile_s=compile_s, fleets=rows)
+
+
+def study(args, config) -> dict:
+    """Part 2: ``args.study`` seeded fleets of 2..6 UAVs."""
+    rng = np.random.default_rng(2026)
+    out = {s: dict(deconflicted=0, success=0, false_success=0, rounds=[], solve_s=[])
+           for s in SCHEMES}
+    for seed in range(args.study):
+        members = random_fleet(seed, int(rng.integers(2, 7)))
+        for scheme in SCHEMES:
+            plan = plan_fleet(members, config, scheme=scheme, capacity=8)
+            rec = out[scheme]
+            rec["deconflicted"] += plan.deconflicted
+            rec["success"] += plan.success
+            rec["false_success"] += plan.deconflicted and dense_gap(plan.paths,
+                                                                    plan.required) < -1e-6
+            rec["rounds"].append(len(plan.rounds))
+            rec["solve_s"].append(plan.solve_seconds)
+    return out
+
+
+def markdown(meta, part1, part2, args) -> str:
+    lines = ["# Fleet deconfliction", "",
+             f"`{meta['command']}` on {meta['machine']}, {meta['cpus']} CPUs, jax "
+             f"{meta['jax']}. Threads: {meta['threads']}. nstep {args.nstep}.", ""]
+    if part1:
+        lines += [f"## {args.count} UAVs (random crossing fleets)", "",
+                  f"Compilation (first fleet, both schemes): {part1['compile_s']:.1f} s.", "",
+                  "| seed | scheme | status | rounds | batch per round | ms per round | "
+                  "restarted | solve s | mission s | added m | min clearance m |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for row in part1["fleets"]:
+            for scheme in SCHEMES:
+                r = row[scheme]
+                lines.append(f"| {row['seed']} | {scheme} | {r['status']} | {r['rounds']} | "
+                             f"{r['batches']} | {r['round_ms']} | {r['retried']} | "
+                             f"{r['solve_s']:.2f} | "
+                             f"{r['mission_s']:.1f} | {r['added_m']:.2f} | "
+                             f"{r['min_clearance_m']:.3f} |")
+            if "ipopt_priority" in row:
+                r = row["ipopt_priority"]
+                ratio = r["solve_s"] / max(row["priority"]["solve_s"], 1e-9)
+                lines.append(f"| {row['seed']} | IPOPT priority loop | {r['flown']} flown, "
+                             f"{r['conflicts']} conflicts | {args.count} | 1 each | | | "
+                             f"{r['solve_s']:.2f} ({ratio:.1f}x ours) | | | |")
+        lines.append("")
+    if part2:
+        lines += [f"## Study: {args.study} random fleets of 2-6 UAVs", "",
+                  "| scheme | deconflicted | every UAV flies | false successes | rounds mean "
+                  "(max) | solve s median (max) |", "|---|---|---|---|---|---|"]
+        for scheme, r in part2.items():
+            n = max(len(r["rounds"]), 1)
+            lines.append(f"| {scheme} | {r['deconflicted']}/{n} | {r['success']}/{n} | "
+                         f"{r['false_success']} | {statistics.mean(r['rounds']):.2f} "
+                         f"({max(r['rounds'])}) | {statistics.median(r['solve_s']):.2f} "
+                         f"({max(r['solve_s']):.2f}) |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=8)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--study", type=int, default=200)
+    parser.add_argument("--nstep", type=int, default=30)
+    parser.add_argument("--no-ipopt", dest="ipopt", action="store_false")
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "fleet.md")
+    args = parser.parse_args(argv)
+    meta = describe("fleet.py", argv)
+    config = Config(nstep=args.nstep)
+    part1 = eight(args, config) if args.seeds else None
+    part2 = study(args, config) if args.study else None
+    text = markdown(meta, part1, part2, args)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(text)
+    tmp.replace(args.out)
+    json_out = args.out.with_suffix(".json")
+    json_out.write_text(json.dumps(dict(meta=meta, eight=part1, study=part2), default=float,
+                                   indent=1))
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
