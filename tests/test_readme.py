@@ -45,6 +45,16 @@ def test_readme_derivative_snippet_runs_after_the_library_snippet():
     assert "Solve status: CONVERGED." in out.stdout
 
 
+@pytest.mark.slow
+def test_readme_fleet_snippet_runs_and_deconflicts():
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Several UAVs", 1)[1]
+    out = _run(re.search(r"```python\n(.*?)```", section, re.S).group(1))
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = out.stdout.splitlines()
+    assert lines[0].split()[0] == "deconflicted" and lines[1] == "deconflicted", out.stdout
+
+
 def test_float64_problem_without_x64_is_a_precision_error():
     code = ("import jaxavoid as ja\n"
             "try:\n"

@@ -1,5 +1,8 @@
 """``jaxavoid run SCENARIO --out DIR``: fly one scenario's mission in closed loop.
 
+A multi-UAV scenario (``[[uav]]`` tables, e.g. ``fleet/corridor_head_on``) is flown by
+:mod:`jaxavoid.commands.fleet_run` instead, with each deconfliction scheme (``--scheme``).
+
 Writes to DIR: ``report.json`` (events, solves, true distances), ``trajectory.csv``
 (t, x, y, z, vx, vy, vz), ``mission.plan`` (QGroundControl), ``mission.png`` (paths and speed),
 with ``--dynamics mujoco`` ``dynamics.png`` (tracking error, tilt, thrust, contacts) and, with
@@ -74,6 +77,9 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument("--plan-around", action="store_true",
                    help="detour route legs that cross a prism (voxel A*, hovering at each turn) "
                         "instead of refusing the route")
+    p.add_argument("--scheme", choices=("priority", "jacobi", "both"), default="both",
+                   help="multi-UAV scenarios ([[uav]] tables): the deconfliction scheme of "
+                        "each decision (default: fly the mission with each)")
     p.add_argument("--ignore-unknown", action="store_true",
                    help='treat the room\'s kind = "unknown" prisms (space no scanner ray passed '
                         "through) as free; by default they are obstacles")
@@ -188,6 +194,13 @@ def main(args: argparse.Namespace) -> int:
     if args.html:
         check_file(args.html, "--html", (".html", ".htm"))
     setup_jax(args)
+    from .fleet_run import fleet_scenario_path, run_fleet
+
+    fleet = fleet_scenario_path(args.scenario)
+    if fleet is not None:
+        code = run_fleet(args, out, fleet)
+        print(f"done in {time.perf_counter() - t0:.1f} s")
+        return code
     from ..mission.runner import MissionOptions, run_mission, warmup
     from ..world.preflight import preflight
     from ..world.scenario import load_scenario
