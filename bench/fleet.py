@@ -13,11 +13,18 @@ random crossing fleets.
    checked again by dense sampling of the plans (5 ms), and a deconflicted claim that the
    sampling contradicts is counted as a false success (it must stay 0).
 
+3. **Missions** (``--part missions``, written to ``fleet_missions.md``): every shipped fleet
+   scenario (``scenarios/fleet/``) flown in closed loop with each scheme
+   (:func:`jaxavoid.fleet.mission.run_fleet_mission`): separation violations and collisions
+   (exact pairwise check, the people's true motion), completed UAVs, mission time, added path
+   length, decisions, rounds and the solver time per round.
+
 Threads: XLA's CPU client single-threaded, OpenBLAS/OpenMP one thread (``bench/machine.py``).
 Not a test: timings depend on the machine.
 
-    python bench/fleet.py                    # 3 fleets of 8, the 200-fleet study
-    python bench/fleet.py --study 0 --seeds 1 --no-ipopt   # the 8-UAV timing only
+    python bench/fleet.py                    # all three parts
+    python bench/fleet.py --part plans --study 0 --seeds 1 --no-ipopt   # the 8-UAV timing only
+    python bench/fleet.py --part missions    # the shipped fleet scenarios in closed loop
 """
 
 from __future__ import annotations
@@ -51,7 +58,12 @@ from jaxavoid.fleet import (  # noqa: E402
     random_fleet,
     required_separation,
 )
+from jaxavoid.fleet.mission import FleetMissionOptions, run_fleet_mission  # noqa: E402
 from jaxavoid.solver.reference import solve_ipopt  # noqa: E402
+from jaxavoid.world.fleet_scenario import (  # noqa: E402
+    fleet_scenario_names,
+    load_fleet_scenario,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -147,6 +159,48 @@ def study(args, config) -> dict:
     return out
 
 
+def missions(args) -> list[dict]:
+    """Part 3: every shipped fleet scenario in closed loop with each scheme."""
+    rows = []
+    for name in fleet_scenario_names():
+        scenario = load_fleet_scenario(name)
+        t = time.perf_counter()  # compiles this scenario's program: timed apart
+        run_fleet_mission(scenario, FleetMissionOptions(scheme=SCHEMES[0], nstep=args.nstep))
+        warm = time.perf_counter() - t
+        for scheme in SCHEMES:
+            result = run_fleet_mission(scenario, FleetMissionOptions(scheme=scheme,
+                                                                     nstep=args.nstep))
+            rep = result.report()
+            rep["completed"] = sum(u["outcome"] == "completed" for u in rep["uavs"])
+            rep["count"] = len(rep["uavs"])
+            rep["warmup_s"] = warm
+            rows.append(rep)
+            print(json.dumps({k: v for k, v in rep.items() if k != "uavs"}), flush=True)
+    return rows
+
+
+def missions_markdown(meta, rows, args) -> str:
+    lines = ["# Fleet missions in closed loop", "",
+             f"`{meta['command']}` on {meta['machine']}, {meta['cpus']} CPUs, jax "
+             f"{meta['jax']}. Threads: {meta['threads']}. nstep {args.nstep}. Each scenario is "
+             "flown once first to compile its program (warm-up, timed apart).", "",
+             "| scenario | scheme | safe | separation violations | collisions | completed | "
+             "closest pair beyond separation m | people beyond safety m | mission s | added m "
+             "| decisions | rounds | solver s per round mean (max) | solver s | warm-up s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        people = r["min_people_clearance_m"]
+        lines.append(
+            f"| {r['scenario']} | {r['scheme']} | {r['safe']} | {r['separation_violations']} | "
+            f"{r['collisions']} | {r['completed']}/{r['count']} | "
+            f"{r['min_separation_margin_m']:.3f} | "
+            f"{'-' if not np.isfinite(people) else f'{people:.3f}'} | {r['mission_s']:.1f} | "
+            f"{r['added_m']:.2f} | {r['decisions']} | {r['rounds']} | "
+            f"{r['round_s_mean']:.3f} ({r['round_s_max']:.2f}) | {r['solve_s']:.2f} | "
+            f"{r['warmup_s']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(meta, part1, part2, args) -> str:
     lines = ["# Fleet deconfliction", "",
              f"`{meta['command']}` on {meta['machine']}, {meta['cpus']} CPUs, jax "
@@ -193,20 +247,30 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--study", type=int, default=200)
     parser.add_argument("--nstep", type=int, default=30)
     parser.add_argument("--no-ipopt", dest="ipopt", action="store_false")
+    parser.add_argument("--part", choices=("plans", "missions", "all"), default="all")
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "fleet.md")
     args = parser.parse_args(argv)
     meta = describe("fleet.py", argv)
     config = Config(nstep=args.nstep)
-    part1 = eight(args, config) if args.seeds else None
-    part2 = study(args, config) if args.study else None
-    text = markdown(meta, part1, part2, args)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(text)
-    tmp.replace(args.out)
-    json_out = args.out.with_suffix(".json")
-    json_out.write_text(json.dumps(dict(meta=meta, eight=part1, study=part2), default=float,
-                                   indent=1))
+    if args.part in ("plans", "all"):
+        part1 = eight(args, config) if args.seeds else None
+        part2 = study(args, config) if args.study else None
+        _write(args.out, markdown(meta, part1, part2, args),
+               dict(meta=meta, eight=part1, study=part2))
+    if args.part in ("missions", "all"):
+        rows = missions(args)
+        _write(args.out.with_name(args.out.stem + "_missions.md"),
+               missions_markdown(meta, rows, args), dict(meta=meta, missions=rows))
+
+
+def _write(path: Path, text: str, data: dict) -> None:
+    """The markdown table and its JSON beside it, each replaced in one step."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for target, body in ((path, text), (path.with_suffix(".json"),
+                                         json.dumps(data, default=str, indent=1))):
+        tmp = target.with_suffix(target.suffix + ".tmp")
+        tmp.write_text(body)
+        tmp.replace(target)
     print(text)
 
 

@@ -12,7 +12,7 @@ import pytest
 
 import jaxavoid
 from jaxavoid import nlp, reference
-from jaxavoid.nlp import model
+from jaxavoid.nlp import model, seeds
 from jaxavoid.problem import (
     Config,
     make_leg,
@@ -210,3 +210,27 @@ def test_head_on_3d_ipopt_no_worse_than_jax_solver():
         assert sol.success, (sol.status, sol.iterations)
         _check_passes(problem, sol.positions, sol.tf)
         assert sol.objective <= float(ours.objective) + 1e-6
+
+
+@needs_casadi
+def test_ipopt_keeps_the_hover_at_the_end_clear_of_a_uav_passing_later():
+    """The other UAV crosses our end point at t = 12 s, after the scheduled arrival at 10 s:
+    hovering there from tf on would meet it, so the plan must arrive after it has left the
+    separation (t = 13 s). From the slowed-down seed (from the straight line both solvers stall
+    with the crossing UAV in the way) IPOPT arrives after it. jaxavoid's solver stalls here
+    near the solution (issue 16's note): it must then not claim success, and a converged plan
+    must arrive after the crossing too."""
+    room = make_room(np.zeros((0, 3)), np.zeros((0, 3)), h_max=3.0)
+    leg = make_leg([0.0, 0.0, 1.5], [10.0, 0.0, 1.5], 10.0, v_start=[0, 0, 0], v_end=[0, 0, 0])
+    paths = make_paths([([7.0, 17.0], [[10.0, -5.0, 1.5], [10.0, 5.0, 1.5]])], [1.0])
+    problem = make_problem(room, leg, v_max=2.0, a_max=2.0, b=1.0, paths=paths)
+    config = Config(nstep=30)
+    assert float(nlp.end_clear_time(leg.end, paths)[0]) == pytest.approx(13.0)
+    start = seeds.seed(problem, config, "slow", slow=1.4)
+    sol = reference.solve_ipopt(problem, config, init=start)
+    assert sol.success and float(sol.tf) >= 13.0 - 1e-6
+    assert bool(jaxavoid.verify(problem, sol.positions, sol.tf).passed)
+    ours = jaxavoid.solve(problem, config, init=start, throw=False)
+    converged = int(ours.status) == 0
+    assert not converged or (float(ours.tf) >= 13.0 - 1e-6 and bool(ours.report.passed))
+    assert converged or float(ours.report.uav_intrusion) > 0 or float(ours.tf) < 13.0

@@ -14,6 +14,7 @@ from jaxavoid.batch import IterationPolicy, solve_batch, stack
 from jaxavoid.errors import InvalidProblemError
 from jaxavoid.fleet import TimedPath, closest_approach
 from jaxavoid.nlp import model, stencil
+from jaxavoid.nlp.verifier import uav_clearance
 
 NSTEP = 12
 
@@ -108,8 +109,12 @@ def test_verifier_is_exact_and_the_rows_never_promise_more(seed):
     assert float(report.min_uav_clearance) == pytest.approx(min(exact), abs=1e-9)
     assert float(report.uav_intrusion) == pytest.approx(max(-min(exact), 0.0), abs=1e-9)
     rows = jax.jit(stencil.values, static_argnums=(2, 3))(x, problem, config, None)
-    promised = min(float(jnp.min(rows["uav"][:2])), float(jnp.min(rows["uav_end"][:2])))
-    assert promised <= min(exact) + 1e-9
+    assert float(jnp.min(rows["uav"][:2])) <= min(exact) + 1e-9
+    # the hover row holds exactly when the hover after tf keeps the separation
+    hover = np.asarray(uav_clearance(problem, positions, tf))[-1, :2]
+    for u in range(2):
+        assert (float(rows["uav_end"][u, 0]) >= 0.0) == (hover[u] >= -1e-9) or abs(
+            hover[u]) < 1e-6
 
 
 def test_single_uav_problems_carry_no_uav_rows():

@@ -24,9 +24,9 @@ UAVs that could not plan. Every UAV's flown path is the chain of its commitments
 
 Scored afterwards, by code independent of the planner: the exact pairwise closest approach of
 the flown paths against the required separations, and the distance of each UAV to each
-person's *true* motion (sampled every 5 ms) against the safety distance and against the two
-radii (a collision). The people's true motion may differ from the fitted tracks (a person who
-turns); the fleet loop re-senses at waypoints only, not in flight.
+person's *true* motion (a lower bound from samples every 5 ms) against the safety distance and
+against the two radii (a collision). The people's true motion may differ from the fitted
+tracks (a person who turns); the fleet loop re-senses at waypoints only, not in flight.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import jax
 import numpy as np
 
 from ..errors import FleetError
-from ..perception.motion import Motion, motion_from_spec, position, stack_motions
+from ..perception.motion import Motion, motion_from_spec, position, stack_motions, velocity
 from ..perception.pipeline import perceive
 from ..perception.sensor import make_sensor
 from ..problem import Obstacles, make_leg, make_obstacles, make_problem
@@ -84,8 +84,9 @@ class FleetMissionOptions:
 
 @dataclasses.dataclass(frozen=True)
 class Decision:
-    """One decision: its time (s), the deciders, the planner's rounds and batch sizes, its
-    solve time (s, wall clock), who committed and why the others did not."""
+    """One decision: its time (s), the deciders, the planner's rounds (batch size and wall
+    time in seconds of each), its whole planning time (s), who committed and why the others
+    did not."""
 
     time: float
     deciders: tuple[str, ...]
@@ -93,6 +94,7 @@ class Decision:
     solve_seconds: float
     committed: tuple[str, ...]
     waiting: dict
+    round_seconds: tuple[float, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +115,7 @@ class FleetMissionResult:
       people_gap: ``(U, K)`` smallest distance to each person minus the two radii (below 0 is
         a collision).
       wall_seconds: the run's wall time.
+      route_lengths: per UAV the length of its straight route, metres.
     """
 
     scenario: str
@@ -127,6 +130,7 @@ class FleetMissionResult:
     people_clearance: np.ndarray
     people_gap: np.ndarray
     wall_seconds: float
+    route_lengths: tuple[float, ...] = ()
 
     @property
     def separation_violations(self) -> int:
@@ -150,6 +154,7 @@ class FleetMissionResult:
         np.fill_diagonal(gap, np.inf)
         lengths = [float(np.sum(np.linalg.norm(np.diff(p.nodes, axis=0), axis=1)))
                    for p in self.flown]
+        rounds = [t for d in self.decisions for t in d.round_seconds]
         return dict(
             scenario=self.scenario, scheme=self.scheme, safe=self.safe,
             separation_violations=self.separation_violations, collisions=self.collisions,
@@ -158,11 +163,14 @@ class FleetMissionResult:
             mission_s=float(np.nanmax(self.arrivals)) if np.any(np.isfinite(self.arrivals))
             else None,
             solve_s=float(sum(d.solve_seconds for d in self.decisions)),
-            decisions=len(self.decisions), wall_s=self.wall_seconds,
+            decisions=len(self.decisions), rounds=len(rounds),
+            round_s_mean=float(np.mean(rounds)) if rounds else 0.0,
+            round_s_max=float(np.max(rounds)) if rounds else 0.0,
+            added_m=float(sum(lengths) - sum(self.route_lengths)), wall_s=self.wall_seconds,
             uavs=[dict(name=n, outcome=o, arrival_s=None if not np.isfinite(a) else float(a),
-                       path_m=length)
-                  for n, o, a, length in zip(self.names, self.outcome, self.arrivals, lengths,
-                                             strict=True)])
+                       path_m=length, added_m=length - route)
+                  for n, o, a, length, route in zip(self.names, self.outcome, self.arrivals,
+                                                    lengths, self.route_lengths, strict=True)])
 
 
 def _shifted(motion: Motion, t0: float) -> Motion:
@@ -246,7 +254,8 @@ class _Loop:
             now, tuple(self.uavs[k].name for k in deciders),
             tuple(r.batch_size for r in plan.rounds), seconds,
             tuple(self.uavs[deciders[i]].name for i in sorted(accepted)),
-            {self.uavs[deciders[i]].name: why for i, why in waiting.items()}))
+            {self.uavs[deciders[i]].name: why for i, why in waiting.items()},
+            tuple(r.solve_seconds for r in plan.rounds)))
 
     def accepted(self, plan: FleetPlan, deciders: list[int]) -> tuple[set[int], dict]:
         """The deciders (indices into ``deciders``) that may commit, and why the others may
@@ -300,7 +309,9 @@ class _Loop:
         return FleetMissionResult(
             self.scenario.name, self.options.scheme, tuple(u.name for u in self.uavs), flown,
             tuple(self.outcome), self.arrivals, tuple(self.decisions), dist, self.required,
-            clearance, gap, wall)
+            clearance, gap, wall,
+            tuple(float(np.sum(np.linalg.norm(np.diff(np.asarray(u.waypoints), axis=0), axis=1)))
+                  for u in self.uavs))
 
 
 def _strictly_increasing(times: list, nodes: list) -> tuple[np.ndarray, np.ndarray]:
@@ -315,7 +326,8 @@ def _strictly_increasing(times: list, nodes: list) -> tuple[np.ndarray, np.ndarr
 def _people_scores(scenario: FleetScenario, flown: tuple[TimedPath, ...],
                    motions: list[Motion]) -> tuple[np.ndarray, np.ndarray]:
     """``(U, K)`` smallest distance minus the safety distance, and minus the two radii, of each
-    flown path to each person's true motion, sampled every 5 ms."""
+    flown path to each person's true motion: a lower bound, the smallest of samples every 5 ms
+    less the distance the two can close in one sample step at their top speeds."""
     count, people = len(flown), len(motions)
     clearance = np.full((count, people), np.inf)
     gap = np.full((count, people), np.inf)
@@ -323,12 +335,16 @@ def _people_scores(scenario: FleetScenario, flown: tuple[TimedPath, ...],
         return clearance, gap
     end = max(p.times[-1] for p in flown)
     t = np.linspace(0.0, end, int(end / 0.005) + 2)
+    step = t[1] - t[0]
     for j, (spec, motion) in enumerate(zip(scenario.obstacles, motions, strict=True)):
         truth = np.asarray(position(motion, t))
+        person_speed = float(np.max(np.linalg.norm(np.asarray(velocity(motion, t)), axis=1)))
         for k, path in enumerate(flown):
-            dist = np.linalg.norm(path.position(t) - truth, axis=1)
-            clearance[k, j] = float(np.min(dist)) - spec.d_safety
-            gap[k, j] = float(np.min(dist)) - spec.radius - scenario.uavs[k].radius
+            own = np.diff(path.nodes, axis=0) / np.diff(path.times)[:, None]
+            speed = float(np.max(np.linalg.norm(own, axis=1), initial=0.0)) + person_speed
+            low = float(np.min(np.linalg.norm(path.position(t) - truth, axis=1))) - speed * step
+            clearance[k, j] = low - spec.d_safety
+            gap[k, j] = low - spec.radius - scenario.uavs[k].radius
     return clearance, gap
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from ..solver.solution import Solution, SolverOptions, Status
 from ..validate import check_problem
 from .members import FixedPlan, FleetMember, member_problems, plan_of, required_separation
 from .separation import TimedPath, conflicts, pairwise_approaches
+
+if TYPE_CHECKING:
+    from ..world.fleet_scenario import FleetScenario
 
 SCHEMES = ("priority", "jacobi")
 
@@ -262,17 +266,19 @@ def _check_end_points(fleet: _Fleet) -> None:
                              f"{fleet.required[i, j]:.3f} m")
 
 
-def plan_fleet(members: Sequence[FleetMember], config: Config, *, scheme: str = "priority",
-               margin: float = 0.2, max_rounds: int | None = None,
+def plan_fleet(members: Sequence[FleetMember] | FleetScenario, config: Config, *,
+               scheme: str = "priority", margin: float | None = None,
+               max_rounds: int | None = None,
                options: SolverOptions | None = None, capacity: int | None = None,
                fixed: Sequence[FixedPlan] = ()) -> FleetPlan:
     """Plans every member's leg so that no two UAVs come closer than ``r_i + r_j + margin``.
 
     Args:
-      members: the fleet, highest priority first (2 or more).
+      members: the fleet, highest priority first (2 or more), or a fleet scenario (its UAVs'
+        first legs, :meth:`~jaxavoid.world.fleet_scenario.FleetScenario.members`).
       config: the collocation configuration every member is solved with.
       scheme: one of :data:`SCHEMES` (see the module docstring).
-      margin: added to the two radii, metres.
+      margin: added to the two radii, metres (default: the scenario's, else 0.2).
       max_rounds: the Jacobi scheme's limit on re-planning rounds after round 0 (default
         ``2 U``); the priority scheme needs at most U.
       options: solver options (default: for the problems' dtype).
@@ -286,6 +292,12 @@ def plan_fleet(members: Sequence[FleetMember], config: Config, *, scheme: str = 
     Returns:
       a :class:`FleetPlan`; its ``status`` comes from the exact pairwise check only.
     """
+    from ..world.fleet_scenario import FleetScenario
+
+    if isinstance(members, FleetScenario):
+        margin = members.margin if margin is None else margin
+        members = members.members(0)
+    margin = 0.2 if margin is None else margin
     members, fixed = tuple(members), tuple(fixed)
     if len(members) + len(fixed) < 2 or not members or not all(
             isinstance(m, FleetMember) for m in members):

@@ -12,6 +12,7 @@ from .model import (
     constraints as constraints,
     cost as cost,
     duration_margin as duration_margin,
+    end_clear_time as end_clear_time,
     end_hover_margin as end_hover_margin,
     height_margin as height_margin,
     horizontal_deviation as horizontal_deviation,

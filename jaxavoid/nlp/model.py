@@ -18,7 +18,8 @@ paper's equation and is scaled so that its unit is natural:
 * obstacles (Eq. 11, intended sign): ``|P[i] - O_k(t_i)| - d_k(t_i)``, metres  (nstep - 2, K)
 * duration:             ``tf - tf_min`` with ``tf_min = 1e-3 tf_sched``        (1,)
 * other UAVs (``problem.paths``): ``|P[i] - Q_u(t_i)| - separation_u``, metres  (nstep - 2, U)
-  and, hovering at the end point after tf, ``min_{t >= tf} |end - Q_u(t)| - separation_u`` (U,)
+  and, hovering at the end point after tf, ``tf - (last time Q_u is within the separation
+  of the end point)``, seconds                                                 (U,)
 
 Inactive entries (padding, masked prisms or obstacles, horizontal-only height) are the constant
 1 so every group keeps a fixed shape.
@@ -261,28 +262,39 @@ def path_margin(points: jnp.ndarray, t: jnp.ndarray, paths: Paths) -> jnp.ndarra
     return jnp.where(paths.mask[None], dist - paths.separation[None], INACTIVE)
 
 
-def end_hover_margin(end: jnp.ndarray, tf: float | jnp.ndarray, paths: Paths) -> jnp.ndarray:
-    """``min_{t >= tf} |end - Q_u(t)| - separation_u``, ``(U,)`` metres: after its plan the UAV
-    hovers at ``end`` (``(3,)`` metres) from ``tf`` (seconds) on, while the others fly on.
+NEVER = -1.0e6
+""":func:`end_clear_time` of a plan that never comes within its separation of the point, s."""
 
-    Each of a path's pieces after tf (the first one cut at tf, then the hover at its last
-    node) is a segment, and the point's distance to it is in closed form.
+
+def end_clear_time(end: jnp.ndarray, paths: Paths) -> jnp.ndarray:
+    """The last time each other UAV is within its separation of ``end`` (``(3,)`` metres),
+    ``(U,)`` seconds (:data:`NEVER` if it never is; its plan must not end there).
+
+    On each piece of a plan the squared distance to the point is a quadratic in time; where
+    the distance grows through the separation inside the piece, that time is an exit, and the
+    last exit over all pieces is the answer. It depends on the data only.
     """
-    tf = jnp.asarray(tf, end.dtype)
-    span = paths.times[:, 1:] - paths.times[:, :-1]  # (U, M-1)
-    into = jnp.clip((tf - paths.times[:, :-1]) / jnp.where(span > 0, span, 1.0), 0.0, 1.0)
-    a = paths.nodes[:, :-1] + into[..., None] * (paths.nodes[:, 1:] - paths.nodes[:, :-1])
-    b = paths.nodes[:, 1:]
-    d = b - a
-    den = jnp.sum(d * d, -1)
-    ok = den > 1e-18
-    frac = jnp.where(ok, jnp.clip(jnp.sum((end - a) * d, -1) / jnp.where(ok, den, 1.0), 0, 1),
-                     0.0)
-    dist = safe_norm(end - (a + frac[..., None] * d))
-    dist = jnp.where(paths.times[:, 1:] > tf, dist, jnp.inf)
-    last = safe_norm(end - paths.nodes[:, -1])
-    margin = jnp.minimum(jnp.min(dist, axis=-1), last) - paths.separation
-    return jnp.where(paths.mask, margin, INACTIVE)
+    a = paths.nodes[:, :-1] - end  # (U, M-1, 3) piece starts relative to the point
+    d = paths.nodes[:, 1:] - paths.nodes[:, :-1]
+    dd = jnp.sum(d * d, -1)
+    ad = jnp.sum(a * d, -1)
+    disc = ad * ad - dd * (jnp.sum(a * a, -1) - paths.separation[:, None] ** 2)
+    moving = dd > 1e-18
+    root = (-ad + jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.where(moving, dd, 1.0)
+    exits = moving & (disc >= 0.0) & (root >= 0.0) & (root <= 1.0)
+    span = paths.times[:, 1:] - paths.times[:, :-1]
+    when = jnp.where(exits, paths.times[:, :-1] + root * span, NEVER)
+    return jnp.max(when, axis=-1)
+
+
+def end_hover_margin(end: jnp.ndarray, tf: float | jnp.ndarray, paths: Paths) -> jnp.ndarray:
+    """``tf - end_clear_time(end)``, ``(U,)`` seconds: after its plan the UAV hovers at ``end``
+    from ``tf`` on, so it must arrive after every other UAV has left the separation around
+    that point (visits before tf are the segment rows' business). Linear in tf; inactive for
+    a UAV that never comes that close."""
+    clear = end_clear_time(end, paths)
+    on = paths.mask & (clear > NEVER)
+    return jnp.where(on, jnp.asarray(tf, end.dtype) - clear, INACTIVE)
 
 
 def height_margin(points: jnp.ndarray, room: Room, horizontal_only: bool = False) -> jnp.ndarray:

@@ -9,8 +9,9 @@ tf. Constraints of one *kind* share a stencil: row ``r`` of a kind touches the p
   prisms of the row (:mod:`jaxavoid.nlp.broadphase`); smoothed with a length s, or exact;
 * ``obstacle``: closest approach of each segment to the obstacle's chord (between nodes) or the
   point distance; ``uav`` (only with ``problem.paths``): the same for the other UAVs' plans,
-  the chord's bow taken from their nodes inside the step; ``uav_end``: hovering at the end
-  point after tf, clear of the others' plans (tf only); ``speed`` (segments), ``accel``
+  the chord's bow taken from their nodes inside the step; ``uav_end``: tf after the last time
+  another UAV is within its separation of the end point, where the UAV then hovers (tf only,
+  seconds); ``speed`` (segments), ``accel``
   (triplets ``r, r+1, r+2``), ``height`` (interior points, 3D only), the ghost-node rows
   ``ghost_start`` / ``ghost_end`` of the boundary velocities (points 1 / nstep-2; inactive
   unless the velocity is fixed) and ``duration`` (tf only).
@@ -203,8 +204,9 @@ def linearize(x: jnp.ndarray, problem: Problem, config: Config,
             um, ug, ugt = rows.point_path(inner, t[1:-1], problem.paths)
             groups["uav"] = _group(um, (ug,), ugt * frac[None, 1:-1], spec["uav"], config)
     if problem.paths is not None:
-        hover, slope = jax.jvp(lambda t_end: model.end_hover_margin(leg.end, t_end, problem.paths),
-                               (tf,), (jnp.ones_like(tf),))
+        hover = model.end_hover_margin(leg.end, tf, problem.paths)
+        on = problem.paths.mask & (model.end_clear_time(leg.end, problem.paths) > model.NEVER)
+        slope = jnp.where(on, 1.0, 0.0).astype(hover.dtype)
         groups["uav_end"] = _group(hover[:, None], (), slope[:, None], spec["uav_end"], config)
     for name, (value, jac, jac_tf) in _difference_rows(positions, tf, problem, config).items():
         groups[name] = _group(value, jac, jac_tf, spec[name], config)

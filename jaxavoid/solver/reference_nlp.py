@@ -12,9 +12,11 @@ from __future__ import annotations
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InvalidProblemError
+from ..nlp.model import NEVER, end_clear_time
 from ..problem import Config, Problem
 
 if TYPE_CHECKING:
@@ -74,6 +76,7 @@ class ParameterLayout:
             ("h_max", 1), ("coeffs", 3 * K * D), ("d_safety", K), ("cov", 3 * K * D * D),
             ("inflation", K), ("obs_mask", K), ("path_times", self.U * self.M),
             ("path_nodes", 3 * self.U * self.M), ("separation", self.U), ("path_mask", self.U),
+            ("end_clear", self.U),
         ]
         self.slices = {}
         offset = 0
@@ -120,9 +123,11 @@ class ParameterLayout:
             values["path_nodes"] = _f64(paths.nodes, (U, M, 3), "paths.nodes")
             values["separation"] = _f64(paths.separation, (U,), "paths.separation")
             values["path_mask"] = _f64(paths.mask, (U,), "paths.mask")
+            clear = np.asarray(end_clear_time(jnp.asarray(leg.end), paths), np.float64)
+            values["end_clear"] = np.where(np.asarray(paths.mask), clear, NEVER)
         else:
             values.update({k: np.empty(0) for k in ("path_times", "path_nodes", "separation",
-                                                    "path_mask")})
+                                                    "path_mask", "end_clear")})
         out = np.empty(self.size)
         for name, (offset, size) in self.slices.items():
             out[offset : offset + size] = values[name]
@@ -144,7 +149,8 @@ class ReferenceNLP(NamedTuple):
         mode), then tf.
       p: ``(params.size,)`` parameters, see :class:`ParameterLayout`.
       f: Eq. (5) objective.
-      g: every constraint row: speed, accel, prism, obstacle, uav, stacked in that order.
+      g: every constraint row: speed, accel, prism, obstacle, uav, uav_end, stacked in that
+        order (uav_end: the hover at the end after tf, one row per other UAV).
       g_prism, g_obstacle, g_uav: the prism, obstacle and other-UAV rows, row-major
         ``(rows, P or 1)``, ``(rows, K)`` and ``(rows, U)`` (metres; empty without paths).
       lbg, ubg: ``(len(g),)`` bounds of ``g``.
@@ -208,15 +214,17 @@ def build_nlp(config: Config, P: int, K: int, D: int, U: int = 0, M: int = 0) ->
         g_obstacle = _node_obstacle_rows(ca, q, params, interior, tf * s)
         g_uav = _node_path_rows(ca, q, params, interior, tf * s)
         rows = m
+    g_end = _end_hover_rows(ca, q, params, tf)
     sizes = {"speed": n - 1, "accel": n, "prism": int(g_prism.numel()),
-             "obstacle": int(g_obstacle.numel()), "uav": int(g_uav.numel())}
+             "obstacle": int(g_obstacle.numel()), "uav": int(g_uav.numel()),
+             "uav_end": int(g_end.numel())}
     lbg, ubg = _row_bounds(sizes, config.between_nodes)
     evaluate_fn = ca.Function(
         "jaxavoid_reference", [w, p], [f, g_speed, g_accel, g_prism, g_obstacle, g_uav],
         ["w", "p"], ["f", "speed", "accel", "prism", "obstacle", "uav"],
     )
     return ReferenceNLP(
-        w=w, p=p, f=f, g=ca.vertcat(g_speed, g_accel, g_prism, g_obstacle, g_uav),
+        w=w, p=p, f=f, g=ca.vertcat(g_speed, g_accel, g_prism, g_obstacle, g_uav, g_end),
         g_prism=g_prism, g_obstacle=g_obstacle, g_uav=g_uav, lbg=lbg, ubg=ubg, sizes=sizes,
         rows=rows, params=params, horizontal=horizontal, evaluate_fn=evaluate_fn,
     )
@@ -276,16 +284,18 @@ def _accel_rows(ca: ModuleType, q: Symbols, pos: casadi.SX, dt: casadi.SX) -> ca
 
 def _row_bounds(sizes: dict, between_nodes: bool) -> tuple[np.ndarray, np.ndarray]:
     """``(lbg, ubg)``: speed, accel ``<= 0``; prism ``>= 1`` (node ratio) or ``>= 0`` (segment
-    margin, metres); obstacle, uav ``>= 0``."""
+    margin, metres); obstacle, uav, uav_end ``>= 0``."""
     prism_lb = 0.0 if between_nodes else 1.0
     inf = np.inf
     lbg = np.concatenate(
         [np.full(sizes["speed"], -inf), np.full(sizes["accel"], -inf),
-         np.full(sizes["prism"], prism_lb), np.zeros(sizes["obstacle"]), np.zeros(sizes["uav"])]
+         np.full(sizes["prism"], prism_lb), np.zeros(sizes["obstacle"]), np.zeros(sizes["uav"]),
+         np.zeros(sizes["uav_end"])]
     )
     ubg = np.concatenate(
         [np.zeros(sizes["speed"]), np.zeros(sizes["accel"]), np.full(sizes["prism"], inf),
-         np.full(sizes["obstacle"], inf), np.full(sizes["uav"], inf)]
+         np.full(sizes["obstacle"], inf), np.full(sizes["uav"], inf),
+         np.full(sizes["uav_end"], inf)]
     )
     return lbg, ubg
 
@@ -474,6 +484,17 @@ def _node_path_rows(ca: ModuleType, q: Symbols, params: ParameterLayout, interio
         dist2 = sum((interior[:, a] - other[a]) ** 2 for a in range(3))
         cols.append(ca.sqrt(dist2 + _EPS * _EPS) - _EPS - q["separation"][u])
     return _masked_path_columns(ca, q, cols)
+
+
+def _end_hover_rows(ca: ModuleType, q: Symbols, params: ParameterLayout,
+                    tf: casadi.SX) -> casadi.SX:
+    """``tf - end_clear[u] >= 0`` (seconds), ``(U, 1)`` (``(0, 1)`` without paths), as
+    :func:`jaxavoid.nlp.model.end_hover_margin`: the hover at the end after tf begins after
+    every other UAV has left the separation around the end point (``end_clear``, packed from
+    :func:`jaxavoid.nlp.model.end_clear_time`; data only, so the row is linear in tf)."""
+    if params.U == 0:
+        return ca.SX(0, 1)
+    return ca.vertcat(*[tf - q["end_clear"][u] for u in range(params.U)])
 
 
 def _segment_path_rows(ca: ModuleType, q: Symbols, params: ParameterLayout, pos: casadi.SX,
