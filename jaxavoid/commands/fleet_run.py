@@ -15,9 +15,13 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..world.fields import load_toml
 from ..world.scenario import SCENARIO_DIR
+
+if TYPE_CHECKING:
+    from ..fleet.mission import FleetMissionResult
 
 
 def fleet_scenario_path(name: str) -> Path | None:
@@ -33,7 +37,7 @@ def fleet_scenario_path(name: str) -> Path | None:
     return path if is_fleet_scenario(load_toml(path)) else None
 
 
-def summary_lines(result) -> list[str]:
+def summary_lines(result: FleetMissionResult) -> list[str]:
     """One line for the fleet, one per UAV."""
     rep = result.report()
     lines = [f"{rep['scenario']} ({rep['scheme']}): {'safe' if rep['safe'] else 'UNSAFE'}, "

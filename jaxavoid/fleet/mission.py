@@ -35,6 +35,7 @@ import dataclasses
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..errors import FleetError
@@ -178,7 +179,7 @@ def _shifted(motion: Motion, t0: float) -> Motion:
     coeffs = np.asarray(motion.coeffs).copy()
     coeffs[0] = shift_polynomial(coeffs[0], t0)
     breaks = np.asarray(motion.breaks) - t0
-    return Motion(breaks=jax.numpy.asarray(breaks), coeffs=jax.numpy.asarray(coeffs))
+    return Motion(breaks=jnp.asarray(breaks), coeffs=jnp.asarray(coeffs))
 
 
 class _Loop:
@@ -362,6 +363,7 @@ def mission_plan(result: FleetMissionResult, scenario: FleetScenario) -> FleetPl
     """The flown mission as a :class:`~jaxavoid.fleet.plan.FleetPlan` for the figures of
     :mod:`jaxavoid.fleet.figures` (the people on the fleet clock; no solutions)."""
     members = scenario.members(0)
+    # The figures draw the people from member 0's obstacles on its clock: put it at T = 0.
     members = [dataclasses.replace(m, start_time=0.0) if i == 0 else m
                for i, m in enumerate(members)]
     if scenario.obstacles:
