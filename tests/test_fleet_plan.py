@@ -151,3 +151,12 @@ def test_members_keep_clear_of_fixed_plans_that_never_change(scheme):
     assert plan.paths[2] is committed
     assert plan.rounds[0].conflicts > 0 and plan.distances[2, 2] == np.inf
     _check_honest(plan)
+
+
+def test_a_member_whose_start_is_taken_is_refused_and_waits_there():
+    member = _crossing(2)[0]  # starts at (6, 0, 1.5)
+    through = TimedPath([-1.0, 1.0], [[6.0, -1.0, 1.5], [6.0, 1.0, 1.5]])  # there at t = 0
+    plan = plan_fleet([member], CONFIG, capacity=CAPACITY, fixed=[FixedPlan(through)])
+    assert 0 in plan.refused and "leg.start" in plan.refused[0]
+    assert plan.aborted[0] and plan.solutions[0] is None and not plan.success
+    assert plan.status == "conflict" and plan.rounds[0].replanned == ()

@@ -72,7 +72,8 @@ class FleetPlan:
       solutions: each member's last :class:`~jaxavoid.solver.solution.Solution` (numpy).
       paths: each member's plan on the fleet clock (its hover at the start if it aborted),
         then the fixed plans (indices U and above in ``distances`` and ``conflicts``).
-      aborted: ``(U,)`` bool, the members that fell back to hovering at their start.
+      aborted: ``(U,)`` bool, the members that fell back to hovering at their start (their
+        solve failed, or the checks refused every problem they were given).
       distances: ``(N, N)`` exact minimum distances between the plans, metres (``inf``
         between two fixed plans).
       required: ``(N, N)`` required separations, metres.
@@ -201,6 +202,8 @@ class _Fleet:
             check_problem(problem, self.config)
         except InvalidProblemError as err:
             self.refused[k] = str(err)
+            if self.solutions[k] is None:  # never planned: it waits at its start
+                self.aborted[k] = True
             return False
         self.refused.pop(k, None)
         return True
