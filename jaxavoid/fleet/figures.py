@@ -36,7 +36,7 @@ from matplotlib.patches import Circle, Rectangle
 
 from ..errors import FleetError
 from ..output.files import FileName, atomic_path, check_file, save_figure
-from ..output.plot import legend_below
+from ..output.plot import legend_below, metric_axes
 from .plan import FleetPlan
 from .separation import TimedPath, closest_approach
 
@@ -53,16 +53,6 @@ def _figure(width: float, height: float, dpi: float = 110) -> Figure:
     fig = Figure(figsize=(width, height), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
-
-
-def _metric_axes(ax: Axes, lo: np.ndarray, hi: np.ndarray) -> None:
-    """Equal-aspect x-y axes in metres over ``lo`` .. ``hi`` (``(2,)`` each), light grid."""
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(alpha=0.3, lw=0.5)
 
 
 def uav_colors(count: int) -> list[tuple[float, float, float, float]]:
@@ -210,7 +200,7 @@ def plot_fleet_top(plan: FleetPlan, path: FileName | None = None, *,
     ax.add_line(Line2D([], [], ls="none", marker="s", mfc="grey", mec="k", label="end"))
     fig.colorbar(ScalarMappable(norm=norm, cmap=TIME_CMAP), ax=ax, label="time (s)",
                  shrink=0.8)
-    _metric_axes(ax, lo, hi)
+    metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     ax.set_title(title or f"fleet ({plan.scheme}): {plan.status}, smallest clearance "
                           f"{plan.min_clearance():+.2f} m", fontsize=9)
     legend_below(ax, ncol=3)
@@ -345,7 +335,7 @@ def _animation_figure(plan: FleetPlan, times: np.ndarray):
                       zorder=5, label="people (safety distance)" if k == 0 else None)
         ax.add_patch(disc)
         people_discs.append(disc)
-    _metric_axes(ax, lo, hi)
+    metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     legend_below(ax, ncol=3)
     title = ax.set_title("", fontsize=9)
 

@@ -166,6 +166,23 @@ def obstacle_bow(obstacles: Obstacles, tm: jax.Array) -> tuple[jax.Array, jax.Ar
     return root - _EPS, sum(a * j for a, j in zip(acc, jerk, strict=True)) / root
 
 
+def _closest_approach(pa: _Vec, pb: _Vec, qa: _Vec,
+                      qb: _Vec) -> tuple[jax.Array, jax.Array, _Vec]:
+    """Closest approach of a point moving straight from ``pa`` to ``pb`` (three ``(R,)``) and
+    one moving from ``qa`` to ``qb`` (three ``(m, R)``) over the same step: the fraction of
+    the step ``(m, R)``, the smoothed distance ``sqrt(d^2 + eps^2)`` (metres) and the unit
+    relative position there (three ``(m, R)``)."""
+    r0 = [p[None] - q for p, q in zip(pa, qa, strict=True)]
+    dr = [p1[None] - q1 - a for p1, q1, a in zip(pb, qb, r0, strict=True)]
+    den = sum(v * v for v in dr)
+    ok = den > 1e-18
+    num = -sum(a * b for a, b in zip(r0, dr, strict=True))
+    frac = jnp.where(ok, jnp.clip(num / jnp.where(ok, den, 1.0), 0.0, 1.0), 0.0)
+    closest = [a + frac * b for a, b in zip(r0, dr, strict=True)]
+    root = jnp.sqrt(sum(v * v for v in closest) + _EPS * _EPS)
+    return frac, root, tuple(v / root for v in closest)
+
+
 def segment_obstacle(pa: _Vec, pb: _Vec, t: jax.Array,
                      obstacles: Obstacles) -> tuple[jax.Array, _Vec, _Vec, jax.Array, jax.Array]:
     """Segment closest approach of :func:`jaxavoid.nlp.model.segment_obstacle_margin`.
@@ -184,16 +201,7 @@ def segment_obstacle(pa: _Vec, pb: _Vec, t: jax.Array,
     va, vb = tuple(v[:, :-1] for v in vel), tuple(v[:, 1:] for v in vel)
     da, db, dda, ddb = dist[:, :-1], dist[:, 1:], ddist[:, :-1], ddist[:, 1:]
     ta, tb = t[:-1], t[1:]
-    r0 = [p[None] - o for p, o in zip(pa, oa, strict=True)]
-    r1 = [p[None] - o for p, o in zip(pb, ob, strict=True)]
-    dr = [b - a for a, b in zip(r0, r1, strict=True)]
-    den = sum(v * v for v in dr)
-    ok = den > 1e-18
-    num = -sum(a * b for a, b in zip(r0, dr, strict=True))
-    frac = jnp.where(ok, jnp.clip(num / jnp.where(ok, den, 1.0), 0.0, 1.0), 0.0)
-    closest = [a + frac * b for a, b in zip(r0, dr, strict=True)]
-    root = jnp.sqrt(sum(v * v for v in closest) + _EPS * _EPS)
-    unit = [v / root for v in closest]
+    frac, root, unit = _closest_approach(pa, pb, oa, ob)
     first = da >= db  # the larger safety distance counts
     h = (tb - ta)[None]
     bow, dbow = obstacle_bow(obstacles, 0.5 * (ta + tb))
@@ -285,15 +293,7 @@ def segment_path(pa: _Vec, pb: _Vec, t: jax.Array,
     pos, vel = path_states(paths, t)
     qa, qb = tuple(v[:, :-1] for v in pos), tuple(v[:, 1:] for v in pos)
     va, vb = tuple(v[:, :-1] for v in vel), tuple(v[:, 1:] for v in vel)
-    r0 = [p[None] - q for p, q in zip(pa, qa, strict=True)]
-    dr = [p1[None] - q1 - a for p1, q1, a in zip(pb, qb, r0, strict=True)]
-    den = sum(v * v for v in dr)
-    ok = den > 1e-18
-    num = -sum(a * b for a, b in zip(r0, dr, strict=True))
-    frac = jnp.where(ok, jnp.clip(num / jnp.where(ok, den, 1.0), 0.0, 1.0), 0.0)
-    closest = [a + frac * b for a, b in zip(r0, dr, strict=True)]
-    root = jnp.sqrt(sum(v * v for v in closest) + _EPS * _EPS)
-    unit = [v / root for v in closest]
+    frac, root, unit = _closest_approach(pa, pb, qa, qb)
     bow, dbow_a, dbow_b = _path_bow(paths, t[:-1], t[1:], qa, qb, va, vb)
     margin = root - _EPS - bow - paths.separation[:, None]
     g_pa = [(1.0 - frac) * u for u in unit]

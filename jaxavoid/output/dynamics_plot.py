@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from .files import FileName, save_figure
-from .plot import COLORS, OBSTACLE_COLORS, PLANNED_STYLE, STATIC_M, legend_below
+from .plot import COLORS, OBSTACLE_COLORS, PLANNED_STYLE, STATIC_M, legend_below, metric_axes
 
 if TYPE_CHECKING:
     from ..mission.summary import MissionResult
@@ -186,12 +186,7 @@ def _leg_top_view(ax: Axes, result: MissionResult) -> None:
         at = flight["positions"][np.searchsorted(times, hits).clip(0, len(times) - 1)]
         ax.scatter(at[:, 0], at[:, 1], color=CONTACT_COLOR, marker="X", s=40, zorder=6,
                    label="contact")
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(alpha=0.3, lw=0.5)
+    metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     ax.set_title(f"avoidance leg, top view (t = {t0 - result.t_origin:.1f} to "
                  f"{t1 - result.t_origin:.1f} s)", fontsize=9)
     legend_below(ax, ncol=2)

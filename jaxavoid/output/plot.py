@@ -49,7 +49,7 @@ PLANNED_STYLE = dict(ls=(0, (4, 2)), lw=0.9, path_effects=[withStroke(linewidth=
 visible over the flown path of the same colour."""
 
 
-def _metric_axes(ax: Axes, xlim: tuple, ylim: tuple, ylabel: str) -> None:
+def metric_axes(ax: Axes, xlim: tuple, ylim: tuple, ylabel: str) -> None:
     """Equal-aspect axes in metres over ``xlim`` x ``ylim`` with a light grid; the vertical
     axis is ``ylabel`` (``"y"`` for a top view, ``"z"`` for a side view)."""
     ax.set_xlim(*xlim)
@@ -237,7 +237,7 @@ def plot_top_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[s
     t_c, _ = _collision_time(ref)
     _obstacles(ax, ref, sc, _obstacle_span(ref), t_c, (0, 1))
     _runs(ax, results, labels, t_c, (0, 1))
-    _metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
+    metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     ax.set_title(title or f"{sc.name}: top view", fontsize=9)
     legend_below(ax, ncol=3)
 
@@ -254,7 +254,7 @@ def plot_side_view(ax: Axes, results: Sequence[MissionResult], labels: Sequence[
     _obstacles(ax, ref, sc, _obstacle_span(ref), t_c, (0, 2))
     _runs(ax, results, labels, t_c, (0, 2))
     ax.axhline(sc.room.h_max, color="k", lw=0.6, ls="-.", label=f"h_max = {sc.room.h_max:g} m")
-    _metric_axes(ax, (lo[0], hi[0]), (0.0, sc.room.h_max + 0.3), "z")
+    metric_axes(ax, (lo[0], hi[0]), (0.0, sc.room.h_max + 0.3), "z")
     ax.set_title(title or f"{sc.name}: side view", fontsize=9)
     legend_below(ax, ncol=3)
 
@@ -380,7 +380,7 @@ def animation_figure(result: MissionResult, *, step: float = 0.25, width: float 
     ax = fig.add_subplot(1, 1, 1)
     lo, hi = _window([result], pad=1.2, min_aspect=0.35)
     _draw_prisms_xy(ax, sc, lo, hi)
-    _metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
+    metric_axes(ax, (lo[0], hi[0]), (lo[1], hi[1]), "y")
     p_all = result.path.positions
     sim = "" if result.planned is None else " (MuJoCo)"
     ax.plot(p_all[:, 0], p_all[:, 1], color="#bbbbbb", lw=1.0 if result.planned is None else 3.2,
