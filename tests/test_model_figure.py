@@ -142,6 +142,7 @@ def test_state_colours_at_their_places():
 
 
 def test_png_written_with_the_three_colours(tmp_path):
+    open_before = set(plt.get_fignums())  # figures other tests of this worker left open
     path = tmp_path / "model.png"
     rng = np.random.default_rng(0)
     points = rng.uniform([0, 0, 0], [6, 4, 3], (30_000, 3))
@@ -155,7 +156,7 @@ def test_png_written_with_the_three_colours(tmp_path):
     for state, colour in STATE_COLOURS.items():
         hits = np.all(np.abs(img - rgb(colour)) <= 2, axis=2).sum()
         assert hits > 50_000, (state, hits)  # each stripe covers ~200k pixels
-    assert plt.get_fignums() == []  # closed after saving
+    assert set(plt.get_fignums()) == open_before  # its own figure closed after saving
 
 
 def test_without_occupancy_and_with_no_prisms(tmp_path):
@@ -232,6 +233,7 @@ def test_a_path_not_ending_in_png_is_refused(tmp_path, name):
 
 
 def test_bad_inputs_are_refused(tmp_path):
+    open_before = set(plt.get_fignums())
     with pytest.raises(ScanError, match="band = "):
         plot_room_model(hand_room(), tmp_path / "a.png", band=0.0)
     with pytest.raises(ScanError, match="points = "):
@@ -239,4 +241,4 @@ def test_bad_inputs_are_refused(tmp_path):
     flat = Occupancy(state=np.zeros((3, 3), np.uint8), origin=np.zeros(3), voxel=0.1)
     with pytest.raises(ScanError, match="occupancy.state = "):
         plot_room_model(hand_room(), tmp_path / "c.png", occupancy=flat)
-    assert plt.get_fignums() == []
+    assert set(plt.get_fignums()) == open_before
