@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -239,6 +240,7 @@ def test_heatmap_explains_its_markers_and_resists_an_outlier():
     vmin, vmax = mesh.get_clim()
     assert vmax < 60.0 and vmax == pytest.approx(robust_limits(res.table["tf"])[1])
     assert vmax - vmin < 2.0  # the ordinary cells span the colours, not the outlier
+    plt.close(fig)  # returned open (no path): the caller closes it
 
 
 def test_collision_plot_legend_covers_no_point():
@@ -250,12 +252,12 @@ def test_collision_plot_legend_covers_no_point():
         summary[f"p_{kind}"] = p
         summary[f"p_{kind}_lo"] = np.maximum(p - 0.05, 0)
         summary[f"p_{kind}_hi"] = np.minimum(p + 0.05, 1)
-    check_figure(collision_plot(summary))
+    fig = collision_plot(summary)
+    check_figure(fig)
+    plt.close(fig)
 
 
 def test_scan_figure_top_view_has_no_stacked_ticks(tmp_path):
-    import matplotlib.pyplot as plt
-
     from jaxavoid.scan import scan_to_room
     from jaxavoid.scan.figure import plot_scan
 
