@@ -50,7 +50,6 @@ jax.config.update("jax_enable_x64", True)
 from jaxavoid import Config, verify  # noqa: E402
 from jaxavoid.fleet import (  # noqa: E402
     SCHEMES,
-    TimedPath,
     conflicts,
     member_problems,
     plan_fleet,
@@ -59,18 +58,15 @@ from jaxavoid.fleet import (  # noqa: E402
     required_separation,
 )
 from jaxavoid.fleet.mission import FleetMissionOptions, run_fleet_mission  # noqa: E402
+from jaxavoid.nlp import times  # noqa: E402
 from jaxavoid.solver.reference import solve_ipopt  # noqa: E402
 from jaxavoid.world.fleet_scenario import (  # noqa: E402
     fleet_scenario_names,
     load_fleet_scenario,
 )
+from jaxavoid.world.route import path_length  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def path_length(path: TimedPath) -> float:
-    """Length of a plan, metres."""
-    return float(np.sum(np.linalg.norm(np.diff(path.nodes, axis=0), axis=1)))
 
 
 def dense_gap(paths, required) -> float:
@@ -93,7 +89,7 @@ def summary(plan, members) -> dict:
                 round_ms=[round(1e3 * r.solve_seconds, 1) for r in plan.rounds],
                 solve_s=plan.solve_seconds,
                 mission_s=max(p.times[-1] for p in plan.paths),
-                added_m=sum(path_length(p) for p in plan.paths) - straight,
+                added_m=sum(path_length(p.nodes) for p in plan.paths) - straight,
                 min_clearance_m=plan.min_clearance())
 
 
@@ -111,14 +107,9 @@ def ipopt_priority(members, config) -> dict:
         report = verify(problem, sol.positions, sol.tf)
         if sol.success and bool(report.passed):
             ok += 1
-            plans[k] = plan_of(members[k], sol.positions, model_times(sol.tf, config.nstep))
+            plans[k] = plan_of(members[k], sol.positions, np.asarray(times(sol.tf, config.nstep)))
     return dict(solve_s=seconds, flown=ok,
                 conflicts=len(conflicts(plans, required, hold=True)))
-
-
-def model_times(tf: float, nstep: int) -> np.ndarray:
-    """Node times of a plan of duration ``tf`` seconds."""
-    return np.linspace(0.0, float(tf), nstep)
 
 
 def eight(args, config) -> dict:

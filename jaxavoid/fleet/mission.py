@@ -44,6 +44,7 @@ from ..perception.pipeline import perceive
 from ..perception.sensor import make_sensor
 from ..problem import Obstacles, make_leg, make_obstacles, make_problem
 from ..world.fleet_scenario import FleetScenario, obstacle_coeffs_at, shift_polynomial
+from ..world.route import path_length
 from .members import FixedPlan, FleetMember, required_separation
 from .plan import SCHEMES, FleetPlan, plan_fleet
 from .separation import TimedPath, conflicts, pairwise_approaches
@@ -153,8 +154,7 @@ class FleetMissionResult:
         """A JSON-ready summary."""
         gap = self.distances - self.required
         np.fill_diagonal(gap, np.inf)
-        lengths = [float(np.sum(np.linalg.norm(np.diff(p.nodes, axis=0), axis=1)))
-                   for p in self.flown]
+        lengths = [path_length(p.nodes) for p in self.flown]
         rounds = [t for d in self.decisions for t in d.round_seconds]
         return dict(
             scenario=self.scenario, scheme=self.scheme, safe=self.safe,
@@ -311,8 +311,7 @@ class _Loop:
             self.scenario.name, self.options.scheme, tuple(u.name for u in self.uavs), flown,
             tuple(self.outcome), self.arrivals, tuple(self.decisions), dist, self.required,
             clearance, gap, wall,
-            tuple(float(np.sum(np.linalg.norm(np.diff(np.asarray(u.waypoints), axis=0), axis=1)))
-                  for u in self.uavs))
+            tuple(path_length(u.waypoints) for u in self.uavs))
 
 
 def _strictly_increasing(times: list, nodes: list) -> tuple[np.ndarray, np.ndarray]:
