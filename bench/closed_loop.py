@@ -118,6 +118,10 @@ def figure(out: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def _verdicts(counts: dict) -> str:
+    return f"{counts['unavoidable']} / {counts['avoidable']} / {counts['undecided']}"
+
+
 def _stem(ambiguity: bool) -> str:
     """File stem of the results: ``closed_loop`` or, with the fits' ambiguity, its twin."""
     return "closed_loop_ambiguity" if ambiguity else "closed_loop"
@@ -137,23 +141,27 @@ def markdown(out: dict, command: str, missions: int, deviating: int,
                     f"{s['near_misses']} | {s['completed']} | {s['fallbacks']} | "
                     f"{s['replans_per_mission']:.2f} | {s['min_margin']:.3f} |")
     d = out["deviating"]
-    kinds = ["| deviation | missions | collisions | violations | of which inside the reaction "
-             "time / late detection / unexplained | near misses | completed | aborted |",
-             "|---|---:|---:|---:|---|---:|---:|---:|"]
+    kinds = ["| deviation | missions | collisions | of which unavoidable / avoidable / "
+             "undecided | violations | of which inside the reaction time / late detection / "
+             "unexplained | of which unavoidable / avoidable / undecided | near misses | "
+             "completed | aborted |", "|---|---:|---:|---|---:|---|---|---:|---:|---:|"]
     for kind, s in out["deviating_by_kind"].items():
         if s["missions"]:
-            c = s["causes"]
-            kinds.append(f"| {kind} | {s['missions']} | {s['collisions']} | {s['violations']}"
-                         f" | {c['inside the reaction time']} / {c['late detection']} / "
-                         f"{c['unexplained']} | {s['near_misses']} | {s['completed']} | "
-                         f"{s['aborted']} |")
+            c, oc, ov = s["causes"], s["collision_oracle"], s["violation_oracle"]
+            kinds.append(f"| {kind} | {s['missions']} | {s['collisions']} | {_verdicts(oc)} | "
+                         f"{s['violations']} | {c['inside the reaction time']} / "
+                         f"{c['late detection']} / {c['unexplained']} | {_verdicts(ov)} | "
+                         f"{s['near_misses']} | {s['completed']} | {s['aborted']} |")
     bad = [m for m in out["missions"] if m["violation"] or m["collision"]
            or m["status"] == "error"]
     listing = [f"- {m['scenario']} sigma {m['sigma']:g} seed {m['seed']}: "
                f"{'COLLISION, ' if m['collision'] else ''}"
                f"{'violation, ' if m['violation'] else ''}{m['status']}, margin "
                f"{m['min_margin']:.3f} m: **{m['cause_class'] or 'error'}** "
-               f"({m['cause'] or m['error']})" for m in bad] or ["- none"]
+               f"({m['cause'] or m['error']})"
+               + (f"; oracle: contact {m['oracle_contact']}" if m["oracle_contact"] else "")
+               + (f"; oracle: d_safety {m['oracle_safety']}" if m["oracle_safety"] else "")
+               for m in bad] or ["- none"]
     n = out["nominal_all"]
     worst_hi = max(s["p_collision"][2] for s in out["nominal_case"].values())
     pooled = ["| case | missions (sigma <= 0.1) | collisions | P(collision) [95 % CI] | "
@@ -188,6 +196,12 @@ def markdown(out: dict, command: str, missions: int, deviating: int,
         "change came too late for any planner (3 sensor periods to notice plus braking from "
         "v_max); *late detection* that a prompt detection would have left time to brake but "
         "the runner noticed the change too late; *unexplained* that it noticed in time.", "",
+        f"Oracle verdicts (`jaxavoid.campaign.oracle`, from the UAV's state 3 sensor periods "
+        f"after the change, knowing the true motion): collisions {_verdicts(d['collision_oracle'])}"
+        f", violations {_verdicts(d['violation_oracle'])} (unavoidable / avoidable / "
+        "undecided). *Unavoidable* is certified: no flight within a_max keeps the distance. "
+        "*Avoidable* means a steer-and-brake maneuver clear of the prisms keeps it, so the "
+        "runner's reaction is to blame.", "",
         *kinds, "",
         "## Missions with a collision, a violation or an error", "", *listing, "",
         f"![closest approach]({figure_name})", ""])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -9,9 +11,11 @@ from hypothesis import given, settings, strategies as st
 
 from jaxavoid import campaign
 from jaxavoid.batch.trees import take
+from jaxavoid.campaign import oracle
 from jaxavoid.errors import InvalidProblemError
 from jaxavoid.mission.geometry import evade, max_acceleration
-from jaxavoid.world.scenario import PAPER_CASES, load_scenario
+from jaxavoid.world.path import Path
+from jaxavoid.world.scenario import PAPER_CASES, ObstacleSpec, load_scenario
 
 SCENARIOS = {name: load_scenario(name) for name in PAPER_CASES}
 
@@ -57,8 +61,8 @@ def test_a_bad_deviation_names_the_field(field, deviation):
        st.floats(0.0, 2.0))
 def test_an_evasive_stop_keeps_the_limits_and_ends_at_rest(speed, heading, push_dir, push):
     v = speed * np.array([np.cos(heading), np.sin(heading), 0.0])
-    a = np.array([np.cos(push_dir), np.sin(push_dir), 0.0])
-    p = evade([1.0, 2.0, 1.5], v, 3.0, a, push, decel=1.0, v_max=2.0)
+    target = 2.0 * np.array([np.cos(push_dir), np.sin(push_dir), 0.0])
+    p = evade([1.0, 2.0, 1.5], v, 3.0, target, push, decel=1.0)
     assert p.start == 3.0 and p.positions[0] == pytest.approx([1.0, 2.0, 1.5])
     _, speeds = p.speed_profile()
     assert np.max(speeds, initial=0.0) <= 2.0 + 1e-9
@@ -66,13 +70,59 @@ def test_an_evasive_stop_keeps_the_limits_and_ends_at_rest(speed, heading, push_
     assert np.concatenate([[0.0], speeds])[-1] <= 0.05 + 1e-9  # the brake's last 0.05 s
 
 
+def test_a_long_evasive_push_flies_on_at_the_target_velocity():
+    # From 2 m/s along x, steer to 2 m/s along y: 2.83 s at 1 m/s^2, then fly on until 4 s.
+    p = evade([0.0, 0.0, 1.0], [2.0, 0.0, 0.0], 0.0, [0.0, 2.0, 0.0], 4.0, decel=1.0)
+    np.testing.assert_allclose(p.velocity(np.array([3.5]))[0], [0.0, 2.0, 0.0], atol=1e-9)
+    steer = np.sqrt(8.0)
+    np.testing.assert_allclose(p.at(np.array([4.0]))[0],
+                               [steer, steer + 2.0 * (4.0 - steer), 1.0], atol=1e-9)
+    assert p.end == pytest.approx(6.0)
+
+
+def _walker_case(p_obs, v_obs):
+    """hall_perpendicular with one walker (radius 0.3 m, maneuver time = mission time) and a
+    UAV flying along x at 2 m/s from (4, 6, 1.2) at t = 0."""
+    spec = ObstacleSpec(name="walker", coeffs=tuple((float(p), float(v))
+                                                    for p, v in zip(p_obs, v_obs, strict=True)),
+                        radius=0.3, d_safety=1.0)
+    scenario = dataclasses.replace(SCENARIOS["hall_perpendicular"], obstacles=(spec,))
+    flown = Path(np.array([0.0, 4.0]), np.array([[4.0, 6.0, 1.2], [12.0, 6.0, 1.2]]))
+    return scenario, flown
+
+
+def test_the_oracle_certifies_a_head_on_walker_at_arm_s_length():
+    scenario, flown = _walker_case([5.0, 6.0, 1.2], [-1.0, 0.0, 0.0])
+    verdict = oracle.oracle(scenario, flown, 0.0, np.array([0.55]), 0.0)
+    assert verdict.certified and verdict.verdict == "unavoidable"
+    assert verdict.best_margin < 0.0
+
+
+def test_the_oracle_finds_a_way_round_a_distant_crosser():
+    scenario, flown = _walker_case([8.0, 3.0, 1.2], [0.0, 1.5, 0.0])
+    verdict = oracle.oracle(scenario, flown, 0.0, np.array([0.55]), 0.0)
+    assert not verdict.certified and verdict.verdict == "avoidable"
+    assert verdict.best_margin >= 0.0 and verdict.best_maneuver != "flown path"
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(4.5, 9.0), st.floats(4.0, 8.0), st.floats(-np.pi, np.pi), st.floats(0.0, 1.5),
+       st.floats(0.3, 2.0))
+def test_a_certified_collision_has_no_way_out(x, y, heading, speed, threshold):
+    v = speed * np.array([np.cos(heading), np.sin(heading), 0.0])
+    scenario, flown = _walker_case([x, y, 1.2], v)
+    verdict = oracle.oracle(scenario, flown, 0.0, np.array([threshold]), 0.0, horizon=4.0)
+    if verdict.certified:  # sound: no maneuver of the family (nor the flown path) keeps it
+        assert verdict.best_margin < 0.0, verdict
+
+
 @pytest.fixture(scope="module")
 def outcomes():
     jax.config.update("jax_enable_x64", True)
     scenario = SCENARIOS["hall_perpendicular"]
-    # The walker speeds up 2.1 s before it meets the UAV: the replan is infeasible and the
+    # The walker speeds up 1.5 s before it meets the UAV: the replan is infeasible and the
     # fallback must evade (braking along the plan runs into the walker).
-    late = campaign.Deviation(kind="faster", time=1.735, factor=1.5)
+    late = campaign.Deviation(kind="faster", time=2.3, factor=1.5)
     # Head-on, the walker speeds up: the UAV evades sideways next to a column, and its retry
     # from there must not fly the straight line to the waypoint through the column.
     beside = campaign.Deviation(kind="faster", time=1.869, factor=1.5)
@@ -96,9 +146,11 @@ def test_a_late_deviation_is_evaded_and_explained(outcomes):
     assert late.status == "completed" and late.fallbacks >= 1
     assert late.fallback_modes[0].startswith("evade"), late.fallback_modes
     assert late.kind == "faster" and "speeds up x1.5" in late.deviation
+    assert not late.collision
     if late.violation:
         assert late.cause_class in ("inside the reaction time", "late detection"), late.cause
         assert "speeds up x1.5" in late.cause and "noticed" in late.cause
+        assert late.oracle_safety in ("unavoidable", "avoidable", "undecided")
 
 
 def test_a_retry_from_off_the_route_keeps_clear_of_the_prisms(outcomes):

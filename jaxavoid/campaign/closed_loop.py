@@ -15,6 +15,12 @@ flown path against every obstacle, :func:`jaxavoid.mission.geometry.true_min_dis
 A violation gets a cause (:func:`cause`): a change of the obstacle's motion too late for any
 planner (``"inside the reaction time"``), one the runner noticed too late (``"late
 detection"``), or ``"unexplained"``: a defect to be fixed.
+
+A collision or violation after a deviation also gets the verdict of
+:func:`jaxavoid.campaign.oracle.oracle`, flown from the UAV's state :data:`DETECTION_SAMPLES`
+sensor periods after the change with the true motion known: ``"unavoidable"`` (certified: no
+flight within ``a_max`` keeps the distance), ``"avoidable"`` (a maneuver keeps it: the
+runner's reaction is to blame) or ``"undecided"``.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ from ..mission import MissionOptions, MissionResult, run_mission
 from ..mission.setup import maneuver_origin
 from ..world.scenario import Scenario
 from .deviations import Deviation, deviate
+from .oracle import oracle
 
 NEAR_MISS = 0.25
 """Margin above ``d_safety`` within which a closest approach counts as a near miss, m."""
@@ -56,6 +63,8 @@ class Outcome:
       cause_class, cause: why a violation happened (:func:`cause`: one of :data:`CAUSES` and
         an explanation), empty otherwise.
       wall_s: seconds the simulation took. error: the message of an ``error`` status.
+      oracle_contact, oracle_safety: for a collision (a violation) after a deviation, the
+        oracle's verdict on keeping the contact distance (``d_safety``); empty otherwise.
     """
 
     scenario: str
@@ -79,6 +88,8 @@ class Outcome:
     cause: str
     wall_s: float
     error: str = ""
+    oracle_contact: str = ""
+    oracle_safety: str = ""
 
 
 def with_sigma(scenario: Scenario, sigma: float) -> Scenario:
@@ -87,6 +98,8 @@ def with_sigma(scenario: Scenario, sigma: float) -> Scenario:
                                                                      sigma=float(sigma)))
 
 
+VERDICTS = ("unavoidable", "avoidable", "undecided", "")
+"""Oracle verdicts of a collision or violation (empty: not checked, no deviation)."""
 CAUSES = ("inside the reaction time", "late detection", "unexplained")
 """Classes of a safety-distance violation (see :func:`cause`)."""
 
@@ -151,6 +164,21 @@ def score(result: MissionResult, options: MissionOptions) -> dict:
                 min_contact_margin=contact, closest_time=when, prism_clearance=prism)
 
 
+def oracle_verdicts(flown: Scenario, deviation: Deviation, result: MissionResult,
+                    options: MissionOptions) -> tuple[str, str]:
+    """``(contact verdict, d_safety verdict)`` of :func:`~jaxavoid.campaign.oracle.oracle` from
+    :data:`DETECTION_SAMPLES` sensor periods after ``deviation`` (empty without one)."""
+    if deviation.kind == "none" or not flown.obstacles:
+        return "", ""
+    period = options.sense_period or 1.0 / flown.sensing.rate_hz
+    t_origin = maneuver_origin(flown)
+    T0 = t_origin + deviation.time + DETECTION_SAMPLES * period
+    contact = [options.safety.uav_radius + o.radius for o in flown.obstacles]
+    safety = [o.d_safety for o in flown.obstacles]
+    return tuple(oracle(flown, result.path, T0, np.asarray(thr), t_origin).verdict
+                 for thr in (contact, safety))
+
+
 def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Deviation(),
         options: MissionOptions | None = None) -> Outcome:
     """Flies ``scenario`` at noise ``sigma`` with sensor seed ``seed`` and its truth changed by
@@ -174,17 +202,22 @@ def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Devi
     events = [e["event"] for e in result.events]
     why = cause(flown, deviation, s["closest_time"], options, result.events) \
         if s["violation"] else ("", "")
+    verdicts = oracle_verdicts(flown, deviation, result, options) \
+        if s["violation"] or s["collision"] else ("", "")
     return Outcome(**base, status=result.status, **s, fallbacks=events.count("fallback_brake"),
                    replans=max(events.count("fly_plan") - 1, 0), solves=len(result.solves),
                    fallback_modes=tuple(e["mode"] for e in result.events
                                         if e["event"] == "fallback_brake"),
-                   cause_class=why[0], cause=why[1], wall_s=float(result.wall_time))
+                   cause_class=why[0], cause=why[1], wall_s=float(result.wall_time),
+                   oracle_contact=verdicts[0] if s["collision"] else "",
+                   oracle_safety=verdicts[1] if s["violation"] else "")
 
 
 def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
     """Counts of a group of outcomes, with Wilson intervals on the collision and violation
     probabilities: ``{missions, collisions, violations, near_misses, completed, aborted,
     errors, fallbacks, replans_per_mission, causes: {cause class: violations},
+    collision_oracle / violation_oracle: {oracle verdict: collisions / violations},
     p_collision: (p, lo, hi), p_violation: ...,
     min_margin}``."""
     from ..batch.monte_carlo import binomial_ci
@@ -208,5 +241,9 @@ def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
         fallbacks=sum(o.fallbacks for o in outcomes),
         replans_per_mission=sum(o.replans for o in outcomes) / max(n, 1),
         causes={c: sum(o.violation and o.cause_class == c for o in outcomes) for c in CAUSES},
+        collision_oracle={v: sum(o.collision and o.oracle_contact == v for o in outcomes)
+                          for v in VERDICTS},
+        violation_oracle={v: sum(o.violation and o.oracle_safety == v for o in outcomes)
+                          for v in VERDICTS},
         p_collision=interval(collisions), p_violation=interval(violations),
         min_margin=min(margins, default=math.inf))

@@ -20,10 +20,16 @@ GUARD_GAIN = 0.01
 """Metres of predicted margin a new fallback must gain over the one being flown to replace it."""
 
 
-def evasions(decel: float, horizontal_only: bool) -> list[tuple[str, np.ndarray, float]]:
-    """Evasive stops: ``(name, acceleration (3,) m/s^2, push s)``, an acceleration of ``decel``
+EVASION_PUSHES = (0.5, 1.0, 1.5, 2.5, 4.0)
+"""Durations of the evasive steer (and flight on at the target velocity) before the brake, s."""
+
+
+def evasions(v_max: float, horizontal_only: bool) -> list[tuple[str, np.ndarray, float]]:
+    """Evasive stops: ``(name, target velocity (3,) m/s, push s)``: fly off at ``v_max``
     towards 12 horizontal headings (and, in 3D, 45 degrees up and down from them, and straight
-    up and down) for 0.5, 1 or 1.5 s."""
+    up and down) for each of :data:`EVASION_PUSHES` (see :func:`.geometry.evade`).
+
+    Long pushes flee: a walker heading for the UAV is outrun, not waited for at rest."""
     dirs = []
     for k in range(12):
         h = np.array([np.cos(k * np.pi / 6), np.sin(k * np.pi / 6), 0.0])
@@ -33,8 +39,8 @@ def evasions(decel: float, horizontal_only: bool) -> list[tuple[str, np.ndarray,
                      (f"{30 * k} deg down", (h - [0, 0, 1]) / np.sqrt(2.0))]
     if not horizontal_only:
         dirs += [("up", np.array([0.0, 0.0, 1.0])), ("down", np.array([0.0, 0.0, -1.0]))]
-    return [(f"{name}, {push:g} s", decel * u, push) for name, u in dirs
-            for push in (0.5, 1.0, 1.5)]
+    return [(f"{name}, {push:g} s", v_max * u, push) for name, u in dirs
+            for push in EVASION_PUSHES]
 
 
 def prism_clear(setup: MissionSetup, path: Path) -> bool:
@@ -65,9 +71,9 @@ def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray
     candidates = [("along path", along),
                   ("straight", brake_straight(point, velocity, T, s.decel))]
     if pred is not None:
-        candidates += [(f"evade {name}", evade(point, velocity, T, accel, push, s.decel,
-                                               s.scenario.v_max))
-                       for name, accel, push in evasions(s.decel, s.scenario.horizontal_only)]
+        candidates += [(f"evade {name}", evade(point, velocity, T, target, push, s.decel))
+                       for name, target, push in evasions(s.scenario.v_max,
+                                                          s.scenario.horizontal_only)]
     until = max(p.end for _, p in candidates + ([("keep", keep)] if keep else [])) + s.hold_s
 
     def margin(p: Path) -> float:

@@ -169,24 +169,37 @@ def brake_straight(point: ArrayLike, velocity: ArrayLike, t0: float, decel: floa
     return Path(t0 + tau, np.asarray(point, float)[None] + s[:, None] * (v / speed)[None])
 
 
-def evade(point: ArrayLike, velocity: ArrayLike, t0: float, accel: ArrayLike, push: float,
-          decel: float, v_max: float, dt: float = 0.05) -> Path:
+def evade(point: ArrayLike, velocity: ArrayLike, t0: float, target: ArrayLike, push: float,
+          decel: float, dt: float = 0.05) -> Path:
     """An evasive stop: from ``point`` ``(3,)`` m at ``velocity`` ``(3,)`` m/s and time ``t0`` s,
-    accelerate with ``accel`` ``(3,)`` m/s^2 for ``push`` s (less when the speed would exceed
-    ``v_max`` m/s), then brake straight to rest at ``decel`` m/s^2."""
-    p0, v0, a = (np.asarray(x, float) for x in (point, velocity, accel))
-    aa, av, vv = float(a @ a), float(a @ v0), float(v0 @ v0)
-    tau = float(push)
-    if aa > 0.0:  # largest t with |v0 + a t| <= v_max: the root of aa t^2 + 2 av t + vv = v_max^2
-        disc = av * av - aa * (vv - v_max * v_max)
-        tau = min(tau, max((-av + np.sqrt(max(disc, 0.0))) / aa, 0.0))
-    if tau < 1e-3:  # a push under a millisecond is no push (and its nodes only carry round-off)
-        tau = 0.0
-    n = max(int(np.ceil(tau / dt)), 1) + 1
-    t = np.linspace(0.0, tau, n)
-    first = Path(t0 + t, p0[None] + t[:, None] * v0[None] + 0.5 * t[:, None] ** 2 * a[None])
-    rest = brake_straight(first.positions[-1], v0 + tau * a, t0 + tau, decel, dt)
-    return concat([first, rest])
+    steer towards the ``target`` velocity ``(3,)`` m/s at ``decel`` m/s^2 (a constant
+    acceleration along ``target - velocity``), fly on at ``target`` once it is reached, and
+    after ``push`` s in all brake straight to rest at ``decel`` m/s^2.
+
+    The velocity moves on the straight line from ``velocity`` to ``target``, so the speed never
+    exceeds the larger of their norms, and the acceleration never exceeds ``decel``."""
+    p0, v0, vt = (np.asarray(x, float) for x in (point, velocity, target))
+    dv = vt - v0
+    gap = float(np.linalg.norm(dv))
+    push = float(push) if push >= 1e-3 else 0.0  # a push under a millisecond is no push
+    steer = min(gap / decel, push) if decel > 0 else 0.0
+    a = decel * dv / gap if gap > 1e-12 else np.zeros(3)
+    parts = []
+    if steer >= 1e-3:
+        t = np.linspace(0.0, steer, max(int(np.ceil(steer / dt)), 1) + 1)
+        parts.append(Path(t0 + t, p0[None] + t[:, None] * v0[None]
+                          + 0.5 * t[:, None] ** 2 * a[None]))
+    else:
+        steer = 0.0
+    p1, v1 = p0 + steer * v0 + 0.5 * steer * steer * a, v0 + steer * a
+    coast = push - steer
+    if coast >= 1e-3:
+        t = np.linspace(0.0, coast, max(int(np.ceil(coast / dt)), 1) + 1)
+        parts.append(Path(t0 + steer + t, p1[None] + t[:, None] * v1[None]))
+    else:
+        coast = 0.0
+    rest = brake_straight(p1 + coast * v1, v1, t0 + steer + coast, decel, dt)
+    return concat(parts + [rest]) if parts else rest
 
 
 def max_acceleration(path: Path) -> float:

@@ -141,15 +141,21 @@ class Planner:
         return out
 
     def solve_leg(self, T: float, leg: Leg, obstacles: Obstacles, pred: Prediction,
-                  conflict: Conflict | None, init_path: Path | None, reason: str) -> Path | None:
+                  conflict: Conflict | None, init_path: Path | None, reason: str,
+                  keep_homotopy: bool = True) -> Path | None:
         """Solves the avoidance NLP of ``leg`` at mission time ``T`` s; the best verified plan
-        as a path in mission time, or None. ``reason`` names the decision in the records."""
+        as a path in mission time, or None. ``reason`` names the decision in the records.
+
+        A re-plan from ``init_path`` keeps its homotopy (the side it passes the obstacles on):
+        once it converges the other starts are not tried. With ``keep_homotopy=False`` (an
+        obstacle changed its motion, so the side chosen for the old motion may be the wrong
+        one) every start competes."""
         problem = self.settings.template._replace(
             leg=make_leg(leg.start, leg.end, leg.tf_sched, v_start=leg.v_start,
                          v_end=np.zeros(3) if leg.stop else None),
             obstacles=obstacles)
         attempts, best, total = self._run_starts(
-            problem, leg, self.guesses(problem, leg, init_path, conflict, pred))
+            problem, leg, self.guesses(problem, leg, init_path, conflict, pred), keep_homotopy)
         record = _solve_record(T, reason, leg, total, attempts, best)
         self.log.solves.append(json_ready(record))
         self.log.event(T, "solve", reason=reason, status=record["status"], wall_time_s=total,
@@ -162,7 +168,7 @@ class Planner:
         self.log.plans.append({"kind": reason, "t0": T, "path": path})
         return path
 
-    def _run_starts(self, problem: Problem, leg: Leg, guesses: list):
+    def _run_starts(self, problem: Problem, leg: Leg, guesses: list, keep_homotopy: bool):
         """Solves from each start (restarting nearly feasible results); returns
         ``(attempt records, (record, solution) of the best verified one or None, wall s)``."""
         attempts, best, total = [], None, 0.0
@@ -183,7 +189,7 @@ class Planner:
             attempts.append(rec)
             if rec["status"] == "INVALID":
                 break  # the problem itself is rejected: no start can help
-            if name == REMAINING and best is not None:
+            if name == REMAINING and best is not None and keep_homotopy:
                 break  # a re-plan keeps the homotopy of the plan it continues
         return attempts, best, total
 

@@ -29,9 +29,9 @@ obstacle first seen in flight is decided on once it has been sampled for a windo
 Fallback. When no verified plan exists, the UAV brakes within ``a_max`` and hovers, waits one
 sensing window, re-senses and retries, at most ``max_retries`` times; then it aborts (hovers in
 place) and says so. It brakes along its current path when that is predicted safe; otherwise it
-flies whichever is predicted safest of a straight brake and evasive stops (an acceleration of
-``a_max`` sideways, up or down for up to 1.5 s within ``v_max``, then a straight brake), among
-those clear of the inflated prisms and inside the height band. While it brakes or holds, the
+flies whichever is predicted safest of a straight brake and evasive stops (steering at
+``a_max`` to ``v_max`` sideways, up or down, flying on for up to 4 s, then a straight brake),
+among those clear of the inflated prisms and inside the height band. While it brakes or holds, the
 tracks are still re-fitted (corridor exits, new tracks, the periodic refit); when an obstacle
 is predicted to reach the rest of the fallback, a new one is flown from where the UAV is.
 
@@ -110,11 +110,11 @@ class MissionOptions:
       max_order: highest track polynomial order. fit_alpha: false-raise probability of the order
         test. fit_ambiguity: predict an axis fitted below ``max_order`` with the next order's
         covariance plus the two fits' disagreement (``ambiguity`` of
-        :func:`jaxavoid.perception.tracking.fit_track`). Off by default: the mission refits
-        and re-checks its corridor, and ``python bench/closed_loop.py --fit-ambiguity`` gave
-        the same collisions as the default run (0 of 2340 nominal, 12 of 360 deviating) with
-        wider margins but 137 more fallbacks at sigma 0.1 m in the two MTI cases.
-      corridor_sigmas, corridor_margin, corridor_hits: corridor test (see module docstring).
+        :func:`jaxavoid.perception.tracking.fit_track`). Off by default: with it, ``python
+        bench/closed_loop.py --fit-ambiguity`` gave wider margins but not fewer collisions, and
+        137 more fallbacks at sigma 0.1 m in the two MTI cases.
+      corridor_sigmas, corridor_margin, corridor_hits: corridor test (module docstring; one
+        hit: a 4-sigma miss per axis is ~1e-4 per sample, and a false exit costs one refit).
       replan_policy: ``"conflict"`` re-plans after a corridor exit only when the remaining plan
         conflicts with the new prediction; ``"always"`` re-plans after every exit.
       occlusion: prisms block the sensors' line of sight (off by default, as in the paper: the
@@ -154,7 +154,7 @@ class MissionOptions:
     fit_ambiguity: bool = False
     corridor_sigmas: float = 4.0
     corridor_margin: float = 0.1
-    corridor_hits: int = 2
+    corridor_hits: int = 1
     replan_policy: str = "conflict"
     occlusion: bool = False
     dropout_prob: float = 0.0
@@ -457,15 +457,15 @@ class ClosedLoop:
         elif rest < 1e-3:
             self.fallback(T, est.prediction, "conflict at the leg's end")
         else:
-            self._replan(T, tf_sched, est, c, remaining)
+            self._replan(T, tf_sched, est, c, remaining, changed="corridor" in reasons)
 
     def _replan(self, T: float, tf_sched: float, est: mt.Estimate, c: Conflict,
-                remaining: Path) -> None:
+                remaining: Path, changed: bool = False) -> None:
         if c.conflict:
             self._record_conflict(T, c, est.prediction)
         kind = PlanKind.AVOID if self.plan.kind is PlanKind.SCHEDULED else PlanKind.REPLAN
         path = self.planner.solve_leg(T, self._leg(T, tf_sched), est.obstacles, est.prediction,
-                                      c, remaining, kind.value)
+                                      c, remaining, kind.value, keep_homotopy=not changed)
         if path is not None:
             self.plan.set(path, kind, T)
             self.log.event(T, "fly_plan", kind=kind.value, tf=path.end - T)

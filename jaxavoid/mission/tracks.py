@@ -47,6 +47,9 @@ MAX_SEGMENTS = 4  # motion segments per obstacle (1 + changes), padded
 NUM_COEFFS = 3  # quadratic motions (D = 3): the sensing and the NLP share it
 CHUNK = 512  # sensor samples generated per call
 MIN_DOF = 3  # tracking.fit_track default: order 0 needs 1 + MIN_DOF samples
+ONSET_LOOKBACK = 10
+"""Samples a corridor exit may look back for the onset of the change (see
+:meth:`TrackSet._change_onset`)."""
 CHANGE_SAMPLES = 2 + MIN_DOF
 """Samples since a corridor exit before the track is re-fitted: enough for a velocity (order 1)
 after a change of motion; with fewer, the fit after a change could only be order 0 and would
@@ -428,11 +431,30 @@ class TrackSet:
         tr.exceed += 1
         if tr.exceed == r.corridor_hits and not tr.pending_refit:
             tr.prev_onset = tr.onset
-            tr.onset = tr.first_exceed - r.period
+            tr.onset = self._change_onset(tr, np.asarray(gap, float))
             tr.pending_refit = True
             self.log.event(T, "corridor_exit", obstacle=tr.name,
                            deviation=float(np.max(dev - tol + r.corridor_margin)),
                            deviation_vector=gap.tolist(), tolerance=tol.tolist(), onset=tr.onset)
+
+    def _change_onset(self, tr: Track, gap: np.ndarray) -> float:
+        """Onset of the change of motion that left the corridor, s: walking back from the first
+        sample outside it (at most :data:`ONSET_LOOKBACK` samples), the first sample of the run
+        whose residual along the exit's deviation ``gap (3,)`` m exceeds one sensor sigma, less
+        one sensing period. A walker that starts moving leaves the 4-sigma corridor several
+        samples after it started: those samples belong to the new motion, and with them the
+        refit is due at once instead of :data:`CHANGE_SAMPLES` samples after the exit."""
+        r = self.rules
+        u = gap / max(float(np.linalg.norm(gap)), 1e-12)
+        t = np.asarray(tr.times)
+        first = int(np.searchsorted(t, tr.first_exceed - 1e-6))
+        i = first
+        while i > max(first - ONSET_LOOKBACK, 0):
+            mean, _ = axis_prediction(tr.fit["coeffs"], tr.fit["cov"], tr.fit["t_ref"], t[i - 1])
+            if float((tr.positions[i - 1] - mean) @ u) <= r.sigma:
+                break
+            i -= 1
+        return float(t[i]) - r.period
 
     def new_tracks(self) -> list[Track]:
         """Tracks never fitted that have been sampled enough to make one."""
