@@ -442,8 +442,9 @@ class TrackSet:
         sample outside it (at most :data:`ONSET_LOOKBACK` samples), the first sample of the run
         whose residual along the exit's deviation ``gap (3,)`` m exceeds one sensor sigma, less
         one sensing period. A walker that starts moving leaves the 4-sigma corridor several
-        samples after it started: those samples belong to the new motion, and with them the
-        refit is due at once instead of :data:`CHANGE_SAMPLES` samples after the exit."""
+        samples after it started: those samples belong to the new motion, so the
+        :data:`CHANGE_SAMPLES` samples the refit needs since the onset are usually there at
+        the exit."""
         r = self.rules
         u = gap / max(float(np.linalg.norm(gap)), 1e-12)
         t = np.asarray(tr.times)
