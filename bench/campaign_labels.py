@@ -157,7 +157,7 @@ def markdown(out: dict, labels: dict) -> str:
              "checked by `jaxavoid.campaign.dense` (tolerance 1e-3 m).", "",
              "| group | mode | labelled | IPOPT verified | ours CONVERGED there | target | "
              "false successes | infeasible by construction: statuses | objective vs IPOPT: "
-             "within 0.1 % / better / worse | median gap | s per case |",
+             "within 0.1 % / better / worse | median gap | s per case (compile included) |",
              "|---|---|---:|---:|---:|---:|---:|---|---|---:|---:|"]
     for group in GROUPS:
         for mode, target in (("single", "97 %"), ("multi", "99 %")):
