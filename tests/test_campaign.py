@@ -105,6 +105,14 @@ def test_the_oracle_finds_a_way_round_a_distant_crosser():
     assert verdict.best_margin >= 0.0 and verdict.best_maneuver != "flown path"
 
 
+def test_one_oracle_run_answers_every_threshold_set_as_separate_runs_do():
+    scenario, flown = _walker_case([8.0, 3.0, 1.2], [0.0, 1.5, 0.0])
+    sets = np.array([[0.55], [1.0], [2.5]])
+    together = oracle.oracles(scenario, flown, 0.5, sets, 0.0)
+    assert together == tuple(oracle.oracle(scenario, flown, 0.5, row, 0.0) for row in sets)
+    assert together[0].best_margin > together[2].best_margin
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.floats(4.5, 9.0), st.floats(4.0, 8.0), st.floats(-np.pi, np.pi), st.floats(0.0, 1.5),
        st.floats(0.3, 2.0))

@@ -36,7 +36,7 @@ from ..mission import MissionOptions, MissionResult, run_mission
 from ..mission.setup import maneuver_origin
 from ..world.scenario import Scenario
 from .deviations import Deviation, deviate
-from .oracle import oracle
+from .oracle import oracles
 
 NEAR_MISS = 0.25
 """Margin above ``d_safety`` within which a closest approach counts as a near miss, m."""
@@ -166,7 +166,7 @@ def score(result: MissionResult, options: MissionOptions) -> dict:
 
 def oracle_verdicts(flown: Scenario, deviation: Deviation, result: MissionResult,
                     options: MissionOptions) -> tuple[str, str]:
-    """``(contact verdict, d_safety verdict)`` of :func:`~jaxavoid.campaign.oracle.oracle` from
+    """``(contact verdict, d_safety verdict)`` of :func:`~jaxavoid.campaign.oracle.oracles` from
     :data:`DETECTION_SAMPLES` sensor periods after ``deviation`` (empty without one)."""
     if deviation.kind == "none" or not flown.obstacles:
         return "", ""
@@ -175,8 +175,8 @@ def oracle_verdicts(flown: Scenario, deviation: Deviation, result: MissionResult
     T0 = t_origin + deviation.time + DETECTION_SAMPLES * period
     contact = [options.safety.uav_radius + o.radius for o in flown.obstacles]
     safety = [o.d_safety for o in flown.obstacles]
-    return tuple(oracle(flown, result.path, T0, np.asarray(thr), t_origin).verdict
-                 for thr in (contact, safety))
+    return tuple(a.verdict for a in oracles(flown, result.path, T0, np.array([contact, safety]),
+                                             t_origin))
 
 
 def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Deviation(),

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..mission.geometry import evade, prism_distances
+from ..mission.geometry import evade, headings, prism_distances
 from ..world.path import Path, concat, hover
 from ..world.scenario import Scenario
 
@@ -61,19 +61,6 @@ class Avoidance(NamedTuple):
         return "avoidable" if self.best_margin >= 0.0 else "undecided"
 
 
-def _directions(horizontal_only: bool) -> list[tuple[str, np.ndarray]]:
-    out = []
-    for k in range(HEADINGS):
-        angle = 2.0 * np.pi * k / HEADINGS
-        h = np.array([np.cos(angle), np.sin(angle), 0.0])
-        name = f"{360 * k / HEADINGS:g} deg"
-        out.append((name, h))
-        if not horizontal_only:
-            out += [(name + " up", (h + [0, 0, 1]) / np.sqrt(2.0)),
-                    (name + " down", (h - [0, 0, 1]) / np.sqrt(2.0))]
-    return out
-
-
 def _true_centres(scenario: Scenario, times: np.ndarray, t_origin: float) -> np.ndarray:
     """``(K, len(times), 3)`` true obstacle centres at mission ``times``."""
     return np.stack([o.position(times - t_origin) for o in scenario.obstacles])
@@ -92,41 +79,57 @@ def _allowed(scenario: Scenario, path: Path) -> bool:
                                         scenario.room.clearance)[1])) >= 0.0
 
 
-def oracle(scenario: Scenario, flown: Path, T0: float, thresholds: np.ndarray,
-           t_origin: float, horizon: float = 8.0) -> Avoidance:
+def oracles(scenario: Scenario, flown: Path, T0: float, threshold_sets: np.ndarray,
+            t_origin: float, horizon: float = 8.0) -> tuple[Avoidance, ...]:
     """The oracle check of ``flown`` (the UAV's path, mission time) from ``T0`` s over
     ``horizon`` s against the true motion of ``scenario``'s K obstacles (maneuver time
-    ``T - t_origin``), each to be kept ``thresholds (K,)`` m away; see the module docstring."""
+    ``T - t_origin``), once for each row of ``threshold_sets (J, K)`` m (the distances each
+    obstacle is to be kept away); the maneuvers are built and flown once for all J. See the
+    module docstring."""
+    sets = np.atleast_2d(np.asarray(threshold_sets, float))
     T0 = float(np.clip(T0, flown.start, flown.end))
     p0 = flown.at(np.array([T0]))[0]
     v0 = flown.velocity(np.array([T0]))[0]
     times = np.arange(T0, T0 + horizon + STEP / 2, STEP)
     centres = _true_centres(scenario, times, t_origin)
     if centres.shape[0] == 0:
-        return Avoidance(T0, np.inf, "flown path", False)
-    thr = np.broadcast_to(np.asarray(thresholds, float), (centres.shape[0],))[:, None]
+        return tuple(Avoidance(T0, np.inf, "flown path", False) for _ in sets)
+    thr = np.broadcast_to(sets, (sets.shape[0], centres.shape[0]))  # (J, K)
     tau = times - T0
     ballistic = p0[None] + tau[:, None] * v0[None]
     reach = 0.5 * scenario.a_max * tau ** 2
-    certified = bool(np.any(np.linalg.norm(centres - ballistic[None], axis=-1)
-                            + reach[None] < thr))
+    gap = np.min(np.linalg.norm(centres - ballistic[None], axis=-1) + reach[None], axis=1)
+    certified = np.any(gap[None] < thr, axis=1)  # (J,)
 
-    def kept(path: Path) -> float:
+    def closest(path: Path) -> np.ndarray:
+        """``(K,)`` smallest true centre distance of each obstacle to ``path``, m."""
         ahead = concat([path, hover(path.positions[-1], path.end,
                                     max(times[-1] - path.end, 0.0))])
         pos = ahead.at(np.minimum(times, ahead.end))
-        return float(np.min(np.linalg.norm(centres - pos[None], axis=-1) - thr))
+        return np.min(np.linalg.norm(centres - pos[None], axis=-1), axis=1)
 
-    flown_margin = kept(flown.slice(T0, flown.end))
-    tried = sorted(((kept(path), f"{name}, {push:g} s", path)
-                    for name, u in _directions(scenario.horizontal_only) for push in PUSHES
-                    for path in [evade(p0, v0, T0, scenario.v_max * u, push, scenario.a_max)]),
-                   key=lambda c: -c[0])
-    best = (flown_margin, "flown path")
-    for margin, name, path in tried:  # the best allowed maneuver: prisms are checked in order
-        if margin <= best[0]:
-            break
-        if _allowed(scenario, path):
-            best = (margin, name)
-            break
-    return Avoidance(T0, best[0], best[1], certified)
+    flown_closest = closest(flown.slice(T0, flown.end))
+    maneuvers = [(closest(path), f"{name}, {push:g} s", path)
+                 for name, u in headings(HEADINGS, scenario.horizontal_only) for push in PUSHES
+                 for path in [evade(p0, v0, T0, scenario.v_max * u, push, scenario.a_max)]]
+    allowed: dict[str, bool] = {}
+    out = []
+    for j, row in enumerate(thr):
+        best = (float(np.min(flown_closest - row)), "flown path")
+        # The best allowed maneuver: the prisms are checked in order of margin, each once.
+        for margin, name, path in sorted(((float(np.min(c - row)), name, path)
+                                          for c, name, path in maneuvers), key=lambda m: -m[0]):
+            if margin <= best[0]:
+                break
+            if allowed.setdefault(name, _allowed(scenario, path)):
+                best = (margin, name)
+                break
+        out.append(Avoidance(T0, best[0], best[1], bool(certified[j])))
+    return tuple(out)
+
+
+def oracle(scenario: Scenario, flown: Path, T0: float, thresholds: np.ndarray,
+           t_origin: float, horizon: float = 8.0) -> Avoidance:
+    """:func:`oracles` for one set of ``thresholds (K,)`` m."""
+    return oracles(scenario, flown, T0, np.asarray(thresholds, float)[None], t_origin,
+                   horizon)[0]

@@ -13,7 +13,7 @@ import numpy as np
 from ..perception.conflict import path_conflict
 from ..perception.prediction import Prediction
 from ..world.path import Path, concat, hover
-from .geometry import brake_along, brake_straight, evade, prism_distances
+from .geometry import brake_along, brake_straight, evade, headings, prism_distances
 from .setup import MissionSetup
 
 GUARD_GAIN = 0.01
@@ -30,13 +30,7 @@ def evasions(v_max: float, horizontal_only: bool) -> list[tuple[str, np.ndarray,
     up and down) for each of :data:`EVASION_PUSHES` (see :func:`.geometry.evade`).
 
     Long pushes flee: a walker heading for the UAV is outrun, not waited for at rest."""
-    dirs = []
-    for k in range(12):
-        h = np.array([np.cos(k * np.pi / 6), np.sin(k * np.pi / 6), 0.0])
-        dirs.append((f"{30 * k} deg", h))
-        if not horizontal_only:
-            dirs += [(f"{30 * k} deg up", (h + [0, 0, 1]) / np.sqrt(2.0)),
-                     (f"{30 * k} deg down", (h - [0, 0, 1]) / np.sqrt(2.0))]
+    dirs = headings(12, horizontal_only)
     if not horizontal_only:
         dirs += [("up", np.array([0.0, 0.0, 1.0])), ("down", np.array([0.0, 0.0, -1.0]))]
     return [(f"{name}, {push:g} s", v_max * u, push) for name, u in dirs

@@ -202,6 +202,22 @@ def evade(point: ArrayLike, velocity: ArrayLike, t0: float, target: ArrayLike, p
     return concat(parts + [rest]) if parts else rest
 
 
+def headings(count: int, horizontal_only: bool) -> list[tuple[str, np.ndarray]]:
+    """``(name, unit vector (3,))`` of ``count`` evenly spaced horizontal headings, named
+    ``"<degrees> deg"`` from +x; unless ``horizontal_only``, each also 45 degrees up and down
+    (``"<degrees> deg up"``, ``"... down"``)."""
+    out = []
+    for k in range(count):
+        angle = 2.0 * np.pi * k / count
+        h = np.array([np.cos(angle), np.sin(angle), 0.0])
+        name = f"{360 * k / count:g} deg"
+        out.append((name, h))
+        if not horizontal_only:
+            out += [(name + " up", (h + [0, 0, 1]) / np.sqrt(2.0)),
+                    (name + " down", (h - [0, 0, 1]) / np.sqrt(2.0))]
+    return out
+
+
 def max_acceleration(path: Path) -> float:
     """Largest velocity change per unit time between consecutive segments (m/s^2)."""
     if path.times.shape[0] < 3:
