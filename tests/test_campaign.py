@@ -13,6 +13,7 @@ from jaxavoid import campaign
 from jaxavoid.batch.trees import take
 from jaxavoid.campaign import oracle
 from jaxavoid.errors import InvalidProblemError
+from jaxavoid.mission import MissionOptions
 from jaxavoid.mission.geometry import evade, max_acceleration
 from jaxavoid.world.path import Path
 from jaxavoid.world.scenario import PAPER_CASES, ObstacleSpec, load_scenario
@@ -243,3 +244,50 @@ def test_recent_bias_flags_a_fit_that_misses_the_samples_since_an_exit():
     for t, p in zip(track.times[:50], track.positions[:50], strict=True):
         early.add(t, p)
     assert not recent_bias(early, standing, since=4.0, sigma=0.05)
+
+
+# ----------------------------------------------------------------------------- generated missions
+
+
+@pytest.fixture(scope="module")
+def generated_missions():
+    jax.config.update("jax_enable_x64", True)
+    from jaxavoid.campaign import missions
+
+    return missions, missions.generated_scenarios(12, seed=0, horizontal_only=True)
+
+
+def test_a_generated_case_becomes_its_mission(generated_missions):
+    missions, (scenarios, infos) = generated_missions
+    problems, _, _ = campaign.generate(12, seed=0, horizontal_only=True)
+    for i, (scenario, info) in enumerate(zip(scenarios, infos, strict=True)):
+        problem = take(problems, i)
+        mask = np.asarray(problem.room.mask)
+        assert len(scenario.room.prisms) == int(mask.sum())
+        np.testing.assert_allclose([p.center for p in scenario.room.prisms],
+                                   np.asarray(problem.room.centers)[mask])
+        assert scenario.room.clearance == pytest.approx(float(problem.room.clearance))
+        np.testing.assert_allclose(scenario.start, np.asarray(problem.leg.start))
+        assert len(scenario.obstacles) == int(np.asarray(problem.obstacles.mask).sum())
+        for o, c in zip(scenario.obstacles, np.asarray(problem.obstacles.coeffs), strict=False):
+            # the truth the mission flies against is the case's motion at every time
+            t = np.array([0.0, 1.7, 4.0])
+            np.testing.assert_allclose(o.position(t),
+                                       np.polynomial.polynomial.polyval(t, c.T).T, atol=1e-12)
+        assert f"case {info.index}" in scenario.description
+
+
+def test_unflyable_cases_say_why_and_flyable_ones_fly_without_collision(generated_missions):
+    missions, (scenarios, infos) = generated_missions
+    reasons = [missions.unflyable(s) for s in scenarios]
+    assert any(reasons) and not all(reasons)
+    assert all(r.startswith("route: ") or "hovering UAV" in r for r in reasons if r)
+    flyable = [s for s, r in zip(scenarios, reasons, strict=True) if not r][:3]
+    options = MissionOptions(preflight="plan")
+    for scenario in flyable:
+        outcome = campaign.fly(scenario, 0.05, 0, options=options)
+        assert outcome.status in ("completed", "aborted") and not outcome.collision, outcome
+        deviation = missions.deviation_for(scenario, np.random.default_rng(0))
+        assert deviation.kind != "none"
+        if not scenario.obstacles:
+            assert deviation.kind == "late_crosser"

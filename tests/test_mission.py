@@ -163,6 +163,25 @@ def test_parked_obstacle_that_leaves_lets_the_retry_succeed():
     assert "retry" in kinds and r.status == "completed" and r.safe
 
 
+def test_a_walker_heading_for_the_hovering_uav_is_evaded():
+    import dataclasses
+
+    from jaxavoid.world.scenario import ObstacleSpec
+
+    # hall_static's UAV hovers at waypoint 2, (5, 6, 1.2), to sense during mission times
+    # [3, 5] s (maneuver times [-2, 0]); this person walks through that point at t = -0.5 s.
+    walker = ObstacleSpec(name="walker", coeffs=((5.0, 0.0), (5.4, -1.2), (1.2, 0.0)),
+                          radius=0.3, d_safety=1.0)
+    scenario = dataclasses.replace(load_scenario("hall_static"), obstacles=(walker,))
+    r = run_mission(scenario, MissionOptions(nstep=NSTEP))
+    evasions = [e for e in r.events if e["event"] == "fallback_brake"
+                and e["why"] == "an obstacle approaches the hovering UAV"]
+    assert evasions and 3.0 <= evasions[0]["time"] <= 4.5, r.events
+    assert evasions[0]["mode"].startswith("evade")
+    contact = MissionOptions().safety.uav_radius + walker.radius
+    assert r.obstacle_distances[0]["min_distance"] > contact, r.obstacle_distances
+
+
 def test_brake_stays_within_a_max():
     p = straight([0, 0, 1], [10, 0, 1], 0.0, 5.0)  # 2 m/s
     brake = brake_along(p, 1.0, 2.0, 1.0)

@@ -5,7 +5,9 @@ In: :class:`~jaxavoid.world.Scenario` values, noise levels, seeds. Out: per-miss
 :class:`Outcome` scores and group summaries with confidence intervals. Parts: ``deviations``
 (seeded changes of the ground truth after the decision), ``closed_loop`` (fly, score,
 summarize), ``generator`` (seeded solver cases, some infeasible by construction), ``dense``
-(a plan checked by dense sampling, independent of the solver), ``inputs`` (fuzzed files).
+(a plan checked by dense sampling, independent of the solver), ``missions`` (the generated
+cases as one-leg missions), ``oracle`` (could any flight have avoided it?), ``inputs``
+(fuzzed files).
 """
 
 from .closed_loop import (
@@ -25,3 +27,8 @@ from .deviations import (
     draw_deviation as draw_deviation,
 )
 from .generator import CaseInfo as CaseInfo, generate as generate
+from .missions import (
+    deviation_for as deviation_for,
+    generated_scenarios as generated_scenarios,
+    unflyable as unflyable,
+)

@@ -26,14 +26,13 @@ conflict, the leg is re-planned from the current position and velocity to the le
 (``tf_sched`` = remaining scheduled time), warm-started from the remaining current plan. An
 obstacle first seen in flight is decided on once it has been sampled for a window.
 
-Fallback. When no verified plan exists, the UAV brakes within ``a_max`` and hovers, waits one
-sensing window, re-senses and retries, at most ``max_retries`` times; then it aborts (hovers in
-place) and says so. It brakes along its current path when that is predicted safe; otherwise it
-flies whichever is predicted safest of a straight brake and evasive stops (steering at
-``a_max`` to ``v_max`` sideways, up or down, flying on for up to 4 s, then a straight brake),
-among those clear of the inflated prisms and inside the height band. While it brakes or holds, the
-tracks are still re-fitted (corridor exits, new tracks, the periodic refit); when an obstacle
-is predicted to reach the rest of the fallback, a new one is flown from where the UAV is.
+Fallback. With no verified plan the UAV brakes within ``a_max`` and holds, re-senses after
+one window and retries, at most ``max_retries`` times; then it aborts (hovers in place) and
+says so. It brakes along its path when that is predicted safe, otherwise it flies the safest
+of a straight brake and the evasive stops (:func:`.fallback.evasions`) that keep clear of the
+inflated prisms and inside the height band. While it brakes, holds or hovers at a waypoint to
+sense, the tracks are still re-fitted (corridor exits, new tracks, the periodic refit); when an
+obstacle is predicted to reach the UAV there, an evasive stop is flown from where it is.
 
 Time. Mission time ``T`` is 0 at the departure from the first waypoint (the UAV sensed there,
 hovering, during ``[-window_s, 0]``). The scenario's obstacle motions are in maneuver time
@@ -43,11 +42,9 @@ For scenarios with ``detect_time`` the obstacles enter the sensors' view at
 ``t_origin - window_s`` (they were not seen before: the paper's obstacle is "detected between
 the first and second waypoint").
 
-Everything is logged as events with their mission time; :meth:`MissionResult.report` gives a
-JSON-ready dict.
-
-The other parts are listed in :mod:`jaxavoid.mission`; this module holds the options and the
-closed loop itself (fly, decide, fallback).
+Everything is logged as events with their mission time (:meth:`MissionResult.report` gives a
+JSON-ready dict). The other parts are listed in :mod:`jaxavoid.mission`; this module holds the
+options and the closed loop itself (fly, decide, fallback).
 """
 
 from __future__ import annotations
@@ -105,21 +102,18 @@ class MissionOptions:
         that the error of the fitted centre (~sigma / sqrt(samples)) cannot bring the true
         distance below the scenario's ``d_safety``.
       history_s: longest sample history a track fit uses (since the last detected change of
-        motion), s; at least ``window_s``. Longer histories reveal accelerations that a 2 s window
-        cannot (a 0.15 m/s^2 curve moves 7.5 cm off a line in 1 s, ~1.5 sigma of the noise).
+        motion), s; at least ``window_s`` (longer ones reveal slow accelerations).
       max_order: highest track polynomial order. fit_alpha: false-raise probability of the order
         test. fit_ambiguity: predict an axis fitted below ``max_order`` with the next order's
         covariance plus the two fits' disagreement (``ambiguity`` of
-        :func:`jaxavoid.perception.tracking.fit_track`). Off by default: with it, ``python
-        bench/closed_loop.py --fit-ambiguity`` gave wider margins but not fewer collisions, and
-        137 more fallbacks at sigma 0.1 m in the two MTI cases.
+        :func:`jaxavoid.perception.tracking.fit_track`). Off by default (``bench/closed_loop.py
+        --fit-ambiguity``: wider margins, not fewer collisions, more fallbacks).
       corridor_sigmas, corridor_margin, corridor_hits: corridor test (module docstring; one
         hit: a 4-sigma miss per axis is ~1e-4 per sample, and a false exit costs one refit).
       replan_policy: ``"conflict"`` re-plans after a corridor exit only when the remaining plan
         conflicts with the new prediction; ``"always"`` re-plans after every exit.
-      occlusion: prisms block the sensors' line of sight (off by default, as in the paper: the
-        shipped scenarios let people walk behind walls before the window). dropout_prob: sensor
-        dropouts.
+      occlusion: prisms block the sensors' line of sight (off by default, as in the paper).
+        dropout_prob: sensor dropouts.
       hold_s: hover time of the fallback before re-sensing (None: ``window_s``).
       max_retries: fallback retries before aborting. brake_decel: m/s^2 (None: ``a_max``).
       starts: ``"auto"``: the scheduled line bent slightly to the side that passes behind the
@@ -247,8 +241,9 @@ class ClosedLoop:
         if not self.fly():
             return self._timeout()
         self.leg_start[0] = 0.0
-        self.log.event(0.0, "sense_window", where="waypoint 0", window=w)
-        self.decide_leg(0.0)
+        if self.plan.kind is PlanKind.WINDOW:  # else an evasive stop broke off the window
+            self.log.event(0.0, "sense_window", where="waypoint 0", window=w)
+            self.decide_leg(0.0)
         while True:
             if not self.fly():
                 return self._timeout()
@@ -285,7 +280,8 @@ class ClosedLoop:
             T, got = self.tracks.sample(self.where)
             due = self.tracks.corridor(T, got)
             if not self.plan.kind.to_waypoint:
-                if self.plan.kind in (PlanKind.BRAKE, PlanKind.HOLD) and T < self.plan.end:
+                if T < self.plan.end and self.plan.kind in (PlanKind.BRAKE, PlanKind.HOLD,
+                                                            PlanKind.WINDOW):
                     self._guard_fallback(T, due)
                 continue
             reasons = self._reasons(T, due)
@@ -336,6 +332,9 @@ class ClosedLoop:
             if not (self.fly() and self._extend_window(self.plan.end)):
                 return self._timeout()
             T = self.plan.end
+            if self.plan.kind is not PlanKind.WINDOW:  # an evasive stop broke off the hover
+                self.leg_start[self.leg] = T
+                return None
             self.log.event(T, "sense_window", where=f"waypoint {self.leg}", window=w)
         else:
             self.log.event(T, "sense_window", where=f"waypoint {self.leg} (in flight)", window=w)
@@ -347,7 +346,7 @@ class ClosedLoop:
         """At the end of a hover window: wait for obstacles seen only during part of it.
         Returns False when the time limit comes first."""
         partial_ = self.tracks.partial(T)
-        if not partial_:
+        if not partial_ or self.plan.kind is not PlanKind.WINDOW:
             return True
         need = max(self.tracks.rules.usable - len(tr.times) for tr in partial_)
         extra = need * self.setup.period
@@ -489,11 +488,11 @@ class ClosedLoop:
     # ------------------------------------------------------------------ fallback
 
     def _guard_fallback(self, T: float, due: list) -> None:
-        """While braking or holding: on a corridor exit, a new track or the periodic refit,
-        checks the rest of the fallback (and the hold after a brake) against the new
-        prediction; when it conflicts and a new brake or evasive stop from where the UAV is
+        """While braking, holding or hovering to sense: on a corridor exit, a new track or the
+        periodic refit, checks the rest of that plan (and a hold after it) against the
+        new prediction; when it conflicts and a new brake or evasive stop from where the UAV is
         is predicted safer over the same time span (:func:`.fallback.choose_brake`), flies
-        that one."""
+        that one (a walker heading for a UAV hovering at a waypoint is evaded)."""
         s = self.setup
         period = s.options.refit_period
         if not (due or self.tracks.new_tracks()
@@ -505,7 +504,7 @@ class ClosedLoop:
         if est is None:
             return
         rest = self.plan.remaining(T)
-        if self.plan.kind is PlanKind.BRAKE:
+        if self.plan.kind is not PlanKind.HOLD:  # the UAV may have to hold after it
             rest = concat([rest, hover(rest.positions[-1], rest.end, s.hold_s)])
         c = path_conflict(rest, est.prediction)
         if not c.conflict:
@@ -514,7 +513,8 @@ class ClosedLoop:
                                        est.prediction, keep=rest, at=self.where(T))
         if name != "keep":
             self._log_check(T, c, est.prediction, path="fallback")
-            self._fly_brake(T, name, p, margin, "an obstacle approaches the fallback")
+            what = "hovering UAV" if self.plan.kind is PlanKind.WINDOW else "fallback"
+            self._fly_brake(T, name, p, margin, f"an obstacle approaches the {what}")
 
     def fallback(self, T: float, pred: Prediction | None, why: str) -> None:
         """No verified plan: brake to rest (along the plan, or an evasive stop when that is
