@@ -277,17 +277,30 @@ def test_a_generated_case_becomes_its_mission(generated_missions):
         assert f"case {info.index}" in scenario.description
 
 
-def test_unflyable_cases_say_why_and_flyable_ones_fly_without_collision(generated_missions):
+def test_unflyable_cases_say_why(generated_missions):
     missions, (scenarios, infos) = generated_missions
     reasons = [missions.unflyable(s) for s in scenarios]
     assert any(reasons) and not all(reasons)
     assert all(r.startswith("route: ") or "hovering UAV" in r for r in reasons if r)
-    flyable = [s for s, r in zip(scenarios, reasons, strict=True) if not r][:3]
-    options = MissionOptions(preflight="plan")
-    for scenario in flyable:
-        outcome = campaign.fly(scenario, 0.05, 0, options=options)
-        assert outcome.status in ("completed", "aborted") and not outcome.collision, outcome
+    for scenario in scenarios:
         deviation = missions.deviation_for(scenario, np.random.default_rng(0))
         assert deviation.kind != "none"
         if not scenario.obstacles:
             assert deviation.kind == "late_crosser"
+
+
+@pytest.mark.parametrize("horizontal_only", [True, False], ids=["horizontal", "3d"])
+def test_generated_missions_fly_safely(horizontal_only):
+    """The first four flyable cases of ``bench/closed_loop_generated.py`` per mode, flown as
+    generated with the bench's noise and seed: no collision, no violation."""
+    from jaxavoid.campaign import missions
+
+    scenarios, _ = missions.generated_scenarios(12, seed=0, horizontal_only=horizontal_only)
+    flyable = [(i, s) for i, s in enumerate(scenarios) if not missions.unflyable(s)][:4]
+    assert len(flyable) == 4
+    for i, scenario in flyable:
+        sigma = float(np.random.default_rng([0, int(horizontal_only), i]).choice(
+            (0.02, 0.05, 0.1)))
+        outcome = campaign.fly(scenario, sigma, i, options=MissionOptions(preflight="plan"))
+        assert outcome.status in ("completed", "aborted"), outcome
+        assert not outcome.collision and not outcome.violation, outcome
