@@ -26,7 +26,8 @@ verdict, the objective and the seconds.
 
 ``--compare`` solves every labelled case with ``solve_batch`` (the straight-line start with
 the solver's restarts) and ``multistart``, checks every CONVERGED plan with
-:func:`jaxavoid.campaign.dense.dense_check`, and writes ``bench/results/campaign_labels.md``:
+:func:`jaxavoid.campaign.dense.dense_check`, and writes ``bench/results/campaign_labels.md``
+(and the rows, ``campaign_labels.json``):
 success where IPOPT verified (targets: 97 % single start, 99 % multi-start), false successes
 (target 0), the statuses on the infeasible-by-construction cases and the objective gap against
 IPOPT's label.
@@ -195,16 +196,18 @@ def main() -> None:
     parser.add_argument("--hours", type=float, default=24.0, help="stop after this long")
     parser.add_argument("--out", type=Path, default=LABELS)
     parser.add_argument("--compare", action="store_true",
-                        help="solve the labelled cases and write campaign_labels.md")
+                        help="solve the labelled cases; write campaign_labels.md and .json")
     args = parser.parse_args()
     import jax
 
     jax.config.update("jax_enable_x64", True)
     if args.compare:
         labels = read_labels(args.out)
-        text = markdown(compare(labels), labels)
+        out = compare(labels)
+        text = markdown(out, labels)
         print(text)
         (args.out.parent / "campaign_labels.md").write_text(text)
+        (args.out.parent / "campaign_labels.json").write_text(json.dumps(out, indent=1) + "\n")
         return
     from jaxavoid.batch.trees import take
     from jaxavoid.campaign import generator

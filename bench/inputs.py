@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import platform
 import tempfile
 import time
@@ -112,6 +113,9 @@ def main() -> None:
     if not args.quick:
         RESULTS.mkdir(exist_ok=True)
         (RESULTS / "inputs.md").write_text(text)
+        (RESULTS / "inputs.json").write_text(json.dumps(
+            {k: v for k, v in out.items() if k != "files"} | {"command": command},
+            indent=1, default=dict) + "\n")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ construction), half horizontal-only and half 3D, at nstep 50. Each group is solv
 - success by clutter and by obstacle count; time per case.
 
 IPOPT labels (the success rate where IPOPT verified, and the objective gap) are not part of
-this run: IPOPT takes 10-100 s per case here (``bench/reliability.py`` holds 120 labelled
+this run: IPOPT takes 10-100 s per case here (``bench/straight_start.py`` holds 120 labelled
 cases).
 
     python bench/solver_campaign.py              # 2 x 5000 cases, multi-start on 2 x 500
@@ -56,6 +56,9 @@ def group(count: int, multi: int, seed: int, horizontal_only: bool) -> dict:
     t_multi = time.perf_counter() - t0
     out = {"cases": count, "single_s": t_single, "multi_cases": multi, "multi_s": t_multi,
            "rows": []}
+    coeffs = np.asarray(problems.obstacles.coeffs)
+    speeds = np.where(np.asarray(problems.obstacles.mask),
+                      np.linalg.norm(coeffs[..., 1], axis=-1), 0.0).max(axis=1)  # (count,)
     for mode, sol, n in (("single", single.solution, count), ("multi", ms.best, multi)):
         status = np.asarray(sol.status)
         for i in range(n):
@@ -70,6 +73,7 @@ def group(count: int, multi: int, seed: int, horizontal_only: bool) -> dict:
                 expectation=info.expectation, boxes=len(info.boxes),
                 obstacles=len([o for o in info.obstacles if o != "static in the opening"]),
                 line_blocked=info.line_blocked, starts_beside=info.starts_beside,
+                speed=float(speeds[i]),
                 dense_ok=None if report is None else report.passed(TOL),
                 dense=None if report is None else list(report),
                 iterations=int(np.asarray(sol.iterations)[i])))
@@ -129,22 +133,69 @@ def markdown(res: dict, command: str) -> str:
             rows, "line_blocked", [("yes", bool), ("no", lambda b: not b)]))
         lines.append(f"- {name}, starting beside a box: " + _rate(
             rows, "starts_beside", [("yes", bool), ("no", lambda b: not b)]))
+        lines.append(f"- {name}, by the fastest obstacle's speed (m/s): " + _rate(
+            rows, "speed", [("static or none", lambda v: v < 0.01),
+                            ("0-0.8", lambda v: 0.01 <= v < 0.8),
+                            ("0.8-1.1", lambda v: 0.8 <= v < 1.1),
+                            ("1.1-1.5", lambda v: v >= 1.1)]))
     examples = [f"- {name} {r['mode']} case {r['index']}: {r['expectation']}, dense "
                 f"{r['dense']}" for name, g in res["groups"].items()
                 for r in summary(g["rows"])["false_examples"]]
-    lines += ["", "## False successes", "", *(examples or ["- none"]), ""]
+    lines += ["", "![success against clutter and obstacle speed](solver_campaign_success.png)",
+              "", "## False successes", "", *(examples or ["- none"]), ""]
     return "\n".join(lines)
 
 
+CASE_FIELDS = ("mode", "index", "status", "expectation", "boxes", "obstacles", "speed",
+               "dense_ok")
+
+
 def compact(res: dict) -> dict:
-    """The JSON written: per group and mode the summary and wall times (every row would be
-    megabytes)."""
+    """The JSON written: per group and mode the summary and wall times, and per case only
+    :data:`CASE_FIELDS` as rows of a table (every field of every row would be megabytes)."""
     groups = {}
     for name, g in res["groups"].items():
         groups[name] = {k: v for k, v in g.items() if k != "rows"}
         for mode in ("single", "multi"):
             groups[name][mode] = summary([r for r in g["rows"] if r["mode"] == mode])
+        groups[name]["case_fields"] = list(CASE_FIELDS)
+        groups[name]["case_rows"] = [[r[f] for f in CASE_FIELDS] for r in g["rows"]]
     return {"groups": groups, "wall_s": res["wall_s"]}
+
+
+def figure(res: dict, path: Path) -> None:
+    """Success of the single start (CONVERGED, on cases not infeasible by construction)
+    against the number of boxes and against the fastest obstacle's speed, per mode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
+    for name, g in res["groups"].items():
+        rows = [r for r in g["rows"] if r["mode"] == "single" and r["expectation"] != "infeasible"]
+        for ax, key, edges in ((axes[0], "boxes", np.arange(2.5, 21.5, 3.0)),
+                               (axes[1], "speed", np.array([-0.01, 0.01, 0.5, 0.8, 1.1, 1.6]))):
+            x = np.array([r[key] for r in rows])
+            ok = np.array([r["status"] == "CONVERGED" for r in rows])
+            idx = np.digitize(x, edges) - 1
+            centres, rates = [], []
+            for b in range(len(edges) - 1):
+                sel = idx == b
+                if sel.sum() >= 20:
+                    centres.append(0.5 * (edges[b] + edges[b + 1]))
+                    rates.append(ok[sel].mean())
+            ax.plot(centres, rates, "o-", label=name)
+    axes[0].set_xlabel("boxes in the room")
+    axes[1].set_xlabel("fastest obstacle speed (m/s; 0: static or none)")
+    axes[0].set_ylabel("CONVERGED (single start)")
+    axes[0].set_ylim(0.0, 1.02)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main() -> None:
@@ -171,7 +222,8 @@ def main() -> None:
     if not args.quick:
         RESULTS.mkdir(exist_ok=True)
         (RESULTS / "solver_campaign.md").write_text(text)
-        (RESULTS / "solver_campaign.json").write_text(json.dumps(compact(res), indent=1) + "\n")
+        (RESULTS / "solver_campaign.json").write_text(json.dumps(compact(res)) + "\n")
+        figure(res, RESULTS / "solver_campaign_success.png")
 
 
 if __name__ == "__main__":

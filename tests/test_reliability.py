@@ -1,6 +1,6 @@
 """Reliability of the straight-line start against IPOPT's on 120 labelled random rooms (slow).
 
-The labels (``tests/data/reliability_labels.json``) come from ``python bench/reliability.py
+The labels (``tests/data/reliability_labels.json``) come from ``python bench/straight_start.py
 --label``: IPOPT's straight-line start on each problem, and whether its plan passes the exact
 verifier. About 30 % of the legs pass through an inflated box on the straight line.
 """
