@@ -203,11 +203,15 @@ def figures(gap: np.ndarray, worst: list[dict]) -> None:
     plt.close(fig)
     if not worst:
         return
-    fig, axes = plt.subplots(1, len(worst), figsize=(4.2 * len(worst), 4.6), squeeze=False)
+    cols = 2
+    rows = (len(worst) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(13, 4.8 * rows), squeeze=False)
     from jaxavoid import campaign
     from jaxavoid.mission import MissionOptions
 
-    for ax, m in zip(axes[0], worst, strict=True):
+    for ax in axes.flat[len(worst):]:
+        ax.set_visible(False)
+    for ax, m in zip(axes.flat, worst, strict=False):
         result = replay(m)
         again = campaign.score(result, MissionOptions())["min_contact_margin"]
         m["replayed_contact_margin"] = again
