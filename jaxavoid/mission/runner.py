@@ -42,9 +42,8 @@ For scenarios with ``detect_time`` the obstacles enter the sensors' view at
 ``t_origin - window_s`` (they were not seen before: the paper's obstacle is "detected between
 the first and second waypoint").
 
-Everything is logged as events with their mission time (:meth:`MissionResult.report` gives a
-JSON-ready dict). The other parts are listed in :mod:`jaxavoid.mission`; this module holds the
-options and the closed loop itself (fly, decide, fallback).
+Events are logged with their mission time (:meth:`MissionResult.report`: a JSON-ready dict).
+The other parts are in :mod:`jaxavoid.mission`; this module holds the options and the loop.
 """
 
 from __future__ import annotations
@@ -329,6 +328,7 @@ class ClosedLoop:
         if self.leg in s.route.hover_at:
             self.plan.set(hover(self.plan.position(T), T, w), PlanKind.WINDOW, T)
             self.log.event(T, "hover", waypoint=self.leg, duration=w)
+            self.last_check = -np.inf  # the guard checks the hover at its first sample
             if not (self.fly() and self._extend_window(self.plan.end)):
                 return self._timeout()
             T = self.plan.end
