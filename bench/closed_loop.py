@@ -127,6 +127,17 @@ def _stem(ambiguity: bool) -> str:
     return "closed_loop_ambiguity" if ambiguity else "closed_loop"
 
 
+def flagged_line(m: dict, head: str, detail: str = "") -> str:
+    """One flagged mission (an ``Outcome`` as a dict) of a report: ``head`` names it, then what
+    happened (``detail`` after the margin), its cause and the oracle's verdicts."""
+    return (f"- {head}: {'COLLISION, ' if m['collision'] else ''}"
+            f"{'violation, ' if m['violation'] else ''}{m['status']}, margin "
+            f"{m['min_margin']:.3f} m{detail}: **{m['cause_class'] or 'error'}** "
+            f"({m['cause'] or m['error']})"
+            + (f"; oracle: contact {m['oracle_contact']}" if m["oracle_contact"] else "")
+            + (f"; oracle: d_safety {m['oracle_safety']}" if m["oracle_safety"] else ""))
+
+
 def markdown(out: dict, command: str, missions: int, deviating: int,
              ambiguity: bool = False) -> str:
     figure_name = f"{_stem(ambiguity)}_margins.png"
@@ -154,13 +165,7 @@ def markdown(out: dict, command: str, missions: int, deviating: int,
                          f"{s['near_misses']} | {s['completed']} | {s['aborted']} |")
     bad = [m for m in out["missions"] if m["violation"] or m["collision"]
            or m["status"] == "error"]
-    listing = [f"- {m['scenario']} sigma {m['sigma']:g} seed {m['seed']}: "
-               f"{'COLLISION, ' if m['collision'] else ''}"
-               f"{'violation, ' if m['violation'] else ''}{m['status']}, margin "
-               f"{m['min_margin']:.3f} m: **{m['cause_class'] or 'error'}** "
-               f"({m['cause'] or m['error']})"
-               + (f"; oracle: contact {m['oracle_contact']}" if m["oracle_contact"] else "")
-               + (f"; oracle: d_safety {m['oracle_safety']}" if m["oracle_safety"] else "")
+    listing = [flagged_line(m, f"{m['scenario']} sigma {m['sigma']:g} seed {m['seed']}")
                for m in bad] or ["- none"]
     n = out["nominal_all"]
     worst_hi = max(s["p_collision"][2] for s in out["nominal_case"].values())

@@ -106,15 +106,12 @@ def markdown(out: dict, command: str, cases: int) -> str:
                     f"{s['near_misses']} | {s['completed']} | {s['aborted']} | {s['errors']} | "
                     f"{s['fallbacks']} | {s['replans_per_mission']:.2f} |")
     a = out["all"]
-    listing = [f"- {m['mode']} {m['part']} {m['scenario']} ({m['expectation']}) sigma "
-               f"{m['sigma']:g} seed {m['seed']}, {m['deviation']}: "
-               f"{'COLLISION, ' if m['collision'] else ''}"
-               f"{'violation, ' if m['violation'] else ''}{m['status']}, margin "
-               f"{m['min_margin']:.3f} m, contact margin {m['min_contact_margin']:.3f} m at "
-               f"t = {m['closest_time']:.2f} s: **{m['cause_class'] or 'error'}** "
-               f"({m['cause'] or m['error']})"
-               + (f"; oracle: contact {m['oracle_contact']}" if m["oracle_contact"] else "")
-               + (f"; oracle: d_safety {m['oracle_safety']}" if m["oracle_safety"] else "")
+    from closed_loop import flagged_line
+
+    listing = [flagged_line(m, f"{m['mode']} {m['part']} {m['scenario']} ({m['expectation']}) "
+                               f"sigma {m['sigma']:g} seed {m['seed']}, {m['deviation']}",
+                            f", contact margin {m['min_contact_margin']:.3f} m at "
+                            f"t = {m['closest_time']:.2f} s")
                for m in out["flagged"]] or ["- none"]
     return "\n".join([
         "# Closed-loop reliability in generated rooms (`bench/closed_loop_generated.py`)", "",

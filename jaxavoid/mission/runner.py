@@ -489,10 +489,9 @@ class ClosedLoop:
 
     def _guard_fallback(self, T: float, due: list) -> None:
         """While braking, holding or hovering to sense: on a corridor exit, a new track or the
-        periodic refit, checks the rest of that plan (and a hold after it) against the
-        new prediction; when it conflicts and a new brake or evasive stop from where the UAV is
-        is predicted safer over the same time span (:func:`.fallback.choose_brake`), flies
-        that one (a walker heading for a UAV hovering at a waypoint is evaded)."""
+        periodic refit, checks the rest of that plan (and a hold after it) against the new
+        prediction; when it conflicts and a brake or evasive stop from where the UAV is is
+        predicted safer over the same span (:func:`.fallback.choose_brake`), flies that one."""
         s = self.setup
         period = s.options.refit_period
         if not (due or self.tracks.new_tracks()
@@ -512,9 +511,10 @@ class ClosedLoop:
         name, p, margin = choose_brake(s, self.plan.plan, T, self.uav.velocity(self.plan, T),
                                        est.prediction, keep=rest, at=self.where(T))
         if name != "keep":
-            self._log_check(T, c, est.prediction, path="fallback")
-            what = "hovering UAV" if self.plan.kind is PlanKind.WINDOW else "fallback"
-            self._fly_brake(T, name, p, margin, f"an obstacle approaches the {what}")
+            hovering = self.plan.kind is PlanKind.WINDOW
+            self._log_check(T, c, est.prediction, path="hover" if hovering else "fallback")
+            self._fly_brake(T, name, p, margin, "an obstacle approaches the "
+                            + ("hovering UAV" if hovering else "fallback"))
 
     def fallback(self, T: float, pred: Prediction | None, why: str) -> None:
         """No verified plan: brake to rest (along the plan, or an evasive stop when that is
