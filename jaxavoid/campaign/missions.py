@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..batch.trees import take
-from ..errors import PreflightError, RouteError
+from ..errors import RouteError
 from ..problem import Problem
 from ..world.preflight import preflight
 from ..world.scenario import ObstacleSpec, Prism, RoomSpec, Scenario, SensingSpec
@@ -93,7 +93,7 @@ def unflyable(scenario: Scenario) -> str:
     """Why ``scenario`` is not a mission (see the module docstring), or ``""``."""
     try:
         preflight(scenario, mode="plan")
-    except (PreflightError, RouteError) as e:
+    except RouteError as e:  # a PreflightError too
         return f"route: {e}"
     window = scenario.sensing.window_s
     t = np.linspace(-window, 0.0, int(round(window * scenario.sensing.rate_hz)) * 4 + 1)
