@@ -47,6 +47,16 @@ def _ci(p: tuple) -> str:
     return f"{p[0]:.3f} [{p[1]:.3f}, {p[2]:.3f}]"
 
 
+def deviating_draw(scenario, seed: int, case: int, k: int) -> tuple:
+    """``(sigma, Deviation)`` of deviating mission ``k`` of paper case ``case`` (an index of
+    :data:`CASES`) in the draw ``seed``: the one convention the runs and their replays use."""
+    from jaxavoid import campaign
+
+    rng = np.random.default_rng([seed, case, k])
+    sigma = float(rng.choice(SIGMAS))
+    return sigma, campaign.draw_deviation(scenario, rng)
+
+
 def run(missions: int, deviating: int, seed: int, ambiguity: bool = False) -> dict:
     import jax
 
@@ -66,9 +76,7 @@ def run(missions: int, deviating: int, seed: int, ambiguity: bool = False) -> di
                 nominal.append(campaign.fly(scenario, sigma, seed + 1000 * si + k,
                                             options=options))
         for k in range(deviating):
-            rng = np.random.default_rng([seed, ci, k])
-            sigma = float(rng.choice(SIGMAS))
-            deviation = campaign.draw_deviation(scenario, rng)
+            sigma, deviation = deviating_draw(scenario, seed, ci, k)
             deviated.append(campaign.fly(scenario, sigma, seed + 100_000 + k, deviation,
                                          options=options))
         print(f"{name}: {len(nominal)} nominal, {len(deviated)} deviating missions, "

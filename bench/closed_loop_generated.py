@@ -28,11 +28,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
-SIGMAS = (0.02, 0.05, 0.1)
 MODES = (("horizontal-only", True), ("3D", False))
 
 
@@ -64,9 +61,7 @@ def run(cases: int, seed: int) -> dict:
                 skipped.append(dict(mode=mode, case=i, expectation=info.expectation,
                                     reason=why))
                 continue
-            rng = np.random.default_rng([seed, int(horizontal), i])
-            sigma = float(rng.choice(SIGMAS))
-            deviation = missions.deviation_for(scenario, rng)
+            sigma, deviation = missions.draw_flight(scenario, seed, horizontal, i)
             for part, dev, s in (("nominal", campaign.Deviation(), seed + i),
                                  ("deviating", deviation, seed + 100_000 + i)):
                 o = campaign.fly(scenario, sigma, s, dev, options=options)

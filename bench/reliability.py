@@ -37,9 +37,6 @@ SOURCES = {
     "generated": ("python bench/closed_loop_generated.py", "closed_loop_generated.json"),
     "inputs": ("python bench/inputs.py", "inputs.json"),
 }
-PAPER_CASES = ("hall_colinear", "hall_oblique", "hall_perpendicular", "hall_static",
-               "mti_curved", "mti_vertical")
-SIGMAS = (0.02, 0.05, 0.1)
 WORST = 4
 
 
@@ -158,6 +155,8 @@ def worst_missions(paper: dict | None, generated: dict | None) -> list[dict]:
 def replay(mission: dict):
     """Re-flies a flagged mission from the seeds its benchmark drew it with; returns the
     :class:`~jaxavoid.mission.MissionResult`."""
+    from closed_loop import CASES, deviating_draw
+
     from jaxavoid import campaign
     from jaxavoid.campaign import missions
     from jaxavoid.mission import MissionOptions, run_mission
@@ -168,18 +167,14 @@ def replay(mission: dict):
         scenario, options = load_scenario(mission["scenario"]), MissionOptions()
         deviation = campaign.Deviation()
         if mission["kind"] != "none":
-            rng = np.random.default_rng([0, PAPER_CASES.index(mission["scenario"]),
-                                         seed - 100_000])
-            rng.choice(SIGMAS)
-            deviation = campaign.draw_deviation(scenario, rng)
+            deviation = deviating_draw(scenario, 0, CASES.index(mission["scenario"]),
+                                       seed - 100_000)[1]
     else:
         horizontal = mission["mode"] == "horizontal-only"
         i = int(mission["scenario"].rsplit(":", 1)[1])
         scenarios, _ = missions.generated_scenarios(i + 1, seed=0, horizontal_only=horizontal)
         scenario, options = scenarios[i], MissionOptions(preflight="plan")
-        rng = np.random.default_rng([0, int(horizontal), i])
-        rng.choice(SIGMAS)
-        drawn = missions.deviation_for(scenario, rng)
+        drawn = missions.draw_flight(scenario, 0, horizontal, i)[1]
         deviation = drawn if mission["part"] == "deviating" else campaign.Deviation()
     flown = campaign.deviate(campaign.with_sigma(scenario, mission["sigma"]), deviation)
     return run_mission(flown, dataclasses.replace(options, seed=seed))

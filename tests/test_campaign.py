@@ -299,8 +299,7 @@ def test_generated_missions_fly_safely(horizontal_only):
     flyable = [(i, s) for i, s in enumerate(scenarios) if not missions.unflyable(s)][:4]
     assert len(flyable) == 4
     for i, scenario in flyable:
-        sigma = float(np.random.default_rng([0, int(horizontal_only), i]).choice(
-            (0.02, 0.05, 0.1)))
+        sigma, _ = missions.draw_flight(scenario, 0, horizontal_only, i)
         outcome = campaign.fly(scenario, sigma, i, options=MissionOptions(preflight="plan"))
         assert outcome.status in ("completed", "aborted"), outcome
         assert not outcome.collision and not outcome.violation, outcome

@@ -29,6 +29,7 @@ from .deviations import (
 from .generator import CaseInfo as CaseInfo, generate as generate
 from .missions import (
     deviation_for as deviation_for,
+    draw_flight as draw_flight,
     generated_scenarios as generated_scenarios,
     unflyable as unflyable,
 )

@@ -37,6 +37,8 @@ from .generator import CaseInfo, generate
 
 OBSTACLE_RADIUS = 0.3
 """Body radius of a generated case's obstacles (a person), m."""
+NOISE_LEVELS = (0.02, 0.05, 0.1)
+"""Sensor noise levels a generated mission is flown at, m."""
 
 
 def as_scenario(problems: Problem, infos: list[CaseInfo], i: int, horizontal_only: bool,
@@ -87,6 +89,16 @@ def deviation_for(scenario: Scenario, rng: np.random.Generator) -> Deviation:
     ``"none"``, or a late crosser when the scenario has no obstacle."""
     kinds = tuple(k for k in KINDS if k != "none") if scenario.obstacles else ("late_crosser",)
     return draw_deviation(scenario, rng, kinds)
+
+
+def draw_flight(scenario: Scenario, seed: int, horizontal_only: bool,
+                index: int) -> tuple[float, Deviation]:
+    """The seeded noise (one of :data:`NOISE_LEVELS`, m) and :func:`deviation_for` of generated
+    case ``index`` of draw ``seed``: the one convention ``bench/closed_loop_generated.py``, its
+    replays and the tests fly a case by."""
+    rng = np.random.default_rng([seed, int(horizontal_only), index])
+    sigma = float(rng.choice(NOISE_LEVELS))
+    return sigma, deviation_for(scenario, rng)
 
 
 def unflyable(scenario: Scenario) -> str:
