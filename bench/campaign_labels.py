@@ -8,20 +8,23 @@ order, alternating the horizontal-only and 3D groups, and appends one JSON line 
 labelling (about 10-60 s per case on this machine) can be spread over several runs.
 
 A case is labelled with CasADi+IPOPT (:func:`jaxavoid.solver.reference.solve_ipopt`,
-``max_iter`` 1000) from the starts of :func:`jaxavoid.nlp.seeds.default_seeds` in their order
-(``line`` first, then ``left``, ``right``, ``over`` in 3D, ``slow``). Every result is checked
-by the exact verifier (:func:`jaxavoid.verify`, tolerance 1e-4 m and relative 1e-4). The
-starts stop at the first verified plan, so a label's objective is IPOPT's best over the starts
-tried, not over all five; a case none of them verifies is labelled ``verified: false`` after
-every start was tried. Cases infeasible by construction (every tenth) carry their ground truth
-and are not solved.
+``max_iter`` 1000 and, for the labels written after the first 247, ``max_wall_time`` 60 s per
+start; each row records the limit it ran under) from the starts of
+:func:`jaxavoid.nlp.seeds.default_seeds` in their order (``line`` first, then ``left``,
+``right``, ``over`` in 3D, ``slow``). Every result is checked by the exact verifier
+(:func:`jaxavoid.verify`, tolerance 1e-4 m and relative 1e-4). The starts stop at the first
+verified plan, so a label's objective is IPOPT's best over the starts tried, not over all five;
+a case none of them verifies is labelled ``verified: false`` after every start was tried. Cases
+infeasible by construction (every tenth) carry their ground truth and are not solved.
 
 Each line holds the group, the index, a fingerprint of the case (leg end points and box count)
 so that a change of the generator is caught, and per start the IPOPT status, the verifier's
-verdict, the objective and the seconds.
+verdict, the objective and the seconds. ``--shard K/N`` labels only the cases whose index is K
+modulo N, so N processes can label in parallel; each appends whole lines to the same file.
 
     python bench/campaign_labels.py --cases 1000        # label up to 1,000 per group
     python bench/campaign_labels.py --hours 2           # stop after two hours
+    python bench/campaign_labels.py --shard 1/2 &       # one of two parallel labellers
     python bench/campaign_labels.py --compare           # our solver on the labelled cases
 
 ``--compare`` solves every labelled case with ``solve_batch`` (the straight-line start with
@@ -48,6 +51,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LABELS = ROOT / "bench" / "results" / "campaign_labels.jsonl"
 GROUPS = ("horizontal-only", "3D")
 MAX_ITER = 1000
+WALL_TIME_S = 60.0
 
 
 def fingerprint(problems, i: int) -> list[float]:
@@ -67,8 +71,9 @@ def read_labels(path: Path = LABELS) -> dict[tuple[str, int], dict]:
     return {(r["group"], int(r["index"])): r for r in rows}
 
 
-def label_case(problem, config, group: str, index: int, info, fingerprint_: list) -> dict:
-    """One case's label (see the module docstring)."""
+def label_case(problem, config, group: str, index: int, info, fingerprint_: list,
+               wall_time_s: float | None = WALL_TIME_S) -> dict:
+    """One case's label (see the module docstring); ``wall_time_s`` limits each start."""
     import numpy as np
 
     from jaxavoid import verify
@@ -76,7 +81,7 @@ def label_case(problem, config, group: str, index: int, info, fingerprint_: list
     from jaxavoid.solver import reference
 
     row = dict(group=group, index=index, fingerprint=fingerprint_,
-               expectation=info.expectation, starts=[])
+               expectation=info.expectation, max_wall_time_s=wall_time_s, starts=[])
     if info.expectation == "infeasible":
         row.update(verified=False, objective=None, best_start=None)
         return row
@@ -84,7 +89,8 @@ def label_case(problem, config, group: str, index: int, info, fingerprint_: list
     best = None
     for kind, guess in zip(seeds.default_seeds(config), guesses, strict=True):
         t0 = time.perf_counter()
-        sol = reference.solve_ipopt(problem, config, init=guess, max_iter=MAX_ITER)
+        sol = reference.solve_ipopt(problem, config, init=guess, max_iter=MAX_ITER,
+                                    max_wall_time=wall_time_s)
         report = verify(problem, sol.positions, sol.tf, tol=1e-4, rel_tol=1e-4)
         ok = bool(report.passed) and bool(np.isfinite(sol.objective))
         row["starts"].append(dict(start=kind, status=sol.status, verified=ok,
@@ -195,6 +201,8 @@ def main() -> None:
     parser.add_argument("--cases", type=int, default=1000, help="cases to label per group")
     parser.add_argument("--hours", type=float, default=24.0, help="stop after this long")
     parser.add_argument("--out", type=Path, default=LABELS)
+    parser.add_argument("--shard", default="0/1",
+                        help="K/N: label only the cases whose index is K modulo N")
     parser.add_argument("--compare", action="store_true",
                         help="solve the labelled cases; write campaign_labels.md and .json")
     args = parser.parse_args()
@@ -212,11 +220,12 @@ def main() -> None:
     from jaxavoid.batch.trees import take
     from jaxavoid.campaign import generator
 
+    shard, shards = (int(v) for v in args.shard.split("/"))
     draws = {g: generator.generate(args.cases, 0, horizontal_only=g != "3D") for g in GROUPS}
     done = read_labels(args.out)
     t_end = time.perf_counter() + 3600.0 * args.hours
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    for index in range(args.cases):
+    for index in range(shard, args.cases, shards):
         for group in GROUPS:
             problems, config, infos = draws[group]
             fp = fingerprint(problems, index)

@@ -207,10 +207,14 @@ class IpoptReference:
         return res
 
     def solver(self, *, max_iter: int = 3000, tol: float = 1e-8, print_level: int = 0,
-               linear_solver: str = "mumps",
-               warm: bool = False) -> tuple[casadi.Function, float]:
-        """The IPOPT instance for these options, created on first use. Returns (solver, secs)."""
-        key = (int(max_iter), float(tol), int(print_level), str(linear_solver), bool(warm))
+               linear_solver: str = "mumps", warm: bool = False,
+               max_wall_time: float | None = None) -> tuple[casadi.Function, float]:
+        """The IPOPT instance for these options, created on first use. Returns (solver, secs).
+
+        ``max_wall_time`` (s) stops IPOPT with ``Maximum_WallTime_Exceeded``; None: no limit.
+        """
+        key = (int(max_iter), float(tol), int(print_level), str(linear_solver), bool(warm),
+               max_wall_time)
         if key in self._solvers:
             return self._solvers[key], 0.0
         ca = import_casadi()
@@ -224,6 +228,8 @@ class IpoptReference:
             "ipopt.tol": float(tol),
             "ipopt.linear_solver": str(linear_solver),
         }
+        if max_wall_time is not None:
+            opts["ipopt.max_wall_time"] = float(max_wall_time)
         if warm:
             opts.update({
                 "ipopt.warm_start_init_point": "yes",
@@ -239,8 +245,8 @@ class IpoptReference:
 
     def solve(self, problem: Problem, init: npt.ArrayLike | None = None, *,
               max_iter: int = 3000, tol: float = 1e-8, print_level: int = 0,
-              linear_solver: str = "mumps",
-              warm: ReferenceSolution | None = None) -> ReferenceSolution:
+              linear_solver: str = "mumps", warm: ReferenceSolution | None = None,
+              max_wall_time: float | None = None) -> ReferenceSolution:
         """Solves ``problem`` (whose static shape must match) with IPOPT.
 
         Args:
@@ -248,6 +254,8 @@ class IpoptReference:
             ``tf_sched`` (:func:`jaxavoid.nlp.initial_guess`), or ``warm.x`` when warm is given.
           warm: a :class:`ReferenceSolution` of a problem of the same shape: its multipliers
             warm-start IPOPT (``warm_start_init_point``).
+          max_wall_time: seconds after which IPOPT stops (``Maximum_WallTime_Exceeded``); None:
+            no limit.
         """
         if static_shape(problem, self.config)[-3:] != (self.P, self.K, self.D):
             raise InvalidProblemError(
@@ -263,7 +271,8 @@ class IpoptReference:
             init = warm.x if warm is not None else nlp.initial_guess(problem, self.config)
         w0 = self.to_casadi(init)
         solver, build = self.solver(max_iter=max_iter, tol=tol, print_level=print_level,
-                                    linear_solver=linear_solver, warm=warm is not None)
+                                    linear_solver=linear_solver, warm=warm is not None,
+                                    max_wall_time=max_wall_time)
         lbx, ubx = self.bounds(problem)
         args = dict(x0=w0, p=self.params.pack(problem), lbx=lbx, ubx=ubx, lbg=self.graph.lbg,
                     ubg=self.graph.ubg)
@@ -321,8 +330,8 @@ def clear_cache() -> None:
 
 def solve_ipopt(problem: Problem, config: Config, init: npt.ArrayLike | None = None, *,
                 max_iter: int = 3000, tol: float = 1e-8, print_level: int = 0,
-                linear_solver: str = "mumps",
-                warm: ReferenceSolution | None = None) -> ReferenceSolution:
+                linear_solver: str = "mumps", warm: ReferenceSolution | None = None,
+                max_wall_time: float | None = None) -> ReferenceSolution:
     """Solves the NLP of :mod:`jaxavoid.nlp` with IPOPT through CasADi.
 
     The symbolic NLP is cached per static shape (:func:`static_shape`, :func:`path_shape`) and
@@ -331,6 +340,6 @@ def solve_ipopt(problem: Problem, config: Config, init: npt.ArrayLike | None = N
     """
     ref, build = reference_for(problem, config)
     sol = ref.solve(problem, init, max_iter=max_iter, tol=tol, print_level=print_level,
-                    linear_solver=linear_solver, warm=warm)
+                    linear_solver=linear_solver, warm=warm, max_wall_time=max_wall_time)
     return sol._replace(build_time_s=build + sol.build_time_s)
 
