@@ -145,7 +145,7 @@ def test_policy_ladder():
     assert IterationPolicy(chunk_size=64, compact_below=0.25).ladder() == (64, 16, 4)
     assert IterationPolicy(chunk_size=64).ladder() == (64, 32, 16, 8, 4)
     assert IterationPolicy(chunk_size=10, compact_below=0).ladder(4) == (12,)
-    assert IterationPolicy(slice_iters=40).total_budget(SolverOptions()) == 150
+    assert IterationPolicy(slice_iters=40).total_budget(SolverOptions()) == SolverOptions().max_iter
     assert IterationPolicy(max_iter=40).total_budget(SolverOptions()) == 40
 
 

@@ -47,7 +47,10 @@ class SolverOptions:
     """Static settings of the interior-point solver.
 
     Attributes:
-      max_iter: budget of Newton steps; the iterate the last one reaches is still tested.
+      max_iter: budget of Newton steps per start; the iterate the last one reaches is still
+        tested. Most solves need 20-50; the Gauss-Newton matrix leaves out the curvature of
+        the obstacle and prism rows, so a solve whose optimum leans on a curved constraint
+        converges linearly, and some need 150-400 (``bench/campaign_labels.py --compare``).
       tol: tolerance on the scaled KKT error (dual residual, constraint violation in the
         constraints' units, complementarity).
       acceptable_tol, acceptable_iter: the solve also stops as converged after
@@ -92,7 +95,7 @@ class SolverOptions:
         turns restarts off.
     """
 
-    max_iter: int = 150
+    max_iter: int = 400
     tol: float = 1e-7
     acceptable_tol: float = 1e-5
     acceptable_iter: int = 10
