@@ -1,8 +1,7 @@
 """Factor forms of the Newton matrix, timed inside one compiled loop at batch 1 (issue 10).
 
-The solver's block cyclic reduction (``jaxavoid.solver.banded``: 3x3 blocks, two
-sub-diagonals, the tf border by a Schur complement; until commit 8acb5d4 a ``lax.scan`` over
-the block rows) against a dense Cholesky of the same matrix and a super-block
+The solver's block scan (``jaxavoid.solver.banded``: 3x3 blocks, two sub-diagonals, the tf
+border by a Schur complement) against a dense Cholesky of the same matrix and a super-block
 factor (``--points`` points per block: block tridiagonal, LAPACK per block), each doing one
 factorisation and two solves, ``--iters`` times in a ``fori_loop`` (each call depending on
 the last), on a seeded random band of the nstep-50 shape (48 point blocks). Prints the error
@@ -44,7 +43,7 @@ def random_band(seed: int = 0) -> tuple:
     return tuple(jnp.asarray(v) for v in (diag, sub1, sub2, border, np.array(10.0)))
 
 
-def solver_form(band, rhs):
+def scan_form(band, rhs):
     fac = banded.factor(*band)
     return banded.solve(fac, banded.solve(fac, rhs))
 
@@ -125,7 +124,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     band = random_band()
     rhs = jnp.asarray(np.random.default_rng(1).standard_normal(BLOCKS * SIZE + 1))
-    forms = {"cyclic reduction (solver)": solver_form, "dense Cholesky": dense_form,
+    forms = {"block scan (solver)": scan_form, "dense Cholesky": dense_form,
              f"super-block ({args.points} points)":
                  lambda b, r: super_block_form(b, r, args.points)}
     reference = jax.jit(dense_form)(band, rhs)

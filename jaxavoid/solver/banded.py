@@ -1,43 +1,35 @@
-"""Block cyclic-reduction factorisation and solves of the pentadiagonal Newton matrix with a
-tf border.
+"""Block Cholesky factorisation and solves of the pentadiagonal Newton matrix with a tf border.
 
 The matrix (a :class:`~jaxavoid.nlp.stencil.Band`) has ``nb`` diagonal blocks of size ``bs``
 (3, or 2 in horizontal-only mode), two sub-diagonals of blocks from the acceleration stencil,
-and one border row and column for tf. Pairs of points make ``2 bs`` super-blocks, so the band
-part is block tridiagonal with ``N = ceil(nb / 2)`` blocks, padded with identity blocks to
-``2^k - 1``.
+and one border row and column for tf. The band part is factorised ``L L^T`` by one
+``lax.scan`` over the block rows, with closed-form ``bs x bs`` Cholesky factors and triangular
+solves written element by element: XLA fuses each step into a few kernels, and under ``vmap``
+every operation is elementwise over the batch (no per-matrix LAPACK call). Triangular solves
+rather than explicit block inverses keep the error growth at the square root of the pivot
+blocks' condition number, which matters late in a solve, when the barrier weights span many
+orders of magnitude.
 
-Cyclic reduction eliminates the even-numbered blocks in terms of the odd ones, which leaves a
-block tridiagonal system of half the size, ``k - 1`` times, then solves the last block. With
-``D`` the diagonal and ``L_i = K[i, i-1]`` the sub-diagonal blocks of a level, each eliminated
-block ``e`` keeps ``G^{-1}`` (``G G^T = D_e``, closed-form Cholesky with floored pivots),
-``V_l = G^{-1} L_e`` and ``V_r = G^{-1} L_{e+1}^T``; a kept block ``k = e + 1`` becomes
-``D_k - V_r(e)^T V_r(e) - V_l(e + 2)^T V_l(e + 2)`` with the sub-diagonal
-``-V_r(e)^T V_l(e)``. A solve reduces the right-hand side level by level (``y_e = G^{-1} b_e``,
-``b_k - V_r(e)^T y_e - V_l(e + 2)^T y_{e+2}``) and substitutes back
-(``x_e = G^{-T} (y_e - V_l x_{e-1} - V_r x_{e+1})``). This is the block Cholesky
-factorisation of the matrix in odd-even order: the updates are Gram products of the factor's
-blocks, so round-off keeps the reduced blocks positive definite as Cholesky does (updates
-``L D^{-1} L^T`` through explicit block inverses lost that on the ill-conditioned matrices of
-a solve's last iterations).
+Row j: ``L[j, j-2] = K[j, j-2] G_{j-2}^{-T}``,
+``L[j, j-1] = (K[j, j-1] - L[j, j-2] L[j-1, j-2]^T) G_{j-1}^{-T}`` and
+``G_j = chol(K[j, j] - L[j, j-1] L[j, j-1]^T - L[j, j-2] L[j, j-2]^T)``.
 
-Every level is a handful of array operations over all its blocks (and, under ``vmap``, over
-the batch), where the previous form, a ``lax.scan`` over the ``nb`` block rows (commit
-8acb5d4), launched about fifty small kernels per row on XLA:CPU. At nstep 50 one factorisation
-with two solves took 29 us against 59 us for the scan (``python bench/factor_forms.py``, batch
-1), and a solver iteration on the paper cases about 0.145 ms against 0.175 ms; at batch 256 it
-costs about 2 us more per problem (the 6x6 super-blocks and the padding take more flops),
-and the first solve compiles about 1 s longer.
+The border is eliminated by a Schur complement: with ``y_c = L^{-1} c``, ``K [x; t] = [r; r_t]``
+gives ``t = (r_t - y_c . L^{-1} r) / (k_tt - |y_c|^2)`` and ``x = L^{-T} (L^{-1} r - y_c t)``.
 
-The border is eliminated by a Schur complement: with ``y = K_pp^{-1} c``, ``K [x; t] = [r; r_t]``
-gives ``t = (r_t - c . K_pp^{-1} r) / (k_tt - c . y)`` and ``x = K_pp^{-1} r - y t``.
+The factor keeps the reciprocals of its pivots (one reciprocal square root each), so the
+solves multiply instead of dividing: under XLA:CPU every division inside a scan step is a
+kernel of its own, and this cut the kernels a step at batch 1 launches by a third.
 
 Cost per factorisation O(nb bs^3), per solve O(nb bs^2); no dense matrix is formed.
+
+A block cyclic reduction (pairs of points as 2 bs blocks, log2(nb) levels) was measured in its
+place at nstep 50: 13 % faster per step at batch 1, 12 % slower per lane at batch 256 (8 times
+the flops in its 2 bs blocks) and half again the compile time, so the scan stays.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -46,20 +38,19 @@ import jax.numpy as jnp
 
 
 class Factor(NamedTuple):
-    """Cyclic-reduction factor of a band matrix with border (``N`` super-blocks of size ``B =
-    2 bs``, ``N = 2^k - 1``).
+    """Cholesky factor of a band matrix with border.
 
     Attributes:
-      levels: per reduction level, ``(G^{-1} (E, B, B), V_l (E, B, B), V_r (E, B, B))`` of its
-        ``E`` eliminated blocks, largest level first (see the module docstring).
-      inverse: ``(1, B, B)`` the inverse ``G^{-1}`` of the last block's Cholesky factor.
-      coupling: ``(N, B)`` the border column ``c`` in super-block layout.
-      border: ``(N, B)`` ``y = K_pp^{-1} c``. schur: ``()`` ``k_tt - c . y``.
+      chol: ``(nb, bs, bs)`` lower-triangular diagonal blocks ``G_j``.
+      inverse_diagonal: ``(nb, bs)`` the reciprocals of their diagonals ``1 / G_j[i, i]``.
+      sub1: ``(nb, bs, bs)`` blocks ``L[j, j-1]``. sub2: ``(nb, bs, bs)`` blocks ``L[j, j-2]``.
+      border: ``(nb, bs)`` ``y_c = L^{-1} c``. schur: ``()`` ``k_tt - |y_c|^2``.
     """
 
-    levels: tuple[tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray], ...]
-    inverse: jnp.ndarray
-    coupling: jnp.ndarray
+    chol: jnp.ndarray
+    inverse_diagonal: jnp.ndarray
+    sub1: jnp.ndarray
+    sub2: jnp.ndarray
     border: jnp.ndarray
     schur: jnp.ndarray
 
@@ -70,6 +61,22 @@ def _e(a: jnp.ndarray, i: int, j: int) -> jnp.ndarray:
 
 def _mat(rows: Sequence[Sequence[jnp.ndarray]]) -> jnp.ndarray:
     return jnp.stack([jnp.stack(r, -1) for r in rows], -2)
+
+
+def _mul_t(a: jnp.ndarray, b: jnp.ndarray, n: int) -> jnp.ndarray:
+    """``a b^T`` for ``n x n`` blocks, element by element."""
+    return _mat([[sum(_e(a, i, k) * _e(b, j, k) for k in range(n)) for j in range(n)]
+                 for i in range(n)])
+
+
+def _matvec(a: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
+    """``a v``."""
+    return jnp.stack([sum(_e(a, i, k) * v[..., k] for k in range(n)) for i in range(n)], -1)
+
+
+def _tmatvec(a: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
+    """``a^T v``."""
+    return jnp.stack([sum(_e(a, k, i) * v[..., k] for k in range(n)) for i in range(n)], -1)
 
 
 def _chol(a: jnp.ndarray, n: int,
@@ -91,56 +98,26 @@ def _chol(a: jnp.ndarray, n: int,
             jnp.stack(inv, -1))
 
 
-def _t(a: jnp.ndarray) -> jnp.ndarray:
-    return jnp.swapaxes(a, -1, -2)
+def _lower_solve(g: jnp.ndarray, inv: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
+    """``g^{-1} v`` for lower-triangular ``g`` (``inv`` the reciprocals of its diagonal) and a
+    vector ``v (..., n)``."""
+    y = []
+    for i in range(n):
+        y.append((v[..., i] - sum(_e(g, i, k) * y[k] for k in range(i))) * inv[..., i])
+    return jnp.stack(y, -1)
 
 
-def _mm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    return jnp.einsum("...ij,...jk->...ik", a, b)
+def _upper_solve(g: jnp.ndarray, inv: jnp.ndarray, v: jnp.ndarray, n: int) -> jnp.ndarray:
+    """``g^{-T} v`` for lower-triangular ``g``."""
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (v[..., i] - sum(_e(g, k, i) * x[k] for k in range(i + 1, n))) * inv[..., i]
+    return jnp.stack(x, -1)
 
 
-def _mv(a: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    return jnp.einsum("...ij,...j->...i", a, v)
-
-
-def _mtv(a: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    return jnp.einsum("...ji,...j->...i", a, v)
-
-
-def _mtm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    return jnp.einsum("...ki,...kj->...ij", a, b)
-
-
-def _chol_inverse(a: jnp.ndarray, n: int, floor: float | jnp.ndarray) -> jnp.ndarray:
-    """``G^{-1}`` of the closed-form Cholesky factor ``G`` of ``n x n`` SPD blocks ``(..., n,
-    n)``, lower triangular and written element by element."""
-    g, inv = _chol(a, n, floor)
-    x = [[None] * n for _ in range(n)]
-    zero = jnp.zeros_like(_e(g, 0, 0))
-    for j in range(n):
-        x[j][j] = inv[..., j]
-        for i in range(j + 1, n):
-            x[i][j] = -sum(_e(g, i, k) * x[k][j] for k in range(j, i)) * inv[..., i]
-    return _mat([[x[i][j] if j <= i else zero for j in range(n)] for i in range(n)])
-
-
-def _super_blocks(diag: jnp.ndarray, sub1: jnp.ndarray, sub2: jnp.ndarray,
-                  border: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
-    """The band as block tridiagonal ``(D (N, 2 bs, 2 bs), L (N, 2 bs, 2 bs), c (N, 2 bs))``
-    over pairs of points, padded with identity blocks to ``N = 2^k - 1``."""
-    nb, bs = border.shape
-    size = 2 ** math.ceil(math.log2(-(-nb // 2) + 1)) - 1
-    pad = 2 * size - nb
-    zeros = jnp.zeros((pad, bs, bs), diag.dtype)
-    diag = jnp.concatenate([diag, zeros + jnp.eye(bs, dtype=diag.dtype)])
-    sub1, sub2 = jnp.concatenate([sub1, zeros]), jnp.concatenate([sub2, zeros])
-    border = jnp.concatenate([border, jnp.zeros((pad, bs), border.dtype)])
-    # point 2J couples to 2J-2 (sub2) and 2J-1 (sub1); point 2J+1 to 2J-1 (sub2) and 2J (sub1)
-    d = jnp.concatenate([jnp.concatenate([diag[0::2], _t(sub1[1::2])], -1),
-                         jnp.concatenate([sub1[1::2], diag[1::2]], -1)], -2)
-    low = jnp.concatenate([jnp.concatenate([sub2[0::2], sub1[0::2]], -1),
-                           jnp.concatenate([jnp.zeros_like(sub2[1::2]), sub2[1::2]], -1)], -2)
-    return d, low, border.reshape(size, 2 * bs)
+def _right_solve_t(a: jnp.ndarray, g: jnp.ndarray, inv: jnp.ndarray, n: int) -> jnp.ndarray:
+    """``a g^{-T}``: each row of ``a`` solved against ``g`` (lower triangular)."""
+    return jnp.stack([_lower_solve(g, inv, a[..., i, :], n) for i in range(n)], -2)
 
 
 def factor(diag: jnp.ndarray, sub1: jnp.ndarray, sub2: jnp.ndarray, border: jnp.ndarray,
@@ -148,53 +125,63 @@ def factor(diag: jnp.ndarray, sub1: jnp.ndarray, sub2: jnp.ndarray, border: jnp.
     """Factorises the band matrix (blocks as in :class:`~jaxavoid.nlp.stencil.Band`, of size
     ``bs``: ``diag, sub1, sub2 (nb, bs, bs)``, ``border (nb, bs)``, ``corner ()``).
 
-    ``floor`` (default: the dtype's smallest normal number) bounds the Cholesky pivots of the
-    blocks from below, so round-off cannot take a square root of a negative number.
+    ``floor`` (default: the dtype's smallest normal number) bounds the pivots from below, so
+    round-off cannot take a square root of a negative number.
     """
+    n = diag.shape[-1]
     if floor is None:
         floor = jnp.finfo(diag.dtype).tiny
-    d, low, c = _super_blocks(diag, sub1, sub2, border)
-    n = d.shape[-1]
-    levels = []
-    while d.shape[0] > 1:
-        g_inv = _chol_inverse(d[0::2], n, floor)
-        kept_low = low[1::2]
-        v_left = _mm(g_inv, low[0::2])
-        v_right = _mm(g_inv, _t(jnp.concatenate([kept_low, jnp.zeros_like(kept_low[:1])])))
-        d = d[1::2] - _mtm(v_right[:-1], v_right[:-1]) - _mtm(v_left[1:], v_left[1:])
-        low = -_mtm(v_right[:-1], v_left[:-1])
-        levels.append((g_inv, v_left, v_right))
-    g_inv = _chol_inverse(d, n, floor)
-    y = _solve_points(tuple(levels), g_inv, c)
-    return Factor(tuple(levels), g_inv, c, y, corner - jnp.sum(c * y))
+    eye = jnp.eye(n, dtype=diag.dtype)
+    ones_v = jnp.ones_like(border[0])
+    zeros_m = jnp.zeros_like(diag[0])
+    zeros_v = jnp.zeros_like(border[0])
 
+    def step(carry, row):
+        # G_{j-1} and G_{j-2} with their inverse diagonals, L[j-1, j-2], y_c at j-1 and j-2
+        g1, i1, g2, i2, f1_prev, y1, y2 = carry
+        d, a1, a2, c = row
+        f2 = _right_solve_t(a2, g2, i2, n)
+        f1 = _right_solve_t(a1 - _mul_t(f2, f1_prev, n), g1, i1, n)
+        g, inv = _chol(d - _mul_t(f1, f1, n) - _mul_t(f2, f2, n), n, floor)
+        y = _lower_solve(g, inv, c - _matvec(f1, y1, n) - _matvec(f2, y2, n), n)
+        return (g, inv, g1, i1, f1, y, y1), (g, inv, f1, f2, y)
 
-def _solve_points(levels: tuple, g_inv: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """``K_pp^{-1} b`` for ``b (N, B)`` in super-block layout."""
-    reduced = []
-    for inv, v_left, v_right in levels:
-        y_e = _mv(inv, b[0::2])
-        b = b[1::2] - _mtv(v_right[:-1], y_e[:-1]) - _mtv(v_left[1:], y_e[1:])
-        reduced.append(y_e)
-    x = _mtv(g_inv, _mv(g_inv, b))
-    for (inv, v_left, v_right), y_e in zip(reversed(levels), reversed(reduced), strict=True):
-        zero = jnp.zeros_like(x[:1])
-        x_e = _mtv(inv, y_e - _mv(v_left, jnp.concatenate([zero, x]))
-                   - _mv(v_right, jnp.concatenate([x, zero])))
-        x = jnp.concatenate([jnp.stack([x_e[:-1], x], 1).reshape(-1, x.shape[-1]), x_e[-1:]])
-    return x
+    init = (eye, ones_v, eye, ones_v, zeros_m, zeros_v, zeros_v)
+    _, (chol, inv, f1, f2, yc) = jax.lax.scan(step, init, (diag, sub1, sub2, border))
+    return Factor(chol, inv, f1, f2, yc, corner - jnp.sum(yc * yc))
 
 
 def solve(fac: Factor, rhs: jnp.ndarray) -> jnp.ndarray:
     """Solves ``K x = rhs`` for ``rhs (nb * bs + 1,)`` (points row-major, then tf); ``x`` has
     the same layout."""
-    size, n = fac.coupling.shape
-    points = rhs.shape[0] - 1
-    r = jnp.concatenate([rhs[:-1], jnp.zeros(size * n - points, rhs.dtype)]).reshape(size, n)
-    z = _solve_points(fac.levels, fac.inverse, r)
-    t = (rhs[-1] - jnp.sum(fac.coupling * z)) / fac.schur
-    x = z - fac.border * t
-    return jnp.concatenate([x.reshape(-1)[:points], t[None]])
+    nb, n = fac.border.shape
+    r = rhs[:-1].reshape(nb, n)
+    zeros_v = jnp.zeros_like(fac.border[0])
+
+    def forward(carry, row):
+        y1, y2 = carry
+        g, inv, f1, f2, b = row
+        y = _lower_solve(g, inv, b - _matvec(f1, y1, n) - _matvec(f2, y2, n), n)
+        return (y, y1), y
+
+    _, y = jax.lax.scan(forward, (zeros_v, zeros_v),
+                        (fac.chol, fac.inverse_diagonal, fac.sub1, fac.sub2, r))
+    t = (rhs[-1] - jnp.sum(fac.border * y)) / fac.schur
+    z = y - fac.border * t
+    zeros_m = jnp.zeros_like(fac.chol[0])
+    # Row j of the back substitution needs L[j+1, j] and L[j+2, j].
+    next1 = jnp.concatenate([fac.sub1[1:], zeros_m[None]], 0)
+    next2 = jnp.concatenate([fac.sub2[2:], zeros_m[None], zeros_m[None]], 0)[:nb]
+
+    def backward(carry, row):
+        x1, x2 = carry  # x_{j+1}, x_{j+2}
+        g, inv, l1, l2, b = row
+        x = _upper_solve(g, inv, b - _tmatvec(l1, x1, n) - _tmatvec(l2, x2, n), n)
+        return (x, x1), x
+
+    _, x = jax.lax.scan(backward, (zeros_v, zeros_v),
+                        (fac.chol, fac.inverse_diagonal, next1, next2, z), reverse=True)
+    return jnp.concatenate([x.reshape(-1), t[None]])
 
 
 def dense(diag: jnp.ndarray, sub1: jnp.ndarray, sub2: jnp.ndarray, border: jnp.ndarray,
