@@ -50,7 +50,7 @@ class SolverOptions:
       max_iter: budget of Newton steps per start; the iterate the last one reaches is still
         tested. Most solves need 20-50; the Gauss-Newton matrix leaves out the curvature of
         the obstacle and prism rows, so a solve whose optimum leans on a curved constraint
-        converges linearly, and some need 150-400 (``bench/campaign_labels.py --compare``).
+        converges linearly, and a few need a few hundred.
       tol: tolerance on the scaled KKT error (dual residual, constraint violation in the
         constraints' units, complementarity).
       acceptable_tol, acceptable_iter: the solve also stops as converged after
