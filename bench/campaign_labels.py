@@ -220,7 +220,12 @@ def main() -> None:
     from jaxavoid.batch.trees import take
     from jaxavoid.campaign import generator
 
-    shard, shards = (int(v) for v in args.shard.split("/"))
+    try:
+        shard, shards = (int(v) for v in args.shard.split("/"))
+    except ValueError:
+        parser.error(f"--shard {args.shard!r}: expected K/N, two integers")
+    if not 0 <= shard < shards:
+        parser.error(f"--shard {args.shard!r}: K must be in 0..N-1")
     draws = {g: generator.generate(args.cases, 0, horizontal_only=g != "3D") for g in GROUPS}
     done = read_labels(args.out)
     t_end = time.perf_counter() + 3600.0 * args.hours
