@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxavoid import batch, nlp
+from jaxavoid import batch, nlp, verify
 from jaxavoid.batch import weight_sweep as batch_sweep
 from jaxavoid.batch.lanes import IterationPolicy
 from jaxavoid.errors import InvalidProblemError
@@ -240,8 +240,10 @@ def test_binomial_intervals():
 def test_multistart_never_worse_than_the_straight_line_seed(hall, singles):
     problem = hall.problem(b=3.0)
     res = batch.multistart(problem, hall.config(NSTEP), policy=FLAT)
-    assert res.seeds == ("line", "left", "right", "slow")
-    assert res.converged[0]
+    assert res.seeds == ("line", "left", "right", "slow", "wide_left", "wide_right",
+                         "slow_left", "slow_right")
+    assert res.converged[0] and res.best_seed[0] < 4
+    assert (res.status[0, 4:] == batch.NOT_TRIED).all() and res.fallback_batch is None
     line = res.line_objective[0]
     best = float(res.best.objective[0])
     assert np.isfinite(line) and best <= line + 1e-12
@@ -249,6 +251,34 @@ def test_multistart_never_worse_than_the_straight_line_seed(hall, singles):
     assert res.status[0, res.best_seed[0]] == Status.CONVERGED
     ok = res.status[0] == Status.CONVERGED
     assert best == np.min(res.objective[0][ok])
+
+
+def test_multistart_fallback_round_solves_what_the_default_seeds_miss():
+    """Random rooms (seed 2) whose members 51, 56 and 62 no default seed solves; member 0 is
+    solved in the first round and gets no fall-back solves."""
+    from jaxavoid.batch.trees import take
+
+    problems, config, _ = batch.random_problems(64, seed=2, nstep=NSTEP, horizontal_only=True)
+    problems = take(problems, np.array([0, 51, 56, 62]))
+    res = batch.multistart(problems, config, policy=FLAT)
+    first = len(batch.default_seeds(config))
+    assert res.seeds[first:] == batch.fallback_seeds(config)
+    solved_first = (res.status[:, :first] == Status.CONVERGED).any(axis=1)
+    assert solved_first.tolist() == [True, False, False, False]
+    assert (res.status[0, first:] == batch.NOT_TRIED).all()
+    assert (res.status[1:, first:] != batch.NOT_TRIED).all()
+    assert res.fallback_batch is not None and res.fallback_batch.stats.members == 3 * 4
+    assert res.converged.all() and (res.best_seed[1:] >= first).all()
+    for i in range(4):
+        j = res.best_seed[i]
+        assert res.status[i, j] == Status.CONVERGED and int(res.best.status[i]) == 0
+        assert float(res.best.objective[i]) == res.objective[i, j]
+        member = take(problems, i)
+        assert verify(member, res.best.positions[i], res.best.tf[i]).passed
+    none = batch.multistart(problems, config, policy=FLAT, fallback=())
+    assert none.seeds == batch.default_seeds(config) and none.fallback_batch is None
+    assert none.converged.tolist() == [True, False, False, False]
+    np.testing.assert_array_equal(none.status, res.status[:, :first])
 
 
 def test_seed_guesses_shapes(hall):

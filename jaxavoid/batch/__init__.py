@@ -14,7 +14,8 @@ Public surface (implementation in ``lanes`` with ``policy``, ``programs``, ``tre
   tracks, solve and score each plan against the obstacle's true motion (violation of the safety
   distance, physical collision), with binomial confidence intervals;
 * :func:`multistart` solves from the straight line, left/right/over detours and a slowed-down
-  profile, keeping the best verified plan; :func:`random_problems` makes seeded test problems;
+  profile, then the problems none of them solves from wider and slower detours, keeping the
+  best verified plan; :func:`random_problems` makes seeded test problems;
 * figures: :func:`save_sweep_figures`, :func:`collision_plot`.
 
 Iteration policy
@@ -70,7 +71,11 @@ scheduler avoids.)
 
 from __future__ import annotations
 
-from ..nlp.seeds import default_seeds as default_seeds, seed_guesses as seed_guesses
+from ..nlp.seeds import (
+    default_seeds as default_seeds,
+    fallback_seeds as fallback_seeds,
+    seed_guesses as seed_guesses,
+)
 from .devices import local_members as local_members, local_mesh as local_mesh
 from .lanes import (
     BatchResult as BatchResult,
@@ -96,6 +101,7 @@ from .monte_carlo_settings import (
     SensorFaults as SensorFaults,
 )
 from .multi_start import (
+    NOT_TRIED as NOT_TRIED,
     MultiStartResult as MultiStartResult,
     multistart as multistart,
     random_problems as random_problems,

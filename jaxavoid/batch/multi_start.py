@@ -1,7 +1,10 @@
 """Multi-start: several initial guesses per problem solved in parallel, the best verified kept.
 
 Seeds are those of :mod:`jaxavoid.nlp.seeds` (``line``, ``left``, ``right``, ``over``,
-``slow``), built by :func:`jaxavoid.nlp.seeds.seed_guesses`.
+``slow``), built by :func:`jaxavoid.nlp.seeds.seed_guesses`. The problems that none of them
+solves get a second round from the fall-back seeds (the wider and slower detours,
+:func:`jaxavoid.nlp.seeds.fallback_seeds`): the usual failure there is a moving obstacle that
+the default detours meet on the wrong side or at the wrong time.
 
 ``detour`` defaults to 1.5 times the largest safety distance of the active obstacles (1 m
 without obstacles). All seeds of all problems run through one batch
@@ -25,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import InvalidProblemError
-from ..nlp.seeds import check_seeds, seed_guesses
+from ..nlp.seeds import check_seeds, fallback_seeds, seed_guesses
 from ..nlp.verifier import segment_enters_box
 from ..problem import Config, Problem, make_leg, make_obstacles, make_problem, make_room
 from ..solver.solution import SolverOptions, Status
@@ -37,15 +40,18 @@ from .trees import batch_size, broadcast, to_host
 
 
 class MultiStartResult(NamedTuple):
-    """Result of :func:`multistart` (numpy, leading axis N problems, S seeds).
+    """Result of :func:`multistart` (numpy, leading axis N problems, S seeds in all).
 
     Attributes:
       best: the winning :class:`~jaxavoid.solver.solution.Solution` per problem (NaN plan fields and
         the line seed's failure status where no seed converged).
       best_seed: ``(N,)`` index into ``seeds`` of the winner, -1 where none converged.
-      seeds: seed names.
-      status: ``(N, S)`` final status per seed. objective: ``(N, S)`` (NaN where not converged).
-      batch: the :class:`~jaxavoid.batch.BatchResult` of all N x S solves.
+      seeds: seed names: the first round's, then the fall-back round's.
+      status: ``(N, S)`` final status per seed, :data:`NOT_TRIED` where a fall-back seed did
+        not run (a first-round seed had converged). objective: ``(N, S)`` (NaN where not
+        converged or not tried).
+      batch: the :class:`~jaxavoid.batch.BatchResult` of the first round's N x S1 solves.
+      fallback_batch: that of the fall-back round (None where it did not run).
     """
 
     best: object
@@ -54,6 +60,7 @@ class MultiStartResult(NamedTuple):
     status: np.ndarray
     objective: np.ndarray
     batch: BatchResult
+    fallback_batch: BatchResult | None = None
 
     @property
     def converged(self) -> np.ndarray:
@@ -65,12 +72,17 @@ class MultiStartResult(NamedTuple):
         return self.objective[:, self.seeds.index("line")] if "line" in self.seeds else None
 
 
+NOT_TRIED = -1
+"""Status of a seed that did not run (:attr:`MultiStartResult.status`)."""
+
+
 def multistart(
     problems: Problem,
     config: Config,
     options: SolverOptions | None = None,
     *,
     seeds: Sequence[str] | None = None,
+    fallback: Sequence[str] | None = None,
     detour: npt.ArrayLike | None = None,
     slow: float = 1.5,
     policy: IterationPolicy = IterationPolicy(),
@@ -79,11 +91,16 @@ def multistart(
 ) -> MultiStartResult:
     """Solves every problem from several seeds in one batch and keeps the best verified plan.
 
+    The problems that no seed solves are solved again from the ``fallback`` seeds, in a
+    second batch; the best verified plan of both rounds wins.
+
     Args:
       problems: a :class:`Problem` with a leading axis N (an unbatched one is taken as N = 1).
       seeds: seed names (default :func:`default_seeds`); ``line`` starts exactly as ``solve``.
+      fallback: seed names of the second round (default :func:`fallback_seeds`: the wider and
+        slower detours); ``()`` turns it off.
       detour: lateral / vertical bump of the detour seeds, metres (default 1.5 x d_safety).
-      slow: duration factor of the ``slow`` seed.
+      slow: duration factor of the ``slow`` and ``slow_*`` seeds.
     """
     problems = to_host(problems)
     single = np.ndim(problems.leg.tf_sched) == 0
@@ -92,28 +109,69 @@ def multistart(
     n = batch_size(problems)
     check_problem(problems, config)
     seeds = check_seeds(seeds, config)
+    fallback = check_seeds(fallback_seeds(config) if fallback is None else fallback, config)
     options = options or default_options(problems)
-    options = dataclasses.replace(options, restart_seeds=tuple(
-        k for k in options.restart_seeds if k not in seeds))
-    perturbation = options.perturbation
-    guesses = seed_guesses(problems, config, seeds, detour=detour, slow=slow,
-                           perturbation=perturbation)
-    s = len(seeds)
-    rep = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), s, axis=0), problems)
-    init = guesses.reshape(n * s, -1).copy()
-    if "line" in seeds:  # the line seed starts exactly as solve() does
-        init[np.arange(n) * s + seeds.index("line"), 0] = np.nan
-    batch = solve_batch(rep, config, options, init, policy=policy, devices=devices,
-                        progress=progress)
-    status = np.asarray(batch.solution.status).reshape(n, s)
-    obj = np.asarray(batch.solution.objective, float).reshape(n, s)
+
+    def run(members, kinds):
+        """Status and objective ``(len(members), len(kinds))`` and the batch result."""
+        part = jax.tree_util.tree_map(lambda x: np.asarray(x)[members], problems)
+        part_detour = None if detour is None else np.broadcast_to(detour, (n,))[members]
+        opts = dataclasses.replace(options, restart_seeds=tuple(
+            k for k in options.restart_seeds if k not in kinds))
+        guesses = seed_guesses(part, config, kinds, detour=part_detour, slow=slow,
+                               perturbation=opts.perturbation)
+        k, m = len(kinds), len(members)
+        rep = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), k, axis=0), part)
+        init = guesses.reshape(m * k, -1).copy()
+        if "line" in kinds:  # the line seed starts exactly as solve() does
+            init[np.arange(m) * k + kinds.index("line"), 0] = np.nan
+        batch = solve_batch(rep, config, opts, init, policy=policy, devices=devices,
+                            progress=progress)
+        status = np.asarray(batch.solution.status).reshape(m, k)
+        obj = np.asarray(batch.solution.objective, float).reshape(m, k)
+        return status, obj, batch
+
+    status, obj, batch = run(np.arange(n), seeds)
+    unsolved = np.flatnonzero(~(status == Status.CONVERGED).any(axis=1))
+    solutions = [batch.solution]
+    status = np.concatenate([status, np.full((n, len(fallback)), NOT_TRIED)], axis=1)
+    obj = np.concatenate([obj, np.full((n, len(fallback)), np.nan)], axis=1)
+    fallback_batch = None
+    if fallback and unsolved.size:
+        more_status, more_obj, fallback_batch = run(unsolved, fallback)
+        status[unsolved, len(seeds):] = more_status
+        obj[unsolved, len(seeds):] = more_obj
+        solutions.append(fallback_batch.solution)
+    all_seeds = seeds + fallback
     ok = status == Status.CONVERGED
-    masked = np.where(ok, obj, np.inf)
-    best_seed = np.where(ok.any(axis=1), np.argmin(masked, axis=1), -1)
-    fallback = seeds.index("line") if "line" in seeds else 0
-    pick = np.arange(n) * s + np.where(best_seed >= 0, best_seed, fallback)
-    best = jax.tree_util.tree_map(lambda x: np.asarray(x)[pick], batch.solution)
-    return MultiStartResult(best, best_seed, seeds, status, np.where(ok, obj, np.nan), batch)
+    best_seed = np.where(ok.any(axis=1), np.argmin(np.where(ok, obj, np.inf), axis=1), -1)
+    best = _pick(solutions, best_seed, len(seeds), len(fallback), unsolved,
+                 seeds.index("line") if "line" in seeds else 0)
+    return MultiStartResult(best, best_seed, all_seeds, status, np.where(ok, obj, np.nan),
+                            batch, fallback_batch)
+
+
+def _pick(solutions: list, best_seed: np.ndarray, first: int, second: int,
+          unsolved: np.ndarray, fallback_index: int):
+    """The winning solution per problem from the first round's ``(N * first)`` solutions and
+    the fall-back round's ``(len(unsolved) * second)`` (``fallback_index``: the first-round
+    seed whose solution stands where none converged)."""
+    n = best_seed.shape[0]
+    rows = np.where(best_seed >= 0, best_seed, fallback_index)
+    in_first = rows < first
+    first_pick = np.arange(n) * first + np.where(in_first, rows, 0)
+    picked = jax.tree_util.tree_map(lambda x: np.asarray(x)[first_pick].copy(), solutions[0])
+    late = np.flatnonzero(~in_first)
+    if late.size:
+        position = np.searchsorted(unsolved, late)
+        second_pick = position * second + rows[late] - first
+
+        def put(dst, src):
+            dst[late] = np.asarray(src)[second_pick]
+            return dst
+
+        picked = jax.tree_util.tree_map(put, picked, solutions[1])
+    return picked
 
 
 # ----------------------------------------------------------------------------- random scenes

@@ -14,7 +14,15 @@ then tf). Kinds, with ``s = 0..1`` along the leg:
   the length ratio, so the scheduled speed is kept;
 * ``over``: the line bent upwards by the same bump, clipped to the height band (3D only);
 * ``slow``: the same line and profile flown in ``slow`` times as long (lets a crossing
-  obstacle pass first).
+  obstacle pass first);
+* ``wide_left`` / ``wide_right`` / ``wide_over``: the detour seeds with a bump of
+  :data:`WIDE` times ``detour``, for a gap that only a wider swing reaches;
+* ``slow_left`` / ``slow_right``: the ``left`` / ``right`` seeds flown in ``slow`` times as
+  long, for a moving obstacle that has to pass first on the side the detour takes.
+
+The first five are the default starts (:func:`default_seeds`); the wider and slower detours
+are the fall-back starts of multi-start (:func:`fallback_seeds`), tried on the problems that
+no default start solves.
 
 Every seed is the straight line bent along one direction (:func:`bent_line`), which the
 mission runner also builds its starts from. Everything is jittable and works on one unbatched
@@ -37,6 +45,14 @@ from .numerics import leg_frame
 
 SEEDS_3D = ("line", "left", "right", "over", "slow")
 SEEDS_2D = ("line", "left", "right", "slow")
+FALLBACK_3D = ("wide_left", "wide_right", "wide_over", "slow_left", "slow_right")
+FALLBACK_2D = ("wide_left", "wide_right", "slow_left", "slow_right")
+SEED_KINDS = SEEDS_3D + FALLBACK_3D
+"""Every seed kind."""
+VERTICAL = ("over", "wide_over")
+"""The kinds that leave the horizontal plane (refused in horizontal-only mode)."""
+WIDE = 2.0
+"""Bump of the ``wide_*`` seeds, in multiples of ``detour``."""
 
 
 def default_seeds(config: Config) -> tuple[str, ...]:
@@ -44,15 +60,21 @@ def default_seeds(config: Config) -> tuple[str, ...]:
     return SEEDS_2D if config.horizontal_only else SEEDS_3D
 
 
+def fallback_seeds(config: Config) -> tuple[str, ...]:
+    """The wider and slower detours, with ``wide_over`` unless ``config.horizontal_only``."""
+    return FALLBACK_2D if config.horizontal_only else FALLBACK_3D
+
+
 def check_seeds(seeds: Sequence[str] | None, config: Config) -> tuple[str, ...]:
     """The seed kinds as a tuple (``None``: :func:`default_seeds`); :class:`InvalidProblemError`
     for unknown or unusable ones."""
     seeds = default_seeds(config) if seeds is None else tuple(seeds)
-    bad = [s for s in seeds if s not in SEEDS_3D]
+    bad = [s for s in seeds if s not in SEED_KINDS]
     if bad:
-        raise InvalidProblemError("seeds", bad, f"unknown; expected names from {SEEDS_3D}")
-    if config.horizontal_only and "over" in seeds:
-        raise InvalidProblemError("seeds", "over",
+        raise InvalidProblemError("seeds", bad, f"unknown; expected names from {SEED_KINDS}")
+    vertical = [s for s in seeds if s in VERTICAL]
+    if config.horizontal_only and vertical:
+        raise InvalidProblemError("seeds", vertical,
                                   "needs 3D flight (config.horizontal_only is set)")
     return seeds
 
@@ -228,9 +250,10 @@ def seed(problem: Problem, config: Config, kind: str, *, detour: float | jax.Arr
     """One seed's decision vector, ``(3 (nstep - 2) + 1,)``.
 
     Args:
-      kind: one of :data:`SEEDS_3D`.
-      detour: bump of the ``left``, ``right`` and ``over`` seeds, metres.
-      slow: duration factor of the ``slow`` seed.
+      kind: one of :data:`SEED_KINDS`.
+      detour: bump of the ``left``, ``right``, ``over`` and ``slow_*`` seeds, metres (the
+        ``wide_*`` seeds bend :data:`WIDE` times as far).
+      slow: duration factor of the ``slow`` and ``slow_*`` seeds.
       perturbation: sideways bump of the ``line`` and ``slow`` seeds, metres.
     """
     leg = problem.leg
@@ -243,15 +266,18 @@ def seed(problem: Problem, config: Config, kind: str, *, detour: float | jax.Arr
         pos = clear_of_prisms(timed, problem, config)
         pos = pos + perturbation * bump(config, pos.dtype) * side[None]
         return pack(pos, duration * _length_ratio(pos, leg))
-    if kind in ("left", "right"):
-        sign = 1.0 if kind == "left" else -1.0
-        pos = bent_line(problem, config, side, sign * detour)
-    elif kind == "over":
-        pos = bent_line(problem, config, up, detour)
+    if kind not in SEED_KINDS:
+        raise InvalidProblemError("seed", kind, f"must be one of {SEED_KINDS}")
+    stretch, _, direction = kind.rpartition("_")
+    amplitude = WIDE * detour if stretch == "wide" else detour
+    if direction == "over":
+        pos = bent_line(problem, config, up, amplitude)
         pos = pos.at[:, 2].set(jnp.clip(pos[:, 2], 0.0, problem.room.h_max))
     else:
-        raise InvalidProblemError("seed", kind, f"must be one of {SEEDS_3D}")
-    return pack(pos, tf * _length_ratio(pos, leg))
+        sign = 1.0 if direction == "left" else -1.0
+        pos = bent_line(problem, config, side, sign * amplitude)
+    duration = slow * tf if stretch == "slow" else tf
+    return pack(pos, duration * _length_ratio(pos, leg))
 
 
 def _length_ratio(pos: jax.Array, leg: Leg) -> jax.Array:

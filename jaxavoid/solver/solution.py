@@ -85,12 +85,12 @@ class SolverOptions:
         metre of violation): a start inside a prism or a safety sphere moves out, and an
         infeasible problem keeps a violation (INFEASIBLE). It must exceed the multipliers of the
         solution; 0 turns the elastic mode off.
-      restart_seeds: seeds (:mod:`jaxavoid.nlp.seeds`: ``left``, ``right``, ``over``,
-        ``slow``) the solve restarts from, in order, when a start ends INFEASIBLE or
+      restart_seeds: seeds (:data:`jaxavoid.nlp.seeds.SEED_KINDS` but ``line``) the solve
+        restarts from, in order, when a start ends INFEASIBLE or
         NONFINITE: the usual failure of a start whose straight line passes through a prism is
         a stall on the wrong side of it. The detour is
-        :func:`jaxavoid.nlp.seeds.default_detour`; ``over`` is skipped in horizontal-only
-        mode. Each start has its own ``max_iter`` budget; a problem that every start fails
+        :func:`jaxavoid.nlp.seeds.default_detour`; ``over`` and ``wide_over`` are skipped in
+        horizontal-only mode. Each start has its own ``max_iter`` budget; a problem that every start fails
         keeps the last start's status (an infeasible problem still ends INFEASIBLE). ``()``
         turns restarts off.
     """

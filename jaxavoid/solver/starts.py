@@ -50,15 +50,16 @@ def row_start(c: jax.Array, mu: jax.Array, ef: float | np.ndarray,
 
 
 def restart_kinds(config: Config, options: SolverOptions) -> tuple[str, ...]:
-    """The seeds a solve restarts from (static): ``options.restart_seeds`` without ``over`` in
-    horizontal-only mode; :class:`InvalidProblemError` for an unknown name."""
-    allowed = tuple(k for k in seeds.SEEDS_3D if k != "line")
+    """The seeds a solve restarts from (static): ``options.restart_seeds`` without the vertical
+    ones (``over``, ``wide_over``) in horizontal-only mode; :class:`InvalidProblemError` for an
+    unknown name."""
+    allowed = tuple(k for k in seeds.SEED_KINDS if k != "line")
     bad = [k for k in options.restart_seeds if k not in allowed]
     if bad:
         raise InvalidProblemError("options.restart_seeds", bad,
                                   f"unknown; expected names from {allowed}")
     return tuple(k for k in options.restart_seeds
-                 if not (k == "over" and config.horizontal_only))
+                 if not (k in seeds.VERTICAL and config.horizontal_only))
 
 
 def restart_seeds(problem: Problem, config: Config,
