@@ -288,6 +288,24 @@ def test_seed_guesses_shapes(hall):
     assert g.shape == (2, 4, 3 * (NSTEP - 2) + 1)
     with pytest.raises(InvalidProblemError):
         batch.seed_guesses(batch.broadcast(problem, 1), config, ("over",))
+    with pytest.raises(InvalidProblemError, match="wide_over"):
+        batch.seed_guesses(batch.broadcast(problem, 1), config, ("wide_over",))
+
+
+def test_fallback_seeds_are_wider_and_slower_detours(hall):
+    problem = batch.broadcast(hall.problem(), 1)
+    config = hall.config(NSTEP)
+    kinds = ("left", "right", "wide_left", "wide_right", "slow_left", "slow_right")
+    g = batch.seed_guesses(problem, config, kinds, detour=0.7, slow=1.5)[0]
+    straight = batch.seed_guesses(problem, config, ("left",), detour=0.0)[0, 0, :-1]
+    bend = {k: (g[i, :-1] - straight).reshape(-1, 3) for i, k in enumerate(kinds)}
+    lateral = {k: np.max(np.linalg.norm(b, axis=1)) for k, b in bend.items()}
+    np.testing.assert_allclose([lateral["left"], lateral["wide_left"]], [0.7, 1.4], rtol=2e-2)
+    np.testing.assert_allclose(bend["wide_right"], 2.0 * bend["right"], atol=1e-12)
+    np.testing.assert_allclose(bend["slow_left"], bend["left"], atol=1e-12)
+    tf = dict(zip(kinds, g[:, -1], strict=True))
+    np.testing.assert_allclose(tf["slow_right"], 1.5 * tf["right"], rtol=1e-12)
+    np.testing.assert_allclose(tf["wide_left"], tf["wide_right"], rtol=1e-12)
 
 
 def test_random_problems_are_valid_and_seeded():
