@@ -98,7 +98,7 @@ def test_closed_passage_is_locally_infeasible_not_a_collision():
 
 def test_closed_passage_uses_every_restart_and_stays_infeasible():
     sol = solve(_closed_door_problem(), Config(nstep=25))
-    assert int(sol.starts) == 1 + len(SolverOptions().restart_seeds)  # left, right, over
+    assert int(sol.starts) == 1 + len(SolverOptions().restart_seeds)  # every kind but line
 
 
 def _stalling_leg():

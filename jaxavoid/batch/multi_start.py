@@ -10,8 +10,8 @@ the default detours meet on the wrong side or at the wrong time.
 without obstacles). All seeds of all problems run through one batch
 (:func:`jaxavoid.batch.solve_batch`); per problem the CONVERGED seed of least objective
 wins. Because the ``line`` seed is the single-start solve, a multi-start result is never worse
-than it. A member restarts (``SolverOptions.restart_seeds``) only from the seeds that are not
-members already: with the default seeds, no member restarts.
+than it. A member restarts (``SolverOptions.restart_seeds``) only from the seeds that neither
+round holds: with the default seeds, no member restarts.
 
 :func:`random_problems` generates seeded random rooms, legs and crossing obstacles (all of one
 static shape, so they batch together) for benchmarks such as ``bench/batch.py``.
@@ -117,7 +117,7 @@ def multistart(
         part = jax.tree_util.tree_map(lambda x: np.asarray(x)[members], problems)
         part_detour = None if detour is None else np.broadcast_to(detour, (n,))[members]
         opts = dataclasses.replace(options, restart_seeds=tuple(
-            k for k in options.restart_seeds if k not in kinds))
+            k for k in options.restart_seeds if k not in seeds + fallback))
         guesses = seed_guesses(part, config, kinds, detour=part_detour, slow=slow,
                                perturbation=opts.perturbation)
         k, m = len(kinds), len(members)

@@ -24,8 +24,8 @@ Stopping (:func:`terminate`): CONVERGED at the strict or the acceptable KKT leve
 when every prism the broad phase left out is clear of the path), NONFINITE, INFEASIBLE after
 ``options.stall_iters`` steps without progress on a violation that matters, ITERATION_LIMIT.
 A start that ends INFEASIBLE or NONFINITE restarts from the next of ``options.restart_seeds``
-(:mod:`jaxavoid.solver.starts`: detours left, right and over), exactly as a solve from that
-seed would, with its own iteration budget.
+(:mod:`jaxavoid.solver.starts`: detours left, right and over, then wider and slower ones),
+exactly as a solve from that seed would, with its own iteration budget.
 :func:`finish` checks the plan with the exact verifier: only a verified plan stays CONVERGED.
 """
 

@@ -86,13 +86,14 @@ class SolverOptions:
         infeasible problem keeps a violation (INFEASIBLE). It must exceed the multipliers of the
         solution; 0 turns the elastic mode off.
       restart_seeds: seeds (:data:`jaxavoid.nlp.seeds.SEED_KINDS` but ``line``) the solve
-        restarts from, in order, when a start ends INFEASIBLE or
-        NONFINITE: the usual failure of a start whose straight line passes through a prism is
-        a stall on the wrong side of it. The detour is
-        :func:`jaxavoid.nlp.seeds.default_detour`; ``over`` and ``wide_over`` are skipped in
-        horizontal-only mode. Each start has its own ``max_iter`` budget; a problem that every start fails
-        keeps the last start's status (an infeasible problem still ends INFEASIBLE). ``()``
-        turns restarts off.
+        restarts from, in order, when a start ends INFEASIBLE or NONFINITE: the usual failure
+        of a start whose straight line passes through a prism is a stall on the wrong side of
+        it, and of one that meets a moving obstacle a detour on the side or at the time where
+        the obstacle goes (hence the wider and slower detours after the plain ones). The detour
+        is :func:`jaxavoid.nlp.seeds.default_detour`; ``over`` and ``wide_over`` are skipped in
+        horizontal-only mode. Each start has its own ``max_iter`` budget; a problem that every
+        start fails keeps the last start's status (an infeasible problem still ends
+        INFEASIBLE). ``()`` turns restarts off.
     """
 
     max_iter: int = 400
@@ -112,7 +113,8 @@ class SolverOptions:
     infeasible_violation: float = 1e-3
     perturbation: float = 1e-2
     elastic_penalty: float = 1e3
-    restart_seeds: tuple[str, ...] = ("left", "right", "over")
+    restart_seeds: tuple[str, ...] = ("left", "right", "over", "wide_left", "wide_right",
+                                      "wide_over", "slow_left", "slow_right")
 
     @classmethod
     def for_dtype(cls, dtype: npt.DTypeLike, **kw: Any) -> SolverOptions:
