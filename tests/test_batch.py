@@ -275,7 +275,10 @@ def test_multistart_fallback_round_solves_what_the_default_seeds_miss():
         assert float(res.best.objective[i]) == res.objective[i, j]
         member = take(problems, i)
         assert verify(member, res.best.positions[i], res.best.tf[i]).passed
-    none = batch.multistart(problems, config, policy=FLAT, fallback=())
+    # Without the second round (and without restarts, which would try its seeds) the first
+    # round's statuses stand alone.
+    none = batch.multistart(problems, config, SolverOptions(restart_seeds=()), policy=FLAT,
+                            fallback=())
     assert none.seeds == batch.default_seeds(config) and none.fallback_batch is None
     assert none.converged.tolist() == [True, False, False, False]
     np.testing.assert_array_equal(none.status, res.status[:, :first])
