@@ -111,21 +111,21 @@ def multistart(
     seeds = check_seeds(seeds, config)
     fallback = check_seeds(fallback_seeds(config) if fallback is None else fallback, config)
     options = options or default_options(problems)
+    options = dataclasses.replace(options, restart_seeds=tuple(
+        k for k in options.restart_seeds if k not in seeds + fallback))
 
     def run(members, kinds):
         """Status and objective ``(len(members), len(kinds))`` and the batch result."""
         part = jax.tree_util.tree_map(lambda x: np.asarray(x)[members], problems)
         part_detour = None if detour is None else np.broadcast_to(detour, (n,))[members]
-        opts = dataclasses.replace(options, restart_seeds=tuple(
-            k for k in options.restart_seeds if k not in seeds + fallback))
         guesses = seed_guesses(part, config, kinds, detour=part_detour, slow=slow,
-                               perturbation=opts.perturbation)
+                               perturbation=options.perturbation)
         k, m = len(kinds), len(members)
         rep = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), k, axis=0), part)
         init = guesses.reshape(m * k, -1).copy()
         if "line" in kinds:  # the line seed starts exactly as solve() does
             init[np.arange(m) * k + kinds.index("line"), 0] = np.nan
-        batch = solve_batch(rep, config, opts, init, policy=policy, devices=devices,
+        batch = solve_batch(rep, config, options, init, policy=policy, devices=devices,
                             progress=progress)
         status = np.asarray(batch.solution.status).reshape(m, k)
         obj = np.asarray(batch.solution.objective, float).reshape(m, k)
@@ -154,24 +154,14 @@ def multistart(
 def _pick(solutions: list, best_seed: np.ndarray, first: int, second: int,
           unsolved: np.ndarray, fallback_index: int):
     """The winning solution per problem from the first round's ``(N * first)`` solutions and
-    the fall-back round's ``(len(unsolved) * second)`` (``fallback_index``: the first-round
-    seed whose solution stands where none converged)."""
+    the fall-back round's ``(len(unsolved) * second)``, if any (``fallback_index``: the
+    first-round seed whose solution stands where none converged)."""
     n = best_seed.shape[0]
     rows = np.where(best_seed >= 0, best_seed, fallback_index)
-    in_first = rows < first
-    first_pick = np.arange(n) * first + np.where(in_first, rows, 0)
-    picked = jax.tree_util.tree_map(lambda x: np.asarray(x)[first_pick].copy(), solutions[0])
-    late = np.flatnonzero(~in_first)
-    if late.size:
-        position = np.searchsorted(unsolved, late)
-        second_pick = position * second + rows[late] - first
-
-        def put(dst, src):
-            dst[late] = np.asarray(src)[second_pick]
-            return dst
-
-        picked = jax.tree_util.tree_map(put, picked, solutions[1])
-    return picked
+    late = n * first + np.searchsorted(unsolved, np.arange(n)) * second + rows - first
+    index = np.where(rows < first, np.arange(n) * first + rows, late)
+    return jax.tree_util.tree_map(
+        lambda *parts: np.concatenate([np.asarray(p) for p in parts])[index], *solutions)
 
 
 # ----------------------------------------------------------------------------- random scenes
