@@ -47,6 +47,29 @@ def test_segment_box_matches_dense_sampling(p0, p1, c, h):
         assert not hit
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(coord, min_size=3, max_size=3),
+    st.lists(coord, min_size=3, max_size=3),
+    st.lists(st.booleans(), min_size=3, max_size=3),
+    st.lists(coord, min_size=3, max_size=3),
+    st.lists(size, min_size=3, max_size=3),
+)
+def test_segment_box_closed_form_on_axis_parallel_and_point_segments(p0, p1, frozen, c, h):
+    """Segments that do not move along some axes (the closed form's divisions by zero), down to
+    a single point, under ``jit`` and ``vmap`` and in float32."""
+    p0, p1, c, h = (np.asarray(v) for v in (p0, p1, c, h))
+    p1 = np.where(frozen, p0, p1)
+    brute = _brute_signed(p0, p1, c, h)
+    step = np.linalg.norm(p1 - p0) / 4000
+    batched = jax.jit(jax.vmap(segment_box_signed_distance))(
+        *(np.stack([v, v]) for v in (p0, p1, c, h)))
+    assert brute - step - 1e-9 <= float(batched[0]) <= brute + 1e-9
+    single = segment_box_signed_distance(*(jnp.asarray(v, jnp.float32) for v in (p0, p1, c, h)))
+    assert single.dtype == jnp.float32
+    assert abs(float(single) - float(batched[1])) <= 1e-5
+
+
 def _room_one_box():
     return make_room([[5.0, 0.0, 1.0]], [[1.0, 1.0, 1.0]], clearance=0.0, h_max=3.0)
 

@@ -5,7 +5,7 @@ The UAV is taken to fly straight, at constant speed, from each collocation point
 
 * prisms: every segment against every inflated prism, by the slab method (does the segment
   enter the open box?) and by the minimum signed distance along the segment (negative inside:
-  the penetration depth), found by golden-section search of a convex function;
+  the penetration depth), in closed form (the smallest of its values at a few candidates);
 * obstacles: the closest approach between each UAV segment and each obstacle's polynomial motion
   over the same time step, minus the safety distance at that time (dense sampling, then a
   golden-section refinement around the best sample);
@@ -20,6 +20,7 @@ Everything is ``jax.numpy`` with fixed shapes, so ``verify`` runs under ``jit`` 
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -27,7 +28,7 @@ import jax.numpy as jnp
 import numpy.typing as npt
 
 from ..problem import Problem
-from .numerics import golden_min, polyval, powers
+from .numerics import golden_min
 
 
 class VerifyReport(NamedTuple):
@@ -73,8 +74,7 @@ def point_box_signed_distance(points: jnp.ndarray, center: jnp.ndarray,
     broadcastable to ``(..., 3)``), ``(...)`` metres; negative inside (depth).
 
     The three axes are combined by name, not by reductions over a size-3 axis (which XLA:CPU
-    runs as library calls that do not fuse with the rest; this function runs inside the
-    verifier's golden-section loops)."""
+    runs as library calls that do not fuse with the rest)."""
     points, center, half = jnp.broadcast_arrays(points, center, half)
     return _signed_distance([points[..., a] - center[..., a] for a in range(3)],
                             [half[..., a] for a in range(3)])
@@ -113,15 +113,28 @@ def segment_enters_box(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.ndarray,
     return ok_parallel & (enter < leave)
 
 
-def segment_box_signed_distance(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.ndarray,
-                                half: jnp.ndarray, iterations: int = 48) -> jnp.ndarray:
-    """Minimum over the segment of the signed distance to the box, metres.
+def _ratio(num: jnp.ndarray, den: jnp.ndarray) -> jnp.ndarray:
+    """``num / den``, and 0 where ``den`` is 0 (a candidate that does not exist)."""
+    ok = den != 0
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
 
-    The signed distance to a convex set is a convex function of the point, so along a segment it
-    is convex in the parameter and golden-section search finds its minimum. It is 1-Lipschitz in
-    the point, so after ``iterations`` the value is within ``0.618^iterations`` times the
-    segment's length of the minimum (48: 1e-10 m on a 1 m segment; the verifier's tolerance is
-    1e-6 m).
+
+def segment_box_signed_distance(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.ndarray,
+                                half: jnp.ndarray) -> jnp.ndarray:
+    """Minimum over the segment of the signed distance to the box, metres, in closed form.
+
+    With ``x(s) = p0 + s (p1 - p0) - center`` for ``s`` in ``[0, 1]``, the signed distance is
+    convex in ``s`` and its minimum is at one of a few candidate parameters:
+
+    * outside the box, the squared distance ``sum_a max(|x_a| - h_a, 0)^2`` is piecewise
+      quadratic with kinks where a coordinate crosses a face (``x_a = +-h_a``); its derivative
+      is monotone and linear between kinks, so its root is found exactly by bracketing it
+      between the kinks and interpolating;
+    * inside, the depth ``max_a(|x_a| - h_a)`` is the largest of six linear functions of ``s``,
+      whose minimum is where two of them meet (15 pairs) or at an end of the segment.
+
+    The signed distance is evaluated at every candidate, so the result is a value the segment
+    attains, and the smallest of them is the exact minimum up to rounding.
     Shapes broadcast: ``p0, p1 (..., 3)`` against ``center, half (..., 3)``; the result has the
     broadcast shape without its last axis.
     """
@@ -129,33 +142,84 @@ def segment_box_signed_distance(p0: jnp.ndarray, p1: jnp.ndarray, center: jnp.nd
     start = [p0[..., a] - center[..., a] for a in range(3)]
     step = [p1[..., a] - p0[..., a] for a in range(3)]
     halves = [half[..., a] for a in range(3)]
+    zero = jnp.zeros(p0.shape[:-1], p0.dtype)
+    one = jnp.ones_like(zero)
 
-    def along(s):
-        return _signed_distance([o + s * d for o, d in zip(start, step, strict=True)], halves)
+    def slope(s):
+        """Half the derivative in ``s`` of the squared distance outside the box."""
+        total = zero
+        for o, d, h in zip(start, step, halves, strict=True):
+            x = o + s * d
+            total = total + d * jnp.sign(x) * jnp.maximum(jnp.abs(x) - h, 0.0)
+        return total
 
-    zeros = jnp.zeros(p0.shape[:-1], p0.dtype)
-    return golden_min(along, zeros, jnp.ones_like(zeros), iterations)
+    kinks = [zero, one]
+    for o, d, h in zip(start, step, halves, strict=True):
+        kinks += [jnp.clip(_ratio(h - o, d), 0.0, 1.0), jnp.clip(_ratio(-h - o, d), 0.0, 1.0)]
+    lo, hi = zero, one
+    for kink in kinks:
+        rising = slope(kink) > 0
+        lo = jnp.where(rising, lo, jnp.maximum(lo, kink))
+        hi = jnp.where(rising, jnp.minimum(hi, kink), hi)
+    hi = jnp.maximum(hi, lo)
+    slope_lo, slope_hi = slope(lo), slope(hi)
+    root = jnp.clip(lo + _ratio(-slope_lo * (hi - lo), slope_hi - slope_lo), lo, hi)
+
+    candidates = [zero, one, root]
+    for a in range(3):
+        candidates.append(jnp.clip(_ratio(-start[a], step[a]), 0.0, 1.0))
+        for b in range(a + 1, 3):
+            for sign_a in (1.0, -1.0):
+                for sign_b in (1.0, -1.0):
+                    meet = _ratio(halves[a] - halves[b] - sign_a * start[a] + sign_b * start[b],
+                                  sign_a * step[a] - sign_b * step[b])
+                    candidates.append(jnp.clip(meet, 0.0, 1.0))
+    values = [_signed_distance([o + s * d for o, d in zip(start, step, strict=True)], halves)
+              for s in candidates]
+    return functools.reduce(jnp.minimum, values)
+
+
+def _horner(coeffs: list, t: jnp.ndarray) -> jnp.ndarray:
+    """``sum_i coeffs[i] t^i`` for a list of broadcastable coefficient arrays."""
+    value = coeffs[-1]
+    for c in coeffs[-2::-1]:
+        value = value * t + c
+    return value
 
 
 def _obstacle_gap(problem: Problem, p0: jnp.ndarray, p1: jnp.ndarray, t0: jnp.ndarray,
-                  t1: jnp.ndarray, t: jnp.ndarray) -> jnp.ndarray:
-    """``distance - d(t)`` between the UAV on segment ``p0 -> p1`` (times t0..t1) and obstacles.
+                  t1: jnp.ndarray):
+    """``gap(t)``: ``distance - d(t)`` between the UAV on segment ``p0 -> p1`` (times t0..t1)
+    and the obstacles, for query times ``t (S, K, M)`` seconds, ``(S, K, M)`` metres.
 
-    Shapes: p0, p1 ``(S, 3)``, t0, t1 ``(S,)``, t ``(S, K, M)`` query times; returns ``(S, K, M)``.
+    Shapes: p0, p1 ``(S, 3)``, t0, t1 ``(S,)``. The obstacle coordinates and the variance of the
+    prediction are polynomials in t, evaluated by Horner's rule on per-axis arrays (elementwise
+    work that XLA fuses, since ``gap`` runs inside the golden-section loop).
     """
     obs = problem.obstacles
-    span = jnp.where(t1 > t0, t1 - t0, 1.0)
-    s = jnp.clip((t - t0[:, None, None]) / span[:, None, None], 0.0, 1.0)
-    uav = p0[:, None, None, :] + s[..., None] * (p1 - p0)[:, None, None, :]
-    centre = polyval(obs.coeffs[None, :, None, :, :], t[..., None])
-    dist = jnp.sqrt(jnp.sum((uav - centre) ** 2, axis=-1))
-    basis = powers(t, obs.coeffs.shape[-1])
-    var = jnp.einsum("skmd,kade,skme->skm", basis, obs.cov, basis)
-    # sqrt(var), with a zero derivative (not 0 * inf) where the variance is zero
-    positive = var > 0.0
-    std = jnp.where(positive, jnp.sqrt(jnp.where(positive, var, 1.0)), 0.0)
-    safety = obs.d_safety[None, :, None] + obs.inflation[None, :, None] * std
-    return dist - safety
+    ncoef = obs.coeffs.shape[-1]
+    span = jnp.where(t1 > t0, t1 - t0, 1.0)[:, None, None]
+    start = t0[:, None, None]
+    velocity = [((p1 - p0)[:, a] / span[:, 0, 0])[:, None, None] for a in range(3)]
+    origin = [p0[:, a][:, None, None] for a in range(3)]
+    centre = [[obs.coeffs[:, a, i][None, :, None] for i in range(ncoef)] for a in range(3)]
+    summed = jnp.sum(obs.cov, axis=1)  # (K, D, D): the variance sums the three axes
+    variance = [sum(summed[:, d, n - d] for d in range(ncoef) if 0 <= n - d < ncoef)[None, :, None]
+                for n in range(2 * ncoef - 1)]
+    d_safety = obs.d_safety[None, :, None]
+    inflation = obs.inflation[None, :, None]
+
+    def gap(t):
+        flown = jnp.clip(t - start, 0.0, span)
+        rel = [origin[a] + flown * velocity[a] - _horner(centre[a], t) for a in range(3)]
+        dist = jnp.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
+        var = _horner(variance, t)
+        # sqrt(var), with a zero derivative (not 0 * inf) where the variance is zero
+        positive = var > 0.0
+        std = jnp.where(positive, jnp.sqrt(jnp.where(positive, var, 1.0)), 0.0)
+        return dist - (d_safety + inflation * std)
+
+    return gap
 
 
 def obstacle_clearance(problem: Problem, positions: jnp.ndarray, tf: float | jnp.ndarray,
@@ -169,17 +233,15 @@ def obstacle_clearance(problem: Problem, positions: jnp.ndarray, tf: float | jnp
     frac = jnp.linspace(0.0, 1.0, samples, dtype=positions.dtype)
     grid = t0[:, None] + frac[None] * (t1 - t0)[:, None]
     grid = jnp.broadcast_to(grid[:, None, :], (nstep - 1, k, samples))
-    gaps = _obstacle_gap(problem, p0, p1, t0, t1, grid)
+    gap_at = _obstacle_gap(problem, p0, p1, t0, t1)
+    gaps = gap_at(grid)
     best = jnp.argmin(gaps, axis=-1)
     step = (t1 - t0)[:, None] / (samples - 1)
     centre_t = jnp.take_along_axis(grid, best[..., None], axis=-1)[..., 0]
     lo = jnp.maximum(centre_t - step, t0[:, None])
     hi = jnp.minimum(centre_t + step, t1[:, None])
 
-    def gap_at(tq):
-        return _obstacle_gap(problem, p0, p1, t0, t1, tq[..., None])[..., 0]
-
-    refined = golden_min(gap_at, lo, hi, iterations)
+    refined = golden_min(lambda tq: gap_at(tq[..., None])[..., 0], lo, hi, iterations)
     sampled = jnp.min(gaps, axis=-1)
     return jnp.where(problem.obstacles.mask[None], jnp.minimum(refined, sampled), jnp.inf)
 
