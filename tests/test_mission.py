@@ -194,7 +194,9 @@ def test_brake_stays_within_a_max():
 
 
 @pytest.mark.parametrize("field, value", [("replan_policy", "never"), ("starts", "many"),
-                                          ("max_retries", -1), ("sense_period", 0.0)])
+                                          ("max_retries", -1), ("sense_period", 0.0),
+                                          ("corridor_hits", 1.5), ("max_retries", 2.0),
+                                          ("pad_obstacles", True)])
 def test_bad_options_name_the_field(field, value):
     with pytest.raises(MissionOptionsError, match=f"options.{field}") as err:
         run_mission(load_scenario("hall_static"), MissionOptions(nstep=NSTEP, **{field: value}))

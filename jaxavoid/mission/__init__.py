@@ -2,7 +2,8 @@
 
 In: a :class:`~jaxavoid.world.Scenario` and :class:`MissionOptions`. Out: a
 :class:`MissionResult` (flown path, plans, decisions, clearances, report).
-Parts: ``setup`` (what a mission fixes), ``tracks`` (sampling, corridor test, fitting),
+Parts: ``options`` (the settings), ``setup`` (what a mission fixes), ``tracks`` (sampling,
+corridor test, fitting),
 ``planner`` (starts and solves), ``plan`` (plan state), ``runner`` (fly, decide, fall back),
 ``fallback`` (the brake or evasive stop of a fallback),
 ``summary`` (result and scores), ``geometry`` (distances, braking), ``log`` (records),
