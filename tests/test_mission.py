@@ -163,17 +163,38 @@ def test_parked_obstacle_that_leaves_lets_the_retry_succeed():
     assert "retry" in kinds and r.status == "completed" and r.safe
 
 
-def test_a_walker_heading_for_the_hovering_uav_is_evaded():
+def _with_walker(walker):
     import dataclasses
 
+    return dataclasses.replace(load_scenario("hall_static"), obstacles=(walker,))
+
+
+def test_a_walker_predicted_to_cross_the_hover_waypoint_is_waited_for():
     from jaxavoid.world.scenario import ObstacleSpec
 
     # hall_static's UAV hovers at waypoint 2, (5, 6, 1.2), to sense during mission times
-    # [3, 5] s (maneuver times [-2, 0]); this person walks through that point at t = -0.5 s.
+    # [3, 5] s (maneuver times [-2, 0]); this person walks through that point at t = -0.5 s and
+    # is tracked before the departure: the leg is clear, but the hover after it is not.
     walker = ObstacleSpec(name="walker", coeffs=((5.0, 0.0), (5.4, -1.2), (1.2, 0.0)),
                           radius=0.3, d_safety=1.0)
-    scenario = dataclasses.replace(load_scenario("hall_static"), obstacles=(walker,))
-    r = run_mission(scenario, MissionOptions(nstep=NSTEP))
+    r = run_mission(_with_walker(walker), MissionOptions(nstep=NSTEP))
+    checks = [e for e in r.events if e["event"] == "conflict_check"
+              and e["path"] in ("hover after the leg", "hover after the plan")]
+    assert checks and checks[0]["time"] == pytest.approx(0.0) and checks[0]["conflict"]
+    waits = [e for e in r.events if e["event"] in ("fallback_hold", "fallback_brake")]
+    assert waits and waits[0]["why"] == "the hover at the waypoint conflicts", r.events
+    assert r.status == "completed" and r.safe, r.obstacle_distances
+
+
+def test_a_walker_heading_for_the_hovering_uav_is_evaded():
+    from jaxavoid.world.scenario import MotionChange, ObstacleSpec
+
+    # This person stands 2.4 m from waypoint 2 until the hover there begins (t = -2 s), then
+    # walks through it: nothing predicts it at the departure, so the hover's guard must evade.
+    walker = ObstacleSpec(name="walker", coeffs=((5.0, 0.0), (8.4, 0.0), (1.2, 0.0)),
+                          changes=(MotionChange(time=-2.0, velocity=(0.0, -1.2, 0.0)),),
+                          radius=0.3, d_safety=1.0)
+    r = run_mission(_with_walker(walker), MissionOptions(nstep=NSTEP))
     evasions = [e for e in r.events if e["event"] == "fallback_brake"
                 and e["why"] == "an obstacle approaches the hovering UAV"]
     assert evasions and 3.0 <= evasions[0]["time"] <= 4.5, r.events

@@ -13,6 +13,11 @@ The UAV flies the scenario's route waypoint by waypoint. At each waypoint (and m
    leg from the current state) and solve it warm-started from the scheduled trajectory; a
    verified solution (status CONVERGED) is flown, anything else leads to the fallback.
 
+A plan counts as clear only when the hover window at its waypoint (where the route hovers to
+sense) is predicted clear too; otherwise the UAV holds where it is (or brakes) and decides again
+after the hold, since no re-plan of the leg can move that hover. The in-flight checks below
+include it as well.
+
 Closed loop. By default the UAV is kinematic: it is where its plan says, linear between the
 plan's nodes. With ``dynamics="mujoco"`` a simulated quadrotor tracks the plans instead
 (:mod:`.uav`): decisions and re-plans start from its true state, and its flown path is scored.
@@ -273,6 +278,16 @@ class ClosedLoop:
                    origin=wps[self.leg], target=wps[self.leg + 1],
                    stop=self._stops_at_target())
 
+    def _hover_conflict(self, path: Path, pred: Prediction) -> Conflict | None:
+        """The predicted conflict of the hover window after ``path`` when the leg's waypoint has
+        one, or None: a plan is only clear when the UAV may also hover at its end (a walker
+        that crosses the waypoint just after the arrival meets a UAV at rest, too late for an
+        evasive stop, and a re-plan of the leg cannot move the hover)."""
+        if self.leg + 1 not in self.setup.route.hover_at:
+            return None
+        c = path_conflict(hover(path.positions[-1], path.end, self.setup.window), pred)
+        return c if c.conflict else None
+
     def decide_leg(self, T: float, retry: bool = False) -> None:
         """Waypoint (or retry) decision at rest or passing a waypoint: plans the rest of the leg."""
         s = self.setup
@@ -303,14 +318,22 @@ class ClosedLoop:
             c = None
         else:
             c = path_conflict(sched, est.prediction)
-            self._log_check(T, c, est.prediction, path="scheduled leg")
-            if not (c.conflict or blocked):
+            at_hover = None if c.conflict else self._hover_conflict(sched, est.prediction)
+            self._log_check(T, at_hover or c, est.prediction,
+                            path="scheduled leg" if at_hover is None else "hover after the leg")
+            if not (c.conflict or at_hover is not None or blocked):
                 return self._fly_scheduled(T, sched, tf_sched)
             if c.conflict:
                 self._record_conflict(T, c, est.prediction)
+            elif at_hover is not None and not blocked:
+                return self.fallback(T, est.prediction, "the hover at the waypoint conflicts")
         path = self.planner.solve_leg(T, self._leg(T, tf_sched), est.obstacles, est.prediction,
                                       c, None, "retry" if retry else "avoid")
-        if path is not None:
+        late = None if path is None else self._hover_conflict(path, est.prediction)
+        if late is not None:
+            self._log_check(T, late, est.prediction, path="hover after the plan")
+            self.fallback(T, est.prediction, "the hover at the waypoint conflicts")
+        elif path is not None:
             self.plan.set(path, PlanKind.AVOID, T)
             self.log.event(T, "fly_plan", kind=PlanKind.AVOID.value, tf=path.end - T)
         else:
@@ -338,13 +361,17 @@ class ClosedLoop:
         if (c.conflict and self.plan.kind is not PlanKind.SCHEDULED
                 and c.margin > -o.recheck_tolerance):
             c = c._replace(conflict=False)
+        at_hover = None if c.conflict else self._hover_conflict(remaining, est.prediction)
+        c = at_hover or c
         if not quiet or c.conflict:
-            self._log_check(T, c, est.prediction, path="remaining plan", reasons=reasons)
+            self._log_check(T, c, est.prediction, reasons=reasons,
+                            path="remaining plan" if at_hover is None else "hover after the leg")
         if not (c.conflict or (o.replan_policy == "always" and "corridor" in reasons)):
             if not quiet:
                 self.log.event(T, "plan_clear", reasons=reasons)
-        elif rest < 1e-3:
-            self.fallback(T, est.prediction, "conflict at the leg's end")
+        elif rest < 1e-3 or at_hover is not None:
+            self.fallback(T, est.prediction, "conflict at the leg's end"
+                          if rest < 1e-3 else "the hover at the waypoint conflicts")
         else:
             self._replan(T, tf_sched, est, c, remaining, changed="corridor" in reasons)
 
