@@ -20,6 +20,7 @@ Threads: XLA's CPU client without its multi-threaded Eigen path, OpenBLAS/OpenMP
     python bench/batch.py --quick      # batches 1, 64, 256; a few minutes
     python bench/batch.py              # batches 1, 64, 256, 1024
     python bench/batch.py --quick --batch 256 --no-restarts   # the solver without restarts
+    python bench/batch.py --batch 64 256 --compaction   # with and without pool compaction
 """
 
 from __future__ import annotations
@@ -99,13 +100,15 @@ def loop_rate(problems, config, count, options=None):
     return count / (time.perf_counter() - t0), converged / count
 
 
-def throughput(problems, config, sizes, slice_iters, devices, options=None):
+def throughput(problems, config, sizes, slice_iters, devices, options=None, compact_below=None):
     from jaxavoid import batch
 
     rows = []
     for size in sizes:
         sub = batch.take(problems, np.arange(size))
-        policy = batch.IterationPolicy(chunk_size=size, slice_iters=slice_iters, min_lanes=1)
+        compaction = {} if compact_below is None else {"compact_below": compact_below}
+        policy = batch.IterationPolicy(chunk_size=size, slice_iters=slice_iters, min_lanes=1,
+                                       **compaction)
         t0 = time.perf_counter()
         batch.solve_batch(sub, config, options, policy=policy, devices=devices)
         first = time.perf_counter() - t0
@@ -175,6 +178,10 @@ def main(argv=None):
     parser.add_argument("--no-restarts", action="store_true",
                         help="solver without restarts (SolverOptions(restart_seeds=())): "
                              "throughput of the loop and the batches only, printed, no files")
+    parser.add_argument("--compaction", action="store_true",
+                        help="throughput with the pool compaction (the default policy) and "
+                             "without it (IterationPolicy(compact_below=0): one pool size, "
+                             "every member's result independent of the batch), printed, no files")
     args = parser.parse_args(argv)
     jax = _jax()
     import jaxavoid as ja
@@ -188,6 +195,12 @@ def main(argv=None):
     ipopt_count = args.ipopt_count or (8 if args.quick else 24)
     problems, _, _ = _problems(max(sizes + [loop_count, ipopt_count]), args.seed, args.nstep)
     config = ja.Config(nstep=args.nstep)
+    if args.compaction:
+        for compact_below in (None, 0.0):
+            print(f"compact_below={'default' if compact_below is None else compact_below}:")
+            throughput(problems, config, sizes, args.slice,
+                       1 if args.host_devices <= 1 else None, compact_below=compact_below)
+        return
     if args.no_restarts:
         options = ja.SolverOptions(restart_seeds=())
         rate, _ = loop_rate(problems, config, loop_count, options)

@@ -253,6 +253,35 @@ def test_multistart_never_worse_than_the_straight_line_seed(hall, singles):
     assert best == np.min(res.objective[0][ok])
 
 
+def test_a_members_result_does_not_depend_on_its_lane_or_neighbours():
+    """In one pool size (no compaction), a member's iterations, status and plan are bitwise
+    the same whichever members share the pool and whichever lane it takes, also when it is
+    refilled into a lane mid-run."""
+    from jaxavoid.batch.trees import stack, take
+
+    problems, config, _ = batch.random_problems(7, seed=11, nstep=NSTEP, horizontal_only=True)
+    flat = IterationPolicy(chunk_size=4, slice_iters=SLICE, compact_below=0.0)
+    first = batch.solve_batch(problems, config, policy=flat).solution
+    pick = int(np.argmax(np.asarray(first.status) == Status.CONVERGED))
+    member = take(problems, pick)
+    others = [take(problems, i) for i in range(7) if i != pick]
+    runs = []
+    for lane, neighbours in ((0, others[:3]), (3, others[3:]), (2, others[1:4]),
+                             (5, others[:5])):  # the last: refilled after a member finishes
+        members = list(neighbours)
+        members.insert(lane, member)
+        res = batch.solve_batch(stack(members), config, policy=flat)
+        sol = res.solution
+        runs.append((int(sol.iterations[lane]), int(sol.status[lane]),
+                     np.asarray(sol.x[lane])))
+        assert res.stats.pools == (4,)
+    iterations, status, x = runs[0]
+    assert status == Status.CONVERGED and iterations == int(first.iterations[pick])
+    for it, st, xs in runs[1:]:
+        assert (it, st) == (iterations, status)
+        assert np.array_equal(xs, x)
+
+
 def test_multistart_fallback_round_solves_what_the_default_seeds_miss():
     """Random rooms (seed 2) whose members 51, 56 and 62 no default seed solves; member 0 is
     solved in the first round and gets no fall-back solves."""

@@ -25,6 +25,15 @@ class IterationPolicy:
       compact_below: when no member waits and at most this fraction of the lanes is busy, the
         busy lanes move to a pool ``1 / compact_below`` times smaller (0 disables compaction).
       min_lanes: smallest pool compaction goes down to.
+
+    Reproducibility: in one pool size every lane computes alike, so a member's iterations and
+    result do not depend on the members beside it or on its lane. XLA's rounding differs
+    slightly between batch shapes, though, and compaction moves the busy members to smaller
+    pools at a time the other members decide: a member that wanders for hundreds of
+    iterations near failure may then end differently (well-conditioned ones agree to the
+    solver's tolerance). ``compact_below=0`` keeps one pool size, and every member's result is
+    independent of the batch, at the price of the straggler tail (``python bench/batch.py
+    --batch 64 256 --compaction`` compares the throughputs).
     """
 
     chunk_size: int = 64
