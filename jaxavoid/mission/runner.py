@@ -283,8 +283,9 @@ class ClosedLoop:
         one, or None: a plan is only clear when the UAV may also hover at its end (a walker
         that crosses the waypoint just after the arrival meets a UAV at rest, too late for an
         evasive stop, and a re-plan of the leg cannot move the hover)."""
-        if self.leg + 1 not in self.setup.route.hover_at:
-            return None
+        target = self.leg + 1
+        if target not in self.setup.route.hover_at or target == len(self.setup.route.tf_sched):
+            return None  # no hover there (the route's end completes the mission)
         c = path_conflict(hover(path.positions[-1], path.end, self.setup.window), pred)
         return c if c.conflict else None
 
