@@ -186,6 +186,26 @@ def test_a_walker_predicted_to_cross_the_hover_waypoint_is_waited_for():
     assert r.status == "completed" and r.safe, r.obstacle_distances
 
 
+def test_no_hover_is_checked_after_the_last_leg():
+    import dataclasses
+
+    from jaxavoid.world.scenario import ObstacleSpec
+
+    # This person reaches the route's end, (17, 6, 1.2), 3 s after the UAV does (t = 9 s): a
+    # hover there would conflict, but the mission completes on arrival, even though
+    # route.hover_at lists the last waypoint.
+    walker = ObstacleSpec(name="walker", coeffs=((17.0, 0.0), (11.4, -0.6), (1.2, 0.0)),
+                          radius=0.3, d_safety=1.0)
+    scenario = _with_walker(walker)
+    scenario = dataclasses.replace(
+        scenario, route=dataclasses.replace(scenario.route, hover_at=(1, 2)))
+    r = run_mission(scenario, MissionOptions(nstep=NSTEP))
+    assert not [e for e in r.events if e["event"] == "conflict_check"
+                and e["path"].startswith("hover after")], r.events
+    assert not [e for e in r.events if e["event"] in ("fallback_hold", "fallback_brake")]
+    assert r.status == "completed" and r.safe
+
+
 def test_a_walker_heading_for_the_hovering_uav_is_evaded():
     from jaxavoid.world.scenario import MotionChange, ObstacleSpec
 
