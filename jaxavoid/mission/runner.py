@@ -320,7 +320,7 @@ class ClosedLoop:
         else:
             c = path_conflict(sched, est.prediction)
             at_hover = None if c.conflict else self._hover_conflict(sched, est.prediction)
-            self._log_check(T, at_hover or c, est.prediction,
+            self._log_check(T, c if at_hover is None else at_hover, est.prediction,
                             path="scheduled leg" if at_hover is None else "hover after the leg")
             if not (c.conflict or at_hover is not None or blocked):
                 return self._fly_scheduled(T, sched, tf_sched)
@@ -363,7 +363,7 @@ class ClosedLoop:
                 and c.margin > -o.recheck_tolerance):
             c = c._replace(conflict=False)
         at_hover = None if c.conflict else self._hover_conflict(remaining, est.prediction)
-        c = at_hover or c
+        c = c if at_hover is None else at_hover
         if not quiet or c.conflict:
             self._log_check(T, c, est.prediction, reasons=reasons,
                             path="remaining plan" if at_hover is None else "hover after the leg")
