@@ -13,7 +13,7 @@ from jaxavoid import campaign
 from jaxavoid.batch.trees import take
 from jaxavoid.campaign import oracle
 from jaxavoid.errors import InvalidProblemError
-from jaxavoid.mission import MissionOptions
+from jaxavoid.mission import MissionOptions, run_mission
 from jaxavoid.mission.geometry import evade, max_acceleration
 from jaxavoid.world.path import Path
 from jaxavoid.world.scenario import PAPER_CASES, ObstacleSpec, load_scenario
@@ -303,3 +303,23 @@ def test_generated_missions_fly_safely(horizontal_only):
         outcome = campaign.fly(scenario, sigma, i, options=MissionOptions(preflight="plan"))
         assert outcome.status in ("completed", "aborted"), outcome
         assert not outcome.collision and not outcome.violation, outcome
+
+
+def test_a_start_taken_for_a_smooth_motion_is_tested_again_later():
+    """Generated 3D case 20 with its deviation (``bench/closed_loop_generated.py``): a person
+    who stood still starts walking. The first corridor exit's refit takes the motion as smooth
+    (a quadratic through the standing and the first steps); a later fit finds the change
+    (a deferred ``motion_change``) and the mission keeps d_safety. Without the later test the
+    quadratic's growing speed estimate brought the UAV 0.119 m inside d_safety."""
+    from jaxavoid.campaign import missions
+
+    scenarios, _ = missions.generated_scenarios(21, seed=0, horizontal_only=False)
+    scenario = scenarios[20]
+    sigma, deviation = missions.draw_flight(scenario, 0, False, 20)
+    flown = campaign.deviate(campaign.with_sigma(scenario, sigma), deviation)
+    result = run_mission(flown, MissionOptions(preflight="plan", seed=100_020))
+    changes = [e for e in result.events if e["event"] in ("motion_smooth", "motion_change")
+               and e["obstacle"] == "late crosser"]
+    assert [e["event"] for e in changes[:2]] == ["motion_smooth", "motion_change"], changes
+    assert changes[1]["deferred"] and changes[1]["onset"] <= changes[1]["time"]
+    assert result.safe and result.status == "completed"

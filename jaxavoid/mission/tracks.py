@@ -154,6 +154,8 @@ class Track:
         ...), or None before the first.
       exceed: consecutive samples outside the corridor; first_exceed: time of the first, s.
       pending_refit: a corridor exit waits for a refit.
+      suspect: onset of the last corridor exit that its refit took as a smooth motion, still
+        tested at the later fits (``-inf``: none), s.
     """
 
     index: int
@@ -168,6 +170,7 @@ class Track:
     exceed: int = 0
     first_exceed: float = np.nan
     pending_refit: bool = False
+    suspect: float = -np.inf
 
     def add(self, t: float, p: ArrayLike) -> None:
         """Appends a sample at time ``t`` s, position ``p`` ``(3,)`` m."""
@@ -504,22 +507,31 @@ class TrackSet:
         exit (a smooth motion, e.g. an acceleration the window could not reveal); when that fit
         is inconsistent with the sensor noise (chi-square), or misses the samples since the
         exit on one side (:func:`recent_bias`), the exit is taken as a change of motion and the
-        track is fitted from the samples after it.
+        track is fitted from the samples after it. An exit taken as smooth stays suspect: the
+        same test runs at every later fit while the history still reaches before it (a walker
+        that starts moving fits a quadratic for a few samples, and then less and less).
         """
         tracks = self.usable(T, uav, at_waypoint)
         if not tracks:
             return None
         settings = self.rules.fit
+        for tr in tracks:
+            if tr.pending_refit or T - tr.suspect > settings.window_s:
+                tr.suspect = -np.inf
         smooth = [tr.prev_onset if tr.pending_refit else tr.onset for tr in tracks]
         obstacles, info, raw = fit_tracks(tracks, T, horizon, settings, onsets=smooth)
-        change = [tr.pending_refit and (not r["consistent"] or recent_bias(
-            tr, r, tr.onset, settings.sigma)) for tr, r in zip(tracks, raw)]
-        for tr, ch in zip(tracks, change):
-            if tr.pending_refit:
+        tested = [tr.onset if tr.pending_refit else tr.suspect for tr in tracks]
+        change = [since > -np.inf and (not r["consistent"] or recent_bias(
+            tr, r, since, settings.sigma)) for tr, r, since in zip(tracks, raw, tested)]
+        for tr, ch, since in zip(tracks, change, tested):
+            if tr.pending_refit or ch:
                 self.log.event(T, "motion_change" if ch else "motion_smooth", obstacle=tr.name,
-                               onset=tr.onset if ch else tr.prev_onset)
-                if not ch:
-                    tr.onset = tr.prev_onset
+                               onset=since if ch else tr.prev_onset,
+                               deferred=not tr.pending_refit)
+            if ch:
+                tr.onset, tr.suspect = since, -np.inf
+            elif tr.pending_refit:
+                tr.onset, tr.suspect = tr.prev_onset, since
         if any(change):
             obstacles, info, raw = fit_tracks(tracks, T, horizon, settings,
                                               onsets=[tr.onset for tr in tracks])
