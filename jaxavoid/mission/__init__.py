@@ -3,8 +3,8 @@
 In: a :class:`~jaxavoid.world.Scenario` and :class:`MissionOptions`. Out: a
 :class:`MissionResult` (flown path, plans, decisions, clearances, report).
 Parts: ``options`` (the settings), ``setup`` (what a mission fixes), ``tracks`` (sampling,
-corridor test, fitting),
-``planner`` (starts and solves), ``plan`` (plan state), ``runner`` (fly, decide, fall back),
+corridor test, fitting), ``planner`` (starts and solves), ``plan`` (plan state), ``runner``
+(fly, decide, fall back),
 ``fallback`` (the brake or evasive stop of a fallback),
 ``summary`` (result and scores), ``geometry`` (distances, braking), ``log`` (records),
 ``uav`` (the kinematic or simulated UAV), ``pool`` (many missions in several processes).

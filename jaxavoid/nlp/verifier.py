@@ -21,6 +21,7 @@ Everything is ``jax.numpy`` with fixed shapes, so ``verify`` runs under ``jit`` 
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -188,7 +189,7 @@ def _horner(coeffs: list, t: jnp.ndarray) -> jnp.ndarray:
 
 
 def _obstacle_gap(problem: Problem, p0: jnp.ndarray, p1: jnp.ndarray, t0: jnp.ndarray,
-                  t1: jnp.ndarray):
+                  t1: jnp.ndarray) -> Callable[[jnp.ndarray], jnp.ndarray]:
     """``gap(t)``: ``distance - d(t)`` between the UAV on segment ``p0 -> p1`` (times t0..t1)
     and the obstacles, for query times ``t (S, K, M)`` seconds, ``(S, K, M)`` metres.
 
