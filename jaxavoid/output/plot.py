@@ -82,6 +82,20 @@ def _figure(width, height):
     return fig
 
 
+def _fit_height(fig: Figure, pad_px: float = 4.0) -> None:
+    """Grows ``fig`` in height until everything drawn lies inside it. Constrained layout
+    places an equal-aspect axes inside its slot, and a legend hung below it at a fixed gap can
+    then end a few pixels below the figure."""
+    for _ in range(3):
+        fig.canvas.draw()
+        tight = fig.get_tightbbox(fig.canvas.get_renderer()).transformed(fig.dpi_scale_trans)
+        spill = max(fig.bbox.y0 - tight.y0, tight.y1 - fig.bbox.y1, 0.0)
+        if spill <= 0.0:
+            return
+        width, height = fig.get_size_inches()
+        fig.set_size_inches(width, height + (spill + pad_px) / fig.dpi)
+
+
 def _is_static(positions):
     return float(np.max(np.ptp(positions, axis=0))) < STATIC_M
 
@@ -367,6 +381,7 @@ def scenario_figure_object(results: Sequence[MissionResult],
         plot_side_view(fig.add_subplot(gs[1, :]), results, labels)
         plot_top_view(fig.add_subplot(gs[2, :]), results, labels)
     fig.suptitle(textwrap.fill(sc.description, 120), fontsize=8)
+    _fit_height(fig)
     return fig
 
 
