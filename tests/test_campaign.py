@@ -323,3 +323,16 @@ def test_a_start_taken_for_a_smooth_motion_is_tested_again_later():
     assert [e["event"] for e in changes[:2]] == ["motion_smooth", "motion_change"], changes
     assert changes[1]["deferred"] and changes[1]["onset"] <= changes[1]["time"]
     assert result.safe and result.status == "completed"
+
+
+def test_a_walker_that_turns_is_refitted_with_a_velocity():
+    """``bench/closed_loop.py`` deviating hall_oblique 8: the walker turns by 71 deg and leaves
+    its corridor 4 samples later, at a periodic re-check. The refit from those 4 samples used
+    to be order 0 (the order test needs 5 for a velocity): it predicted the walker standing
+    still, the re-plan flew into its new path, and the UAV came 0.285 m inside contact. The
+    refit after a change is now order 1 at least, and the UAV keeps clear of contact."""
+    deviation = campaign.Deviation(kind="turn", obstacle=0, time=2.2566525077496387,
+                                   angle=1.2364043794034658)
+    outcome = campaign.fly(load_scenario("hall_oblique"), 0.05, 100_008, deviation)
+    assert outcome.status == "completed" and not outcome.collision, outcome
+    assert outcome.min_contact_margin > 0.1, outcome

@@ -427,3 +427,40 @@ def test_bad_conflict_input():
     leg = make_leg([5.0, 6.0, 1.2], [17.0, 6.0, 1.2], 0.0)
     with pytest.raises(PerceptionError, match="leg.tf_sched"):
         co.find_conflict(leg, make_obstacles())
+
+
+def test_a_lowest_order_gives_the_few_samples_after_a_turn_a_velocity():
+    """Four samples of a walker at 1 m/s (sigma 0.05 m): the order test cannot take order 1
+    (it needs 1 + 1 + min_dof = 5), so the default fit predicts the walker standing still.
+    With ``min_order=1`` (under ``jit`` and ``vmap``) the velocity is fitted, within three of
+    its standard errors over many draws, and the prediction 1 s ahead holds within five of
+    its own standard deviations. A floor above what the samples allow (one spare degree of
+    freedom) is lowered, and ``min_order=0`` changes nothing."""
+    draws = 500
+    t = np.array([-0.3, -0.2, -0.1, 0.0])
+    c = np.array([[5.0, -1.0, 0.0], [2.0, 0.2, 0.0], [1.2, 0.0, 0.0]])
+    truth = np.polynomial.polynomial.polyval(t, c.T).T
+    rng = np.random.default_rng(5)
+    noisy = truth[None] + SIGMA * rng.standard_normal((draws,) + truth.shape)
+    valid = np.ones((draws, t.size), bool)
+
+    @jax.jit
+    def fits(positions, valid, floor):
+        return jax.vmap(lambda p, v: tr.fit_track(jnp.asarray(t), p, v, SIGMA,
+                                                  min_order=floor))(positions, valid)
+
+    plain = fits(noisy, valid, jnp.zeros(3, jnp.int32))
+    np.testing.assert_array_equal(np.asarray(plain.order), 0)
+    default = jax.vmap(lambda p, v: tr.fit_track(jnp.asarray(t), p, v, SIGMA))(noisy, valid)
+    np.testing.assert_array_equal(np.asarray(plain.coeffs), np.asarray(default.coeffs))
+    floored = fits(noisy, valid, jnp.array([1, 1, 0], jnp.int32))
+    np.testing.assert_array_equal(np.asarray(floored.order)[:, :2], 1)
+    velocity = np.asarray(floored.coeffs)[:, :2, 1]
+    sd = np.sqrt(np.asarray(floored.cov)[:, :2, 1, 1])
+    assert np.mean(np.abs(velocity - c[:2, 1]) <= 3.0 * sd) > 0.98
+    mean, spread = jax.vmap(lambda f: tr.predict(f, jnp.array([1.0])))(floored)
+    ahead = np.polynomial.polynomial.polyval(np.array([1.0]), c.T).T[0]
+    err = np.linalg.norm(np.asarray(mean)[:, 0] - ahead, axis=-1)
+    assert np.all(err <= 5.0 * np.asarray(spread)[:, 0])
+    two = np.isin(np.arange(t.size), [0, 3])[None].repeat(draws, 0)
+    np.testing.assert_array_equal(np.asarray(fits(noisy, two, jnp.ones(3, jnp.int32)).order), 0)

@@ -60,12 +60,12 @@ _sense_chunk = jax.jit(sense_all)
 
 @partial(jax.jit, static_argnames=("max_order", "ambiguity"))
 def _fit_core(times, positions, valid, sigma, radius, mask, params, inflation, horizon, alpha,
-              reject, max_order, ambiguity):
+              reject, min_order, max_order, ambiguity):
     """K padded track fits (window times relative to the decision time) and their Obstacles."""
     obstacles, fits = fit_all(Samples(times, positions, valid), sigma, radius, mask=mask,
                               params=params, inflation=inflation, horizon=horizon,
-                              max_order=max_order, alpha=alpha, reject=reject,
-                              ambiguity=ambiguity)
+                              min_order=min_order, max_order=max_order, alpha=alpha,
+                              reject=reject, ambiguity=ambiguity)
     return fits, obstacles
 
 
@@ -257,6 +257,20 @@ class FitSettings(NamedTuple):
     dtype: str = "float64"
 
 
+def after_change_orders(track: Track, onset: float, first: float, t_now: float,
+                        window_s: float) -> np.ndarray:
+    """``(3,)`` lowest polynomial orders of a fit whose window starts at a change of motion:
+    ``onset`` s is within ``window_s`` of ``t_now`` and the first sample of the window, at
+    ``first`` s, is at or after it. Then the horizontal axes, and the vertical one where the
+    track's last fit moved vertically, are fitted at order 1 at least: the few samples after a
+    change cannot show a velocity to the order test, and order 0 would predict a walker that
+    turned, or started walking, as standing still. Zeros otherwise."""
+    if not (onset > t_now - window_s and first >= onset - 1e-6):
+        return np.zeros(3, np.int32)
+    vertical = track.fit is not None and int(track.fit["order"][2]) >= 1
+    return np.array([1, 1, int(vertical)], np.int32)
+
+
 def fit_tracks(tracks: Sequence[Track], t_now: float, horizon: float, settings: FitSettings,
                onsets: Sequence[float] | None = None) -> tuple[Obstacles, list, list]:
     """Fits the given tracks with their latest windows, times relative to ``t_now`` s.
@@ -278,8 +292,9 @@ def fit_tracks(tracks: Sequence[Track], t_now: float, horizon: float, settings: 
     V = np.zeros((k, m), bool)
     radius = np.zeros(k)
     mask = np.zeros(k, bool)
+    floors = np.zeros((k, 3), np.int32)
     for s, tr in enumerate(tracks):
-        onset = None if onsets is None else onsets[s]
+        onset = tr.onset if onsets is None else onsets[s]
         idx = tr.window(t_now, settings.window_s, 1 + MIN_DOF, onset)[-m:]
         n = idx.size
         T[s, :n] = np.asarray(tr.times)[idx] - t_now
@@ -287,13 +302,15 @@ def fit_tracks(tracks: Sequence[Track], t_now: float, horizon: float, settings: 
         V[s, :n] = True
         radius[s] = tr.radius
         mask[s] = n > 0
+        floors[s] = after_change_orders(tr, onset, T[s, 0] + t_now if n else np.inf, t_now,
+                                        settings.window_s)
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     sig = np.broadcast_to(np.asarray(settings.sigma, float).reshape(-1), (3,))
     fits, obstacles = _fit_core(
         f(T), f(P), jnp.asarray(V), f(sig), f(radius), jnp.asarray(mask),
         SafetyParams(*(f(p) for p in settings.params)), f(settings.inflation), f(horizon),
-        f(settings.alpha), f(settings.reject), max_order=settings.max_order,
-        ambiguity=settings.ambiguity,
+        f(settings.alpha), f(settings.reject), jnp.asarray(floors),
+        max_order=settings.max_order, ambiguity=settings.ambiguity,
     )
     d = np.asarray(obstacles.d_safety, float).copy()
     coeffs = np.asarray(obstacles.coeffs)

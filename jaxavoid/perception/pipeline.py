@@ -61,7 +61,7 @@ def sense_all(keys: jax.Array, motions: Motion, times: jax.Array, sensor: Sensor
 
 def fit_all(samples: Samples, sigma: ArrayLike, radius: ArrayLike, *, mask: ArrayLike = None,
             fitted_only: bool = False, params: SafetyParams = SafetyParams(),
-            inflation: ArrayLike = 2.0, horizon: ArrayLike = 0.0,
+            inflation: ArrayLike = 2.0, horizon: ArrayLike = 0.0, min_order: ArrayLike = 0,
             **fit_options: Any) -> tuple[Obstacles, TrackFit]:
     """Track fits of K sample sets and the :class:`Obstacles` built from them (pure, jittable).
 
@@ -72,11 +72,17 @@ def fit_all(samples: Samples, sigma: ArrayLike, radius: ArrayLike, *, mask: Arra
       mask: ``(K,)`` bool, real obstacles (default all).
       fitted_only: also mask the tracks whose fit had too few usable samples (``TrackFit.ok``).
       params, inflation, horizon: the safety distance (see ``obstacles_from_tracks``).
-      fit_options: keyword settings of :func:`~jaxavoid.perception.tracking.fit_track`.
+      min_order: ``()``, ``(K,)`` or ``(K, 3)`` int, each track's lowest order per axis (see
+        :func:`~jaxavoid.perception.tracking.fit_track`).
+      fit_options: other keyword settings of :func:`~jaxavoid.perception.tracking.fit_track`.
     """
+    k = samples.times.shape[0]
+    floors = jnp.asarray(min_order, jnp.int32)
+    floors = jnp.broadcast_to(floors[:, None] if floors.ndim == 1 else floors, (k, 3))
     fits = jax.vmap(
-        lambda s: fit_track(s.times, s.positions, s.valid, sigma, **fit_options)
-    )(samples)
+        lambda s, f: fit_track(s.times, s.positions, s.valid, sigma, min_order=f,
+                               **fit_options)
+    )(samples, floors)
     if fitted_only:
         mask = fits.ok if mask is None else mask & fits.ok
     obstacles = obstacles_from_tracks(fits, radius, mask=mask, params=params,

@@ -22,7 +22,11 @@ Rules (``rule=``), all with the known per-axis noise ``sigma``:
   probability ``1 - 0.9973^n``, so it over-fits as the sampling rate grows.
 
 An order is only allowed when the samples used exceed its number of coefficients by ``min_dof``
-(``n_used >= order + 1 + min_dof``); the search stops at ``max_order``.
+(``n_used >= order + 1 + min_dof``); the search stops at ``max_order``. A lowest order
+(``min_order``) is taken without the test wherever one degree of freedom is spare: the mission
+refits a track from the few samples after a change of motion at order 1 at least, since the
+test alone could only give order 0 there and would predict a walker that turned as standing
+still, with the small covariance of a mean.
 
 Prediction over the horizon (``ambiguity=True``; off by default): the order test asks whether the
 window *shows* a higher order, not whether the prediction may ignore it. A walker who speeds up
@@ -215,6 +219,16 @@ def _axis_fit(R, T, order_a, g_a, sigma_a):
     return T @ gamma, cov, gamma
 
 
+def _order_columns(n_used, orders, min_order, min_dof):
+    """``(tested (D,), floor (3,), colmask (D,))``: the orders the test may take (``min_dof``
+    spare samples), each axis's lowest order (``min_order`` lowered to one spare sample), and
+    the basis columns the fit uses (either)."""
+    tested = n_used >= orders + 1 + min_dof
+    floor = jnp.broadcast_to(jnp.asarray(min_order, jnp.int32), (3,))
+    floor = jnp.clip(floor, 0, jnp.minimum(jnp.maximum(n_used - 2, 0), orders.shape[0] - 1))
+    return tested, floor, tested | (orders <= jnp.max(floor))
+
+
 def _widened(axis_fit, order, g, sigma, coeffs, cov, colmask, max_order, ambiguity):
     """``cov`` with every axis below ``max_order`` (whose next order the samples allow) given
     the next order's covariance plus ``delta delta^T`` (see the module docstring)."""
@@ -240,6 +254,7 @@ def fit_track(
     min_dof: int = 3,
     lookahead: int = 2,
     ambiguity: ArrayLike = False,
+    min_order: ArrayLike = 0,
 ) -> TrackFit:
     """Pure, jittable polynomial track fit of one obstacle (see the module docstring).
 
@@ -258,6 +273,8 @@ def fit_track(
       ambiguity: ``()`` bool, predict an axis fitted below ``max_order`` with the next
         order's covariance plus the two fits' disagreement (see the module docstring); a
         Python ``False`` (the default) leaves the next order's fit out of the program.
+      min_order: ``()`` or ``(3,)`` int, the lowest order per axis, taken untested where one
+        degree of freedom is spare (``n_used >= order + 2``), e.g. after a change of motion.
 
     Returns:
       :class:`TrackFit` with fixed shapes.
@@ -266,8 +283,7 @@ def fit_track(
         raise PerceptionError("fit.rule", rule, f"must be one of {RULES}")
     if lookahead not in (1, 2):
         raise PerceptionError("fit.lookahead", lookahead, "must be 1 or 2")
-    dtype = positions.dtype
-    D = max_order + 1
+    dtype, D = positions.dtype, max_order + 1
     times = jnp.asarray(times, dtype)
     sigma = jnp.broadcast_to(jnp.asarray(sigma, dtype), (3,))
     alpha = jnp.asarray(alpha, dtype)
@@ -278,15 +294,16 @@ def fit_track(
 
     used = _robust_inliers(V, Y, usable, sigma, jnp.asarray(reject, dtype)) if robust else usable
     n_used = jnp.sum(used).astype(jnp.int32)
-    colmask = n_used >= orders + 1 + min_dof
+    tested, floor, colmask = _order_columns(n_used, orders, min_order, min_dof)
     w = (used[:, None] & colmask[None, :]).astype(dtype)
     Yz = jnp.where(used[:, None], Y, 0.0)
     Q, R = jnp.linalg.qr(V * w)
     g = Q.T @ Yz  # (D, 3): coefficients on the orthonormal basis
 
-    flags = _raise_flags(Q, g, Yz, used, sigma, n_used, alpha, rule, colmask, lookahead)
-    raise_k = flags & colmask[1:, None]
+    flags = _raise_flags(Q, g, Yz, used, sigma, n_used, alpha, rule, tested, lookahead)
+    raise_k = flags & tested[1:, None]
     order = jnp.sum(jnp.cumprod(raise_k.astype(jnp.int32), axis=0), axis=0).astype(jnp.int32)
+    order = jnp.maximum(order, floor)
 
     T = _to_monomial(c, h, D, dtype)
     axis_fit = jax.vmap(partial(_axis_fit, R, T), in_axes=(0, 1, 0))
