@@ -142,8 +142,18 @@ def flagged_line(m: dict, head: str, detail: str = "") -> str:
             f"{'violation, ' if m['violation'] else ''}{m['status']}, margin "
             f"{m['min_margin']:.3f} m{detail}: **{m['cause_class'] or 'error'}** "
             f"({m['cause'] or m['error']})"
-            + (f"; oracle: contact {m['oracle_contact']}" if m["oracle_contact"] else "")
+            + (_contact_verdict(m) if m["oracle_contact"] else "")
             + (f"; oracle: d_safety {m['oracle_safety']}" if m["oracle_safety"] else ""))
+
+
+def _contact_verdict(m: dict) -> str:
+    """The oracle's contact verdict of a collision, with its best margin and its verdict from
+    the runner's first reaction to the change."""
+    margin = m.get("oracle_contact_margin", math.nan)
+    best = f" (best margin {margin:+.3f} m)" if math.isfinite(margin) else ""
+    noticed = m.get("oracle_contact_noticed", "")
+    return (f"; oracle: contact {m['oracle_contact']}{best}"
+            + (f", from the runner's first reaction {noticed}" if noticed else ""))
 
 
 def markdown(out: dict, command: str, missions: int, deviating: int,
@@ -214,7 +224,12 @@ def markdown(out: dict, command: str, missions: int, deviating: int,
         f", violations {_verdicts(d['violation_oracle'])} (unavoidable / avoidable / "
         "undecided). *Unavoidable* is certified: no flight within a_max keeps the distance. "
         "*Avoidable* means a steer-and-brake maneuver clear of the prisms keeps it, so the "
-        "runner's reaction is to blame.", "",
+        "runner's reaction is to blame. From the runner's first reaction to the change (its "
+        "corridor exit, conflict or new track), the collisions are "
+        f"{_verdicts(d['collision_oracle_noticed'])} / {d['collision_oracle_noticed']['unnoticed']}"
+        " (unavoidable / avoidable / undecided / never noticed): an unavoidable one there was "
+        "lost to the detection, which needs samples that the noise lets through, not to the "
+        "reaction.", "",
         *kinds, "",
         "## Missions with a collision, a violation or an error", "", *listing, "",
         f"![closest approach]({figure_name})", ""])

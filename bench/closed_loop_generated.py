@@ -128,7 +128,8 @@ def markdown(out: dict, command: str, cases: int) -> str:
         "planner found none), and cases whose obstacle passes within its safety distance of "
         "the UAV while it hovers at the start to sense, before any decision.",
         "", "Causes of the violations: " + str(a["causes"]) + "; oracle verdicts of the "
-        f"collisions {a['collision_oracle']}, of the violations {a['violation_oracle']}.", "",
+        f"collisions {a['collision_oracle']} (from the runner's first reaction to the change "
+        f"{a['collision_oracle_noticed']}), of the violations {a['violation_oracle']}.", "",
         "## Missions with a collision, a violation or an error", "", *listing, ""])
 
 

@@ -336,3 +336,20 @@ def test_a_walker_that_turns_is_refitted_with_a_velocity():
     outcome = campaign.fly(load_scenario("hall_oblique"), 0.05, 100_008, deviation)
     assert outcome.status == "completed" and not outcome.collision, outcome
     assert outcome.min_contact_margin > 0.1, outcome
+
+
+def test_a_collision_carries_the_oracle_at_the_detection_and_at_the_runner_s_reaction():
+    """``bench/closed_loop.py`` deviating hall_perpendicular 20 (sigma 0.1 m): the walker turns
+    by 123 deg 0.54 s before the closest approach. The oracle certifies the contact unavoidable
+    3 sensor periods after the turn, with a negative best margin; the runner reacts later
+    still, and a certificate cannot lapse (the reachable set only shrinks), so it is
+    unavoidable from there too. The summary counts both verdicts."""
+    deviation = campaign.Deviation(kind="turn", obstacle=0, time=2.991608205994426,
+                                   angle=2.1457704502829595)
+    outcome = campaign.fly(load_scenario("hall_perpendicular"), 0.1, 100_020, deviation)
+    assert outcome.collision, outcome
+    assert outcome.oracle_contact == "unavoidable" and outcome.oracle_contact_margin < 0.0
+    assert outcome.oracle_contact_noticed == "unavoidable", outcome
+    summary = campaign.summarize([outcome])
+    assert summary["collision_oracle_noticed"]["unavoidable"] == 1
+    assert sum(summary["collision_oracle_noticed"].values()) == 1

@@ -20,7 +20,9 @@ A collision or violation after a deviation also gets the verdict of
 :func:`jaxavoid.campaign.oracle.oracle`, flown from the UAV's state :data:`DETECTION_SAMPLES`
 sensor periods after the change with the true motion known: ``"unavoidable"`` (certified: no
 flight within ``a_max`` keeps the distance), ``"avoidable"`` (a maneuver keeps it: the
-runner's reaction is to blame) or ``"undecided"``.
+runner's reaction is to blame) or ``"undecided"``. A collision also gets the oracle's best
+margin, and its verdict from the runner's first reaction to the change: a collision that is
+certified unavoidable there was lost to the detection, not to the reaction.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from ..mission import MissionOptions, MissionResult, run_mission
 from ..mission.setup import maneuver_origin
 from ..world.scenario import Scenario
 from .deviations import Deviation, deviate
-from .oracle import oracles
+from .oracle import oracle, oracles
 
 NEAR_MISS = 0.25
 """Margin above ``d_safety`` within which a closest approach counts as a near miss, m."""
@@ -65,6 +67,11 @@ class Outcome:
       wall_s: seconds the simulation took. error: the message of an ``error`` status.
       oracle_contact, oracle_safety: for a collision (a violation) after a deviation, the
         oracle's verdict on keeping the contact distance (``d_safety``); empty otherwise.
+      oracle_contact_margin: for a collision, the oracle's best margin on the contact distance,
+        m (an avoidable one keeps contact by this much; nan otherwise).
+      oracle_contact_noticed: for a collision, the oracle's contact verdict from the runner's
+        first reaction to the change (:func:`cause`'s notice; ``"unnoticed"`` without one):
+        ``"unavoidable"`` there puts the collision on the detection, not on the reaction.
     """
 
     scenario: str
@@ -90,6 +97,8 @@ class Outcome:
     error: str = ""
     oracle_contact: str = ""
     oracle_safety: str = ""
+    oracle_contact_margin: float = math.nan
+    oracle_contact_noticed: str = ""
 
 
 def with_sigma(scenario: Scenario, sigma: float) -> Scenario:
@@ -165,18 +174,25 @@ def score(result: MissionResult, options: MissionOptions) -> dict:
 
 
 def oracle_verdicts(flown: Scenario, deviation: Deviation, result: MissionResult,
-                    options: MissionOptions) -> tuple[str, str]:
-    """``(contact verdict, d_safety verdict)`` of :func:`~jaxavoid.campaign.oracle.oracles` from
-    :data:`DETECTION_SAMPLES` sensor periods after ``deviation`` (empty without one)."""
+                    options: MissionOptions) -> dict:
+    """The oracle's answers on a mission after ``deviation`` (empty without one):
+    ``{"contact", "safety"}``, the :class:`~jaxavoid.campaign.oracle.Avoidance` of the contact
+    distance and of ``d_safety`` from :data:`DETECTION_SAMPLES` sensor periods after the change,
+    and ``"contact_noticed"``, that of the contact distance from the runner's first reaction to
+    it (None when it never reacted)."""
     if deviation.kind == "none" or not flown.obstacles:
-        return "", ""
+        return {}
     period = options.sense_period or 1.0 / flown.sensing.rate_hz
     t_origin = maneuver_origin(flown)
-    T0 = t_origin + deviation.time + DETECTION_SAMPLES * period
+    changed = t_origin + deviation.time
     contact = [options.safety.uav_radius + o.radius for o in flown.obstacles]
     safety = [o.d_safety for o in flown.obstacles]
-    return tuple(a.verdict for a in oracles(flown, result.path, T0, np.array([contact, safety]),
-                                             t_origin))
+    at_detection = oracles(flown, result.path, changed + DETECTION_SAMPLES * period,
+                           np.array([contact, safety]), t_origin)
+    noticed = _noticed(result.events, changed)
+    return dict(contact=at_detection[0], safety=at_detection[1],
+                contact_noticed=None if noticed is None else oracle(
+                    flown, result.path, noticed, np.array(contact), t_origin))
 
 
 def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Deviation(),
@@ -202,15 +218,21 @@ def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Devi
     events = [e["event"] for e in result.events]
     why = cause(flown, deviation, s["closest_time"], options, result.events) \
         if s["violation"] else ("", "")
-    verdicts = oracle_verdicts(flown, deviation, result, options) \
-        if s["violation"] or s["collision"] else ("", "")
+    answers = oracle_verdicts(flown, deviation, result, options) \
+        if s["violation"] or s["collision"] else {}
+    hit = s["collision"] and bool(answers)
+    noticed = answers.get("contact_noticed")
     return Outcome(**base, status=result.status, **s, fallbacks=events.count("fallback_brake"),
                    replans=max(events.count("fly_plan") - 1, 0), solves=len(result.solves),
                    fallback_modes=tuple(e["mode"] for e in result.events
                                         if e["event"] == "fallback_brake"),
                    cause_class=why[0], cause=why[1], wall_s=float(result.wall_time),
-                   oracle_contact=verdicts[0] if s["collision"] else "",
-                   oracle_safety=verdicts[1] if s["violation"] else "")
+                   oracle_contact=answers["contact"].verdict if hit else "",
+                   oracle_safety=answers["safety"].verdict if s["violation"] and answers
+                   else "",
+                   oracle_contact_margin=answers["contact"].best_margin if hit else math.nan,
+                   oracle_contact_noticed=(noticed.verdict if noticed else "unnoticed")
+                   if hit else "")
 
 
 def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
@@ -218,6 +240,7 @@ def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
     probabilities: ``{missions, collisions, violations, near_misses, completed, aborted,
     errors, fallbacks, replans_per_mission, causes: {cause class: violations},
     collision_oracle / violation_oracle: {oracle verdict: collisions / violations},
+    collision_oracle_noticed: {verdict from the runner's notice: collisions},
     p_collision: (p, lo, hi), p_violation: ...,
     min_margin}``."""
     from ..batch.monte_carlo import binomial_ci
@@ -243,6 +266,8 @@ def summarize(outcomes: Sequence[Outcome], level: float = 0.95) -> dict:
         causes={c: sum(o.violation and o.cause_class == c for o in outcomes) for c in CAUSES},
         collision_oracle={v: sum(o.collision and o.oracle_contact == v for o in outcomes)
                           for v in VERDICTS},
+        collision_oracle_noticed={v: sum(o.collision and o.oracle_contact_noticed == v
+                                         for o in outcomes) for v in VERDICTS + ("unnoticed",)},
         violation_oracle={v: sum(o.violation and o.oracle_safety == v for o in outcomes)
                           for v in VERDICTS},
         p_collision=interval(collisions), p_violation=interval(violations),
