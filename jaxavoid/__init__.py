@@ -4,6 +4,7 @@ Units are metres and seconds; trajectories are ``(nstep, 3)`` arrays with time f
 """
 
 from . import nlp as nlp
+from .cache import enable_compilation_cache as enable_compilation_cache
 from .errors import (
     DemonstrationFileError as DemonstrationFileError,
     InvalidProblemError as InvalidProblemError,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -132,6 +133,29 @@ def test_setup_jax_turns_the_persistent_cache_on(tmp_path):
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == [str(tmp_path), "True"]
+
+
+def test_the_public_cache_switch_takes_the_environment_and_survives_a_read_only_place(tmp_path):
+    """``jaxavoid.enable_compilation_cache``, for notebooks and planners: the directory from
+    ``$JAXAVOID_CACHE_DIR`` (created), and a place that cannot be created leaves the cache off
+    with a warning, not an exception (run in a fresh process: the setting is global)."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    script = ("import warnings, jax, jaxavoid as ja\n"
+              "print(ja.enable_compilation_cache())\n"
+              "with warnings.catch_warnings(record=True) as w:\n"
+              "    warnings.simplefilter('always')\n"
+              f"    print(ja.enable_compilation_cache({str(blocker / 'cache')!r}))\n"
+              "print(jax.config.jax_compilation_cache_dir, len(w),\n"
+              "      'disabled' in str(w[0].message))\n")
+    env = {**os.environ, "JAXAVOID_CACHE_DIR": str(tmp_path / "from_env")}
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    first, second, last = out.stdout.strip().splitlines()
+    assert first == str(tmp_path / "from_env") and (tmp_path / "from_env").is_dir()
+    assert second == "None"
+    assert last.split() == [str(tmp_path / "from_env"), "1", "True"]
 
 
 def test_run_says_it_is_compiling_and_for_how_long(tmp_path, capsys):

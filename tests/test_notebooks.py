@@ -2,7 +2,8 @@
 
 Executed with nbclient on the ``python3`` kernel; jupyter_client starts it with this test's own
 interpreter (the venv), and ``JAXAVOID_SMALL=1`` shrinks the studies. Each notebook compiles
-its own solve programs in a fresh kernel: together they take about 5-6 minutes on two
+its own solve programs in a fresh kernel, into a persistent compilation cache of its own
+(``$JAXAVOID_CACHE_DIR`` in the test's directory): together they take about 5-6 minutes on two
 shared CPU cores.
 """
 
@@ -40,6 +41,8 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXAVOID_SMALL", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")
+    cache = tmp_path / "compilation_cache"
+    monkeypatch.setenv("JAXAVOID_CACHE_DIR", str(cache))
     # the kernel runs in tmp_path: make it import this checkout's jaxavoid, not whichever one
     # the interpreter has installed
     root = str(Path(__file__).resolve().parent.parent)
@@ -54,3 +57,5 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
               if o.output_type == "error"]
     assert not errors
+    # the notebook turns the persistent compilation cache on: its solver programs are kept
+    assert cache.is_dir() and any(cache.iterdir()), f"{path.name}: nothing cached"

@@ -34,6 +34,12 @@ class IterationPolicy:
     solver's tolerance). ``compact_below=0`` keeps one pool size, and every member's result is
     independent of the batch, at the price of the straggler tail (``python bench/batch.py
     --batch 64 256 --compaction`` compares the throughputs).
+
+    Compilation: every pool size of :meth:`ladder` is a program of its own, compiled on first
+    use (about 15 s each on a 2-core CPU). A first call in a process is mostly compilation
+    unless the persistent cache holds the programs (:func:`jaxavoid.enable_compilation_cache`);
+    a smaller ``compact_below`` compiles fewer sizes for a slower tail (``python
+    bench/first_call.py`` measures both).
     """
 
     chunk_size: int = 64

@@ -20,14 +20,16 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import os
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
+
+from ..cache import DEFAULT_CACHE_DIR, enable_compilation_cache
 
 if TYPE_CHECKING:
     from ..batch.policy import IterationPolicy
@@ -36,7 +38,6 @@ Written = TypeVar("Written")
 
 COMPILE_MESSAGE = "compiling (first call; cached for next time)"
 EXIT_FALLBACK = 3
-DEFAULT_CACHE = os.path.join("~", ".cache", "jaxavoid", "jax")
 
 
 class Subparsers(Protocol):
@@ -59,14 +60,11 @@ def setup_jax(args: argparse.Namespace | None = None) -> ModuleType:
         jax.config.update("jax_enable_x64", True)
     if getattr(args, "no_cache", False):
         return jax
-    d = (getattr(args, "cache_dir", None) or os.environ.get("JAXAVOID_CACHE_DIR")
-         or os.path.expanduser(DEFAULT_CACHE))
-    try:
-        os.makedirs(d, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", d)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    except OSError as e:  # read-only home: run without the cache
-        print(f"warning: compilation cache disabled ({e})", file=sys.stderr)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        enable_compilation_cache(getattr(args, "cache_dir", None))
+    for w in caught:  # read-only home: run without the cache
+        print(f"warning: {w.message}", file=sys.stderr)
     return jax
 
 
@@ -84,7 +82,7 @@ def point_argument(text: str) -> tuple:
 def add_cache_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache-dir", default=None,
                    help=f"persistent XLA compilation cache (default $JAXAVOID_CACHE_DIR or "
-                        f"{DEFAULT_CACHE})")
+                        f"{DEFAULT_CACHE_DIR})")
     p.add_argument("--no-cache", action="store_true", help="do not use the compilation cache")
 
 

@@ -302,7 +302,7 @@ def fit_tracks(tracks: Sequence[Track], t_now: float, horizon: float, settings: 
         V[s, :n] = True
         radius[s] = tr.radius
         mask[s] = n > 0
-        floors[s] = after_change_orders(tr, onset, T[s, 0] + t_now if n else np.inf, t_now,
+        floors[s] = after_change_orders(tr, onset, T[s, 0] + t_now if n else -np.inf, t_now,
                                         settings.window_s)
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     sig = np.broadcast_to(np.asarray(settings.sigma, float).reshape(-1), (3,))
