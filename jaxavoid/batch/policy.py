@@ -39,7 +39,10 @@ class IterationPolicy:
     use (about 15 s each on a 2-core CPU). A first call in a process is mostly compilation
     unless the persistent cache holds the programs (:func:`jaxavoid.enable_compilation_cache`);
     a smaller ``compact_below`` compiles fewer sizes for a slower tail (``python
-    bench/first_call.py`` measures both).
+    bench/first_call.py`` measures both). On a 2-core CPU, batches of 256-1024 members in a
+    64-lane pool also ran faster warm with ``compact_below=0.25`` (ladder 64, 16, 4) than with
+    the default, and a batch of one pool's worth (64) slower
+    (``bench/results/first_call*.md``).
     """
 
     chunk_size: int = 64
