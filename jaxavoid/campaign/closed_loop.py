@@ -173,13 +173,13 @@ def score(result: MissionResult, options: MissionOptions) -> dict:
                 min_contact_margin=contact, closest_time=when, prism_clearance=prism)
 
 
-def oracle_verdicts(flown: Scenario, deviation: Deviation, result: MissionResult,
-                    options: MissionOptions) -> dict:
+def oracle_answers(flown: Scenario, deviation: Deviation, result: MissionResult,
+                   options: MissionOptions, collided: bool) -> dict:
     """The oracle's answers on a mission after ``deviation`` (empty without one):
     ``{"contact", "safety"}``, the :class:`~jaxavoid.campaign.oracle.Avoidance` of the contact
     distance and of ``d_safety`` from :data:`DETECTION_SAMPLES` sensor periods after the change,
-    and ``"contact_noticed"``, that of the contact distance from the runner's first reaction to
-    it (None when it never reacted)."""
+    and, when the mission ``collided``, ``"contact_noticed"``: that of the contact distance from
+    the runner's first reaction to it (None when it never reacted)."""
     if deviation.kind == "none" or not flown.obstacles:
         return {}
     period = options.sense_period or 1.0 / flown.sensing.rate_hz
@@ -189,10 +189,12 @@ def oracle_verdicts(flown: Scenario, deviation: Deviation, result: MissionResult
     safety = [o.d_safety for o in flown.obstacles]
     at_detection = oracles(flown, result.path, changed + DETECTION_SAMPLES * period,
                            np.array([contact, safety]), t_origin)
-    noticed = _noticed(result.events, changed)
-    return dict(contact=at_detection[0], safety=at_detection[1],
-                contact_noticed=None if noticed is None else oracle(
-                    flown, result.path, noticed, np.array(contact), t_origin))
+    answers = dict(contact=at_detection[0], safety=at_detection[1])
+    if collided:
+        noticed = _noticed(result.events, changed)
+        answers["contact_noticed"] = None if noticed is None else oracle(
+            flown, result.path, noticed, np.array(contact), t_origin)
+    return answers
 
 
 def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Deviation(),
@@ -218,7 +220,7 @@ def fly(scenario: Scenario, sigma: float, seed: int, deviation: Deviation = Devi
     events = [e["event"] for e in result.events]
     why = cause(flown, deviation, s["closest_time"], options, result.events) \
         if s["violation"] else ("", "")
-    answers = oracle_verdicts(flown, deviation, result, options) \
+    answers = oracle_answers(flown, deviation, result, options, s["collision"]) \
         if s["violation"] or s["collision"] else {}
     hit = s["collision"] and bool(answers)
     noticed = answers.get("contact_noticed")

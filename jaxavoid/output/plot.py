@@ -87,7 +87,7 @@ def _fit_height(fig: Figure, pad_px: float = 4.0) -> None:
     places an equal-aspect axes inside its slot, and a legend hung below it at a fixed gap can
     then end a few pixels below the figure."""
     for _ in range(3):
-        fig.canvas.draw()
+        fig.draw_without_rendering()  # runs the layout; the pixels are drawn once, on saving
         tight = fig.get_tightbbox(fig.canvas.get_renderer()).transformed(fig.dpi_scale_trans)
         spill = max(fig.bbox.y0 - tight.y0, tight.y1 - fig.bbox.y1, 0.0)
         if spill <= 0.0:
