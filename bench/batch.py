@@ -63,11 +63,13 @@ def _jax():
     return jax
 
 
-def _problems(count, seed, nstep):
+def random_rooms(count, seed, nstep, dtype="float64"):
+    """The benchmark's problems: ``random_problems`` with 3-15 boxes, 30 % of the legs through
+    a box; ``(batched Problem, Config, scenes)``."""
     from jaxavoid import batch
 
     return batch.random_problems(count, seed=seed, nstep=nstep, min_boxes=3, max_boxes=15,
-                                 blocked=0.3)
+                                 blocked=0.3, dtype=dtype)
 
 
 def ipopt_rate(problems, config, count):
@@ -100,14 +102,19 @@ def loop_rate(problems, config, count, options=None):
     return count / (time.perf_counter() - t0), converged / count
 
 
-def throughput(problems, config, sizes, slice_iters, devices, options=None, compact_below=None):
+def throughput(problems, config, sizes, slice_iters, devices, options=None, compact_below=None,
+               chunk=None):
+    """Rows of ``solve_batch`` throughput, one per batch size: a first call (compilation) and a
+    warm one. The lane pool is as wide as the batch, or ``chunk`` lanes where that is fewer;
+    ``compact_below`` None is the policy's default."""
     from jaxavoid import batch
 
     rows = []
     for size in sizes:
         sub = batch.take(problems, np.arange(size))
         compaction = {} if compact_below is None else {"compact_below": compact_below}
-        policy = batch.IterationPolicy(chunk_size=size, slice_iters=slice_iters, min_lanes=1,
+        lanes = size if chunk is None else min(size, chunk)
+        policy = batch.IterationPolicy(chunk_size=lanes, slice_iters=slice_iters, min_lanes=1,
                                        **compaction)
         t0 = time.perf_counter()
         batch.solve_batch(sub, config, options, policy=policy, devices=devices)
@@ -122,7 +129,8 @@ def throughput(problems, config, sizes, slice_iters, devices, options=None, comp
             mean_iterations=float(np.mean(res.solution.iterations)), calls=st.calls,
             lane_iterations=st.lane_iterations, useful_iterations=st.useful_iterations,
             lane_efficiency=st.efficiency, lane_us=1e6 * st.device_s / max(st.lane_iterations, 1),
-            host_ms_per_call=1e3 * st.host_s / max(st.calls, 1), pools=list(st.pools)))
+            host_ms_per_call=1e3 * st.host_s / max(st.calls, 1), pools=list(st.pools),
+            lanes=lanes))
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -193,7 +201,7 @@ def main(argv=None):
     sizes = args.batch or ([1, 64, 256] if args.quick else [1, 64, 256, 1024])
     loop_count = args.loop_count or (32 if args.quick else 128)
     ipopt_count = args.ipopt_count or (8 if args.quick else 24)
-    problems, _, _ = _problems(max(sizes + [loop_count, ipopt_count]), args.seed, args.nstep)
+    problems, _, _ = random_rooms(max(sizes + [loop_count, ipopt_count]), args.seed, args.nstep)
     config = ja.Config(nstep=args.nstep)
     if args.compaction:
         for compact_below in (None, 0.0):
