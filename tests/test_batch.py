@@ -282,6 +282,26 @@ def test_a_members_result_does_not_depend_on_its_lane_or_neighbours():
         assert np.array_equal(xs, x)
 
 
+def test_lane_states_reach_the_host_alike_gathered_on_the_device_or_indexed_there():
+    """``lanes_to_host`` (how a pool retires and compacts lanes): the rows gathered by the
+    device program (an accelerator's path, its index padded to a power of two) are the rows the
+    host indexes, for any set of lanes."""
+    from jaxavoid.batch.lanes import lanes_to_host
+    from jaxavoid.solver import init, step
+
+    problems, config, _ = batch.random_problems(6, seed=5, nstep=NSTEP, horizontal_only=True)
+    states = jax.jit(jax.vmap(lambda p: step(init(p, config))))(problems)
+    for lanes in (np.array([4]), np.array([0, 5, 2]), np.arange(6), np.array([3, 3, 1, 0, 2])):
+        host = lanes_to_host(states, lanes, on_device=False)
+        gathered = lanes_to_host(states, lanes, on_device=True)
+        assert jax.tree_util.tree_structure(host) == jax.tree_util.tree_structure(gathered)
+        for a, b in zip(jax.tree_util.tree_leaves(host), jax.tree_util.tree_leaves(gathered),
+                        strict=True):
+            assert isinstance(b, np.ndarray) and b.shape[0] == lanes.size
+            np.testing.assert_array_equal(a, b)
+    assert jax.tree_util.tree_leaves(lanes_to_host(states, np.array([1])))[0].shape[0] == 1
+
+
 def test_multistart_fallback_round_solves_what_the_default_seeds_miss():
     """Random rooms (seed 2) whose members 51, 56 and 62 no default seed solves; member 0 is
     solved in the first round and gets no fall-back solves."""

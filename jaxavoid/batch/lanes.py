@@ -120,6 +120,29 @@ def _progress_bar(progress, total, desc):
     return _Callback(progress)
 
 
+@jax.jit
+def _gather(tree: PyTree, index: jax.Array) -> PyTree:
+    return jax.tree_util.tree_map(lambda a: a[index], tree)
+
+
+def lanes_to_host(states: PyTree, lanes: np.ndarray, on_device: bool | None = None) -> PyTree:
+    """The rows ``lanes`` (an int array) of batched device ``states``, as numpy arrays.
+
+    On an accelerator the rows are gathered there and only they travel (the whole pool's states
+    would be a large copy per call); the index is padded to a power of two, so the gather
+    compiles for a few widths only. On the CPU the host already holds the buffers, and the rows
+    are indexed in numpy. ``on_device`` forces either way (None: by the states' platform)."""
+    if on_device is None:
+        first = jax.tree_util.tree_leaves(states)[0]
+        on_device = any(d.platform != "cpu" for d in first.devices())
+    if not on_device:
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[lanes], jax.device_get(states))
+    n = int(lanes.size)
+    width = 1 << max(n - 1, 0).bit_length()
+    index = np.concatenate([lanes, np.full(width - n, lanes[0])]).astype(np.int32)
+    return jax.tree_util.tree_map(lambda a: a[:n], jax.device_get(_gather(states, index)))
+
+
 @dataclasses.dataclass
 class _Counters:
     calls: int = 0
@@ -225,13 +248,13 @@ class LanePool:
         ended = np.flatnonzero(done & (self.lane_member >= 0))
         if ended.size == 0:
             return
-        host = jax.device_get(self.states)
+        host = lanes_to_host(self.states, ended)
         status = np.asarray(host.status)
-        for lane in ended:
+        for row, lane in enumerate(ended):
             member = self.lane_member[lane]
-            self.finished.append((member, jax.tree_util.tree_map(lambda a, i=lane: a[i], host)))
+            self.finished.append((member, jax.tree_util.tree_map(lambda a, i=row: a[i], host)))
             self.counters.useful_iterations += int(self.iterations[member]) + int(
-                status[lane] == Status.CONVERGED)
+                status[row] == Status.CONVERGED)
             self.lane_member[lane] = -1
 
     def compact(self) -> None:
@@ -243,9 +266,7 @@ class LanePool:
         if target >= self.lanes or busy.size > self.policy.compact_below * self.lanes:
             return
         keep = np.concatenate([busy, np.full(target - busy.size, busy[0])])
-        host = jax.device_get(self.states)
-        self.states = put_lanes(jax.tree_util.tree_map(lambda a: np.asarray(a)[keep], host),
-                                self.mesh)
+        self.states = put_lanes(lanes_to_host(self.states, keep), self.mesh)
         self.lane_member = np.concatenate([self.lane_member[busy],
                                            np.full(target - busy.size, -1)])
         self.lanes = target
