@@ -8,11 +8,13 @@ different problem of one static shape, at nstep 50 (``--nstep``):
    at that width), next to a Python loop of ``jaxavoid.solve`` calls on the first members and
    sequential IPOPT (:func:`jaxavoid.solver.reference.solve_ipopt`, straight-line start, solver
    call only) on the first ``--ipopt-count`` members, all in the same run. Compilation is
-   measured apart (a first call on the same shapes); ``lane us`` is the device time per
+   measured apart (a first call on the same shapes). The pool compacts as the default
+   ``IterationPolicy`` does, down to its 4 lanes; ``lane us`` is the device time per
    lane-iteration (lanes x steps, idle lanes included), ``host ms/call`` the host time between
    calls of the compiled step;
 2. **per-stage profile** of one iteration, microseconds per problem and iteration, at batch 1,
-   64 and 256 (``bench/stages.py``).
+   64 and 256 (``bench/stages.py``; 1 and 256 with ``--quick``, which keeps it under 5
+   minutes).
 
 Threads: XLA's CPU client without its multi-threaded Eigen path, OpenBLAS/OpenMP one thread;
 ``--host-devices 2`` simulates two CPU devices and shards the lanes over them (one per core).
@@ -114,8 +116,7 @@ def throughput(problems, config, sizes, slice_iters, devices, options=None, comp
         sub = batch.take(problems, np.arange(size))
         compaction = {} if compact_below is None else {"compact_below": compact_below}
         lanes = size if chunk is None else min(size, chunk)
-        policy = batch.IterationPolicy(chunk_size=lanes, slice_iters=slice_iters, min_lanes=1,
-                                       **compaction)
+        policy = batch.IterationPolicy(chunk_size=lanes, slice_iters=slice_iters, **compaction)
         t0 = time.perf_counter()
         batch.solve_batch(sub, config, options, policy=policy, devices=devices)
         first = time.perf_counter() - t0
@@ -140,7 +141,8 @@ def markdown(report) -> str:
     lines = ["# Batch benchmark (`bench/batch.py`)", "",
              f"`{m['command']}` on {m['machine']}, {m['cpus']} CPUs, jax {m['jax']}, devices "
              f"{m['devices']}, load average at start {m['load_start']}, at end "
-             f"{m['load_end']}. Threads: {m['threads']}.", "",
+             f"{m['load_end']}. Threads: {m['threads']}. The run took {m['wall_s']:.0f} s "
+             f"(issue 10: under 300 s with `--quick`, under 1200 s without).", "",
              f"Random rooms, nstep {m['nstep']}: {m['problems']} problems (seed {m['seed']}). "
              f"A loop of single `solve` calls on {m['loop_count']} of them: "
              f"**{m['loop_rate']:.1f} solves/s** (converged {m['loop_converged']:.1%}); "
@@ -191,6 +193,7 @@ def main(argv=None):
                              "without it (IterationPolicy(compact_below=0): one pool size, "
                              "every member's result independent of the batch), printed, no files")
     args = parser.parse_args(argv)
+    t_start = time.perf_counter()
     jax = _jax()
     import jaxavoid as ja
 
@@ -231,10 +234,12 @@ def main(argv=None):
     devices = None if args.host_devices > 1 else 1
     report = dict(meta=meta, throughput=throughput(problems, config, sizes, args.slice,
                                                    devices))
-    prof = stage_profile(problems, config, ja.SolverOptions(), [1, 64, 256])
+    prof = stage_profile(problems, config, ja.SolverOptions(), [1, 256] if args.quick
+                         else [1, 64, 256])
     report["profile"] = prof
     report["profile_lines"] = profile_markdown(prof)
     meta["load_end"] = load_average()
+    meta["wall_s"] = time.perf_counter() - t_start
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "batch.json").write_text(json.dumps(report, indent=1))
     text = markdown(report)
