@@ -101,7 +101,8 @@ def markdown(report: dict) -> str:
     lines = ["# Batch throughput on an accelerator (`bench/device.py`)", "",
              f"`{m['command']}`: backend {m['backend']}, {m['device_kind']} "
              f"({', '.join(m['devices'])}), jax {m['jax']}, host {m['host']} with {m['cpus']} "
-             f"CPUs. nstep {m['nstep']}, random rooms (seed {m['seed']}).", ""]
+             f"CPUs. nstep {m['nstep']}, random rooms (seed {m['seed']}; the float32 rows solve "
+             "the same rooms, cast).", ""]
     loop = report.get("loop")
     if loop:
         lines.append(f"Loop of single `solve` calls on {loop['count']} members ({loop['dtype']}): "
@@ -168,16 +169,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("bench/results/device"))
     args = parser.parse_args(argv)
     import jaxavoid as ja
+    from jaxavoid.batch.trees import to_host
 
     t_start = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
     meta = dict(describe(), nstep=args.nstep, seed=args.seed)
     report = dict(meta=meta, rows=[], skipped=[], loop=None, ipopt=None, wall_s=0.0)
     print(json.dumps(meta), flush=True)
+    from jaxavoid.problem import astype
+
     count = max(args.batch + [args.loop_count, args.ipopt_count])
-    problems = {dtype: random_rooms(count, args.seed, args.nstep, dtype)[:2]
-                for dtype in args.dtypes}
-    first, config = problems[args.dtypes[0]]
+    drawn, config, _ = random_rooms(count, args.seed, args.nstep)  # drawn once, cast per dtype
+    problems = {dtype: to_host(astype(drawn, dtype)) for dtype in args.dtypes}
+    first = problems[args.dtypes[0]]
     rate, converged = loop_rate(first, config, args.loop_count)
     report["loop"] = dict(count=args.loop_count, rate=rate, converged=converged,
                           dtype=args.dtypes[0])
@@ -188,7 +192,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"IPOPT: {rate:.2f}/s", flush=True)
     save(report, args.out)
     for dtype in args.dtypes:
-        probs, config = problems[dtype]
+        probs = problems[dtype]
         options = ja.SolverOptions.for_dtype(dtype)
         for size in args.batch:
             elapsed = time.perf_counter() - t_start
