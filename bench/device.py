@@ -38,8 +38,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -66,13 +64,10 @@ from batch import (  # noqa: E402
 )
 
 
-def describe() -> dict:
-    """Backend, devices, jax version, host and thread settings."""
-    return dict(command="python bench/device.py " + " ".join(sys.argv[1:]),
-                backend=jax.default_backend(), devices=[str(d) for d in jax.devices()],
-                device_kind=jax.devices()[0].device_kind, jax=jax.__version__,
-                host=platform.platform(), cpus=os.cpu_count(),
-                xla_flags=os.environ.get("XLA_FLAGS"))
+def describe(argv: list[str] | None) -> dict:
+    """:func:`machine.describe` and the backend and devices the process runs on."""
+    return dict(machine.describe("device.py", argv), backend=jax.default_backend(),
+                devices=[str(d) for d in jax.devices()], device_kind=jax.devices()[0].device_kind)
 
 
 def has_casadi() -> bool:
@@ -100,9 +95,9 @@ def markdown(report: dict) -> str:
     m = report["meta"]
     lines = ["# Batch throughput on an accelerator (`bench/device.py`)", "",
              f"`{m['command']}`: backend {m['backend']}, {m['device_kind']} "
-             f"({', '.join(m['devices'])}), jax {m['jax']}, host {m['host']} with {m['cpus']} "
-             f"CPUs. nstep {m['nstep']}, random rooms (seed {m['seed']}; the float32 rows solve "
-             "the same rooms, cast).", ""]
+             f"({', '.join(m['devices'])}), jax {m['jax']}, host {m['machine']} with {m['cpus']} "
+             f"CPUs; {m['threads']}. nstep {m['nstep']}, random rooms (seed {m['seed']}; the "
+             "float32 rows solve the same rooms, cast).", ""]
     loop = report.get("loop")
     if loop:
         lines.append(f"Loop of single `solve` calls on {loop['count']} members ({loop['dtype']}): "
@@ -173,7 +168,7 @@ def main(argv: list[str] | None = None) -> None:
 
     t_start = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
-    meta = dict(describe(), nstep=args.nstep, seed=args.seed)
+    meta = dict(describe(argv), nstep=args.nstep, seed=args.seed)
     report = dict(meta=meta, rows=[], skipped=[], loop=None, ipopt=None, wall_s=0.0)
     print(json.dumps(meta), flush=True)
     from jaxavoid.problem import astype
