@@ -5,8 +5,8 @@ For each case (a = 1, b = 1): the median wall time of ``jaxavoid.solve`` and of 
 ``jax.value_and_grad`` of ``tf`` with respect to the whole problem (one solve plus the implicit
 reverse pass), their ratio, and the compile time of each program (persistent cache off).
 
-Threads: XLA's CPU client without its multi-threaded Eigen path, OpenBLAS/OpenMP on one thread
-(set below, before jax is imported).
+Threads: XLA's CPU client without Eigen's thread pool (XLA still splits large loops over a
+thread per core), OpenBLAS/OpenMP on one thread (set below, before jax is imported).
 
     python bench/derivatives.py              # nstep 50; bench/results/derivatives.{md,json}
     python bench/derivatives.py --nstep 25 --repeats 5

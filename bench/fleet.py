@@ -19,7 +19,8 @@ random crossing fleets.
    (exact pairwise check, the people's true motion), completed UAVs, mission time, added path
    length, decisions, rounds and the solver time per round.
 
-Threads: XLA's CPU client single-threaded, OpenBLAS/OpenMP one thread (``bench/machine.py``).
+Threads: XLA's CPU client without Eigen's thread pool, OpenBLAS/OpenMP one thread
+(``bench/machine.py``).
 Not a test: timings depend on the machine.
 
     python bench/fleet.py                    # all three parts

@@ -10,13 +10,16 @@ import os
 import platform
 import sys
 
-SINGLE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+XLA_CPU_FLAGS = "--xla_cpu_multi_thread_eigen=false"
+"""The benchmarks' XLA flags: Eigen's own thread pool off. XLA:CPU still splits a program's
+large loops over its intra-op pool (a thread per core), so a wide vmap on one device uses
+more than one core; a program of small arrays runs on one."""
 
 
 def pin_threads() -> None:
-    """One thread for XLA's CPU client and for OpenBLAS/OpenMP/MKL, unless the environment
-    already says otherwise."""
-    os.environ.setdefault("XLA_FLAGS", SINGLE_THREAD_XLA)
+    """:data:`XLA_CPU_FLAGS`, and one thread for OpenBLAS/OpenMP/MKL (IPOPT's linear algebra),
+    unless the environment already says otherwise."""
+    os.environ.setdefault("XLA_FLAGS", XLA_CPU_FLAGS)
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
 

@@ -11,8 +11,9 @@ For each paper scenario, nstep (25, 50, 100) and weight pair (a = 1, b in {0, 1,
 * the compile time of a first solve in a fresh process (a subprocess per nstep, persistent
   compilation cache off), and a per-stage profile of one iteration (batch 1).
 
-Threads: XLA's CPU client runs without its multi-threaded Eigen path and OpenBLAS/OpenMP with
-one thread (set below before jax is imported); IPOPT runs MUMPS on one thread.
+Threads: XLA's CPU client runs without Eigen's thread pool (XLA still splits large loops over
+a thread per core; a single solve's arrays are small) and OpenBLAS/OpenMP with one thread (set
+below before jax is imported); IPOPT runs MUMPS on one thread.
 
     python bench/solve.py                   # nstep 25, 50, 100; bench/results/solve.{md,json}
     python bench/solve.py --quick           # nstep 25 and 50, fewer repeats
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 

@@ -1,7 +1,7 @@
 import os
 import tempfile
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # The suite runs in two worker processes (pytest-xdist): on a GPU neither may take most of its
 # memory up front.
