@@ -16,8 +16,11 @@ different problem of one static shape, at nstep 50 (``--nstep``):
    64 and 256 (``bench/stages.py``; 1 and 256 with ``--quick``, which keeps it under 5
    minutes).
 
-Threads: XLA's CPU client without its multi-threaded Eigen path, OpenBLAS/OpenMP one thread;
-``--host-devices 2`` simulates two CPU devices and shards the lanes over them (one per core).
+Threads and devices: XLA's CPU client without Eigen's thread pool (XLA still splits large
+loops over a thread per core), OpenBLAS/OpenMP one thread. The batches run as the CLI runs
+them, over a CPU device per core (``jaxavoid.batch.use_cpu_cores``; ``--host-devices N`` sets
+another count, 1 for JAX's default single device), each stepping its lanes in tiles; the loop
+of single solves runs on the first device.
 
     python bench/batch.py --quick      # batches 1, 64, 256; a few minutes
     python bench/batch.py              # batches 1, 64, 256, 1024
@@ -31,15 +34,7 @@ import os
 import sys
 
 if __name__ == "__main__":
-    _devices = 1
-    for _i, _a in enumerate(sys.argv):
-        if _a == "--host-devices" and _i + 1 < len(sys.argv):
-            _devices = int(sys.argv[_i + 1])
-    _flags = os.environ.get("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
-                            "intra_op_parallelism_threads=1")
-    if _devices > 1:
-        _flags += f" --xla_force_host_platform_device_count={_devices}"
-    os.environ["XLA_FLAGS"] = _flags
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
     for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(_var, "1")
 
@@ -183,7 +178,8 @@ def main(argv=None):
     parser.add_argument("--slice", type=int, default=10, help="steps per compiled call")
     parser.add_argument("--loop-count", type=int, default=None)
     parser.add_argument("--ipopt-count", type=int, default=None)
-    parser.add_argument("--host-devices", type=int, default=1)
+    parser.add_argument("--host-devices", type=int, default=None,
+                        help="CPU devices to spread the lanes over (default: one per core)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--no-restarts", action="store_true",
                         help="solver without restarts (SolverOptions(restart_seeds=())): "
@@ -194,6 +190,9 @@ def main(argv=None):
                              "every member's result independent of the batch), printed, no files")
     args = parser.parse_args(argv)
     t_start = time.perf_counter()
+    from jaxavoid.batch import use_cpu_cores
+
+    use_cpu_cores(args.host_devices)
     jax = _jax()
     import jaxavoid as ja
 
@@ -209,15 +208,13 @@ def main(argv=None):
     if args.compaction:
         for compact_below in (None, 0.0):
             print(f"compact_below={'default' if compact_below is None else compact_below}:")
-            throughput(problems, config, sizes, args.slice,
-                       1 if args.host_devices <= 1 else None, compact_below=compact_below)
+            throughput(problems, config, sizes, args.slice, None, compact_below=compact_below)
         return
     if args.no_restarts:
         options = ja.SolverOptions(restart_seeds=())
         rate, _ = loop_rate(problems, config, loop_count, options)
         print(f"loop of single solves without restarts: {rate:.1f}/s", flush=True)
-        throughput(problems, config, sizes, args.slice, 1 if args.host_devices <= 1 else None,
-                   options)
+        throughput(problems, config, sizes, args.slice, None, options)
         return
     meta = dict(command="python bench/batch.py " + " ".join(argv if argv is not None
                                                              else sys.argv[1:]),
@@ -231,9 +228,7 @@ def main(argv=None):
     print(f"loop of single solves: {meta['loop_rate']:.1f}/s", flush=True)
     meta["ipopt_rate"], meta["ipopt_verified"] = ipopt_rate(problems, config, ipopt_count)
     print(f"IPOPT: {meta['ipopt_rate']:.2f}/s", flush=True)
-    devices = None if args.host_devices > 1 else 1
-    report = dict(meta=meta, throughput=throughput(problems, config, sizes, args.slice,
-                                                   devices))
+    report = dict(meta=meta, throughput=throughput(problems, config, sizes, args.slice, None))
     prof = stage_profile(problems, config, ja.SolverOptions(), [1, 256] if args.quick
                          else [1, 64, 256])
     report["profile"] = prof

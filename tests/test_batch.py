@@ -282,6 +282,86 @@ def test_a_members_result_does_not_depend_on_its_lane_or_neighbours():
         assert np.array_equal(xs, x)
 
 
+def test_tile_widths_divide_the_lanes_and_the_default_tiles_only_a_device_per_core():
+    from jaxavoid.batch.policy import CPU_TILE_LANES
+    from jaxavoid.batch.programs import tile_width
+
+    for lanes in range(1, 70):
+        for tile in (None, 1, 3, 8, 16, 100):
+            w = tile_width(lanes, tile)
+            assert lanes % w == 0 and 1 <= w <= lanes
+            if tile is None or tile >= lanes:
+                assert w == lanes
+            else:
+                assert w <= tile and not any(lanes % v == 0 for v in range(w + 1, tile + 1))
+    assert tile_width(256, 16) == 16 and tile_width(24, 16) == 12 and tile_width(13, 4) == 1
+    default = IterationPolicy()
+    assert default.tile_for("cpu", devices=2, cores=2) == CPU_TILE_LANES
+    assert default.tile_for("cpu", devices=1, cores=2) is None
+    assert default.tile_for("gpu", devices=8, cores=2) is None
+    assert IterationPolicy(tile_lanes=4).tile_for("gpu", devices=1, cores=2) == 4
+    for bad in (0, 2.5, "16"):
+        with pytest.raises(InvalidProblemError, match="policy.tile_lanes"):
+            IterationPolicy(tile_lanes=bad)
+
+
+def test_lanes_stepped_in_tiles_solve_as_the_whole_pool_at_once():
+    """A pool stepped in tiles (each to its own slice end) gives every member the status,
+    plan and, up to XLA's rounding at another vmapped width, the iterations of the pool stepped
+    at once, and counts only the lane-iterations its tiles ran."""
+    problems, config, _ = batch.random_problems(11, seed=11, nstep=NSTEP, horizontal_only=True)
+    whole = batch.solve_batch(problems, config, policy=IterationPolicy(
+        chunk_size=8, slice_iters=SLICE, compact_below=0.0, tile_lanes=8))
+    tiled = batch.solve_batch(problems, config, policy=IterationPolicy(
+        chunk_size=8, slice_iters=SLICE, compact_below=0.0, tile_lanes=2))
+    a, b = whole.solution, tiled.solution
+    np.testing.assert_array_equal(a.status, b.status)
+    assert np.all(np.abs(np.asarray(a.iterations) - np.asarray(b.iterations)) <= 2)
+    ok = np.asarray(a.status) == Status.CONVERGED
+    assert ok.sum() >= 8
+    np.testing.assert_allclose(b.x[ok], a.x[ok], atol=1e-6)
+    np.testing.assert_allclose(b.objective[ok], a.objective[ok], rtol=1e-8)
+    for stats in (whole.stats, tiled.stats):
+        assert stats.useful_iterations <= stats.lane_iterations
+        assert stats.lane_iterations <= 8 * SLICE * stats.calls
+    # the tail's tiles stop with their own members: fewer idle lane-iterations
+    assert tiled.stats.lane_iterations < whole.stats.lane_iterations
+    # a batch smaller than the pool starts in the smallest pool size that holds it
+    few = batch.solve_batch(batch.take(problems, np.arange(3)), config, policy=IterationPolicy(
+        chunk_size=16, slice_iters=SLICE, compact_below=0.5))
+    assert few.stats.pools[0] == 4
+    np.testing.assert_array_equal(few.solution.status, a.status[:3])
+
+
+def test_use_cpu_cores_makes_a_cpu_device_per_core_before_jax_starts():
+    script = textwrap.dedent(
+        """
+        import warnings
+        import jax
+        from jaxavoid.batch import use_cpu_cores, usable_cores
+        from jaxavoid.errors import InvalidProblemError
+        assert use_cpu_cores(3) == 3 == len(jax.devices())
+        jax.numpy.ones(2).block_until_ready()
+        assert use_cpu_cores(3) == 3
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert use_cpu_cores(2) == 3
+        assert "after JAX started" in str(caught[0].message)
+        try:
+            use_cpu_cores(0)
+        except InvalidProblemError as e:
+            assert "count" in str(e)
+        else:
+            raise AssertionError("no error")
+        print("cores", usable_cores())
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert int(out.stdout.split()[-1]) >= 1
+
+
 def test_lane_states_reach_the_host_alike_gathered_on_the_device_or_indexed_there():
     """``lanes_to_host`` (how a pool retires and compacts lanes): the rows gathered by the
     device program (an accelerator's path, its index padded to a power of two) are the rows the
@@ -392,7 +472,7 @@ def test_sharded_run_equals_single_device(swept, tmp_path):
     )
     env = dict(os.environ)
     env["XLA_FLAGS"] = ("--xla_force_host_platform_device_count=4 "
-                        "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+                        "--xla_cpu_multi_thread_eigen=false")
     env["OPENBLAS_NUM_THREADS"] = "1"
     out = subprocess.run([sys.executable, "-c", script], env=env, cwd=ROOT, capture_output=True,
                          text=True, timeout=600)

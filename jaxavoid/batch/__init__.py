@@ -44,12 +44,21 @@ iterations the members needed.
 
 Devices and sharding
 --------------------
-``devices=None`` spreads the lanes over every local device (``jax.local_devices()``): a 1-D
-:class:`jax.sharding.Mesh` with axis ``"lanes"`` and :func:`jax.shard_map`, so each device runs
-its own ``while_loop`` over its share of the lanes and finishes as soon as its own members are
-done. ``chunk_size`` is rounded up to a multiple of the device count. On a CPU, several devices
-can be simulated with ``XLA_FLAGS=--xla_force_host_platform_device_count=4`` (set before JAX is
-imported); results equal the single-device run.
+``devices=None`` spreads the lanes over every local device (``jax.local_devices()``; no more
+devices than members): a 1-D :class:`jax.sharding.Mesh` with axis ``"lanes"`` and
+:func:`jax.shard_map`, so each device runs its own ``while_loop`` over its share of the lanes
+and finishes as soon as its own members are done. ``chunk_size`` is rounded up to a multiple
+of the device count. Each device steps its lanes in tiles (``IterationPolicy.tile_lanes``),
+each tile to its own slice end.
+
+On a CPU, JAX makes one device, which runs a program on one core and splits only its large
+loops over the others. :func:`use_cpu_cores`, called right after ``import jax``, makes one CPU
+device per core instead (every CLI command does): the lanes are then spread over the cores and
+stepped in tiles of 16, whose arrays stay in the core's cache. On a 2-core CPU that solved
+256 random rooms 1.38 times as fast as one device, and 64 rooms 1.23 times
+(``python bench/cores.py``).
+Results agree with the single-device run to the solver's tolerance (the vmapped width changes
+XLA's rounding).
 
 Several hosts: every process calls :func:`jax.distributed.initialize` (coordinator address,
 process count and id, or the cluster's auto-detection) before using JAX, then solves its own
@@ -76,7 +85,12 @@ from ..nlp.seeds import (
     fallback_seeds as fallback_seeds,
     seed_guesses as seed_guesses,
 )
-from .devices import local_members as local_members, local_mesh as local_mesh
+from .devices import (
+    local_members as local_members,
+    local_mesh as local_mesh,
+    usable_cores as usable_cores,
+    use_cpu_cores as use_cpu_cores,
+)
 from .lanes import (
     BatchResult as BatchResult,
     run_lanes as run_lanes,

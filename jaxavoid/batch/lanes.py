@@ -1,13 +1,15 @@
 """Batched solves: a pool of lanes stepped with the solver's public ``init / step / finish``.
 
 A *member* is one problem to solve; a *lane* is a slot of the compiled, vmapped solver. A
-:class:`LanePool` keeps ``policy.chunk_size`` lanes in flight and repeats:
+:class:`LanePool` keeps ``policy.chunk_size`` lanes in flight (a batch of fewer members starts in
+the smallest pool size of ``policy.ladder`` that holds them all) and repeats:
 
 1. **fill**: lanes without a member take the next waiting members; their solver state starts
    with :func:`jaxavoid.solver.init` inside the same compiled call (no extra round trip);
 2. **step**: one compiled call advances every lane by at most ``policy.slice_iters``
-   :func:`jaxavoid.solver.step` calls (a ``while_loop`` that stops when every lane is done; a
-   finished lane's step is a no-op, so it never changes);
+   :func:`jaxavoid.solver.step` calls, in tiles of lanes (``policy.tile_lanes``), each a
+   ``while_loop`` that stops when its lanes are done (a finished lane's step is a no-op, so it
+   never changes);
 3. **retire**: lanes whose state is done hand it to the *finisher queue* and become free;
 4. **compact**: when no member waits and few lanes are busy, the busy lanes move to a smaller
    pool (one more compiled shape), so the tail does not keep a wide batch busy;
@@ -49,6 +51,7 @@ from .devices import (
     local_mesh as local_mesh,
     put_lanes,
     put_replicated,
+    usable_cores,
 )
 from .policy import BatchStats as BatchStats, IterationPolicy as IterationPolicy
 from .programs import (
@@ -163,6 +166,8 @@ class LanePool:
       evaluate: optional ``evaluate(context, member_row, aux, problem, solution) -> pytree``,
         computed with the finish.
       modes: ``(N,)`` MODE_DEFAULT / MODE_GUESS per member.
+      devices: as :func:`~jaxavoid.batch.devices.local_mesh`; None takes as many local
+        devices as there are members, at most all of them.
     """
 
     def __init__(self, context: PyTree, members: PyTree, build: Build, config: Config,
@@ -174,12 +179,16 @@ class LanePool:
             options = dataclasses.replace(options, max_iter=policy.max_iter)
         self.members, self.context = members, context
         self.build, self.evaluate, self.keep_state = build, evaluate, keep_state
+        if devices is None:  # a device per member at most: one member takes one device
+            devices = min(self.n, len(jax.local_devices()))
         self.mesh = local_mesh(devices)
         ndev = 1 if self.mesh is None else self.mesh.devices.size
         self.ladder = policy.ladder(ndev)
         self.policy = policy
+        platform = (jax.local_devices() if self.mesh is None
+                    else list(self.mesh.devices.flat))[0].platform
         self.programs = programs(config, options, build, evaluate, policy.slice_iters,
-                                 self.mesh)
+                                 self.mesh, policy.tile_for(platform, ndev, usable_cores()))
         first = take(members, 0)
         has_guess = jax.eval_shape(lambda m: build(context, m)[1], first) is not None
         if modes is None:
@@ -188,8 +197,10 @@ class LanePool:
         if self.modes.shape != (self.n,):
             raise InvalidProblemError("modes", self.modes.shape, f"must have shape ({self.n},)")
         self.context_dev = put_replicated(context, self.mesh)
-        self.lanes = self.ladder[0]
-        self.width = self.ladder[0]  # the finish program's batch
+        # a batch smaller than the pool starts in the smallest pool size that holds it
+        self.lanes = min((size for size in self.ladder if size >= self.n),
+                         default=self.ladder[0])
+        self.width = self.lanes  # the finish program's batch
         self.lane_member = np.full(self.lanes, -1, np.int64)
         self.states = None
         self.next_member = 0
@@ -226,18 +237,18 @@ class LanePool:
         ``slice_iters`` steps. Returns the ``(lanes,)`` done flags."""
         rows, modes = self._lane_rows()
         t0 = time.perf_counter()
-        if self.states is None:
+        if self.states is None:  # the first call: every lane starts here, not again in advance
             self.states = self.programs.start(self.context_dev,
                                               *put_lanes((rows, modes), self.mesh))
+            refill = np.zeros_like(refill)
         self.states, trips = self.programs.advance(
             self.context_dev, self.states, *put_lanes((rows, modes, refill), self.mesh))
         done, iteration, status, trips = jax.device_get(
             (self.states.done, self.states.iteration, self.states.status, trips))
         self.counters.device_s += time.perf_counter() - t0
         busy = np.flatnonzero(self.lane_member >= 0)
-        trips = int(np.max(trips))
         self.counters.calls += 1
-        self.counters.lane_iterations += self.lanes * trips
+        self.counters.lane_iterations += int(np.sum(trips))
         ids = self.lane_member[busy]
         self.slices[ids] += 1
         self.iterations[ids] = iteration[busy]

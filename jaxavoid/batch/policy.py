@@ -9,6 +9,11 @@ from typing import NamedTuple
 from ..errors import InvalidProblemError
 from ..solver.solution import SolverOptions
 
+CPU_TILE_LANES = 16
+"""Lanes a CPU device steps together by default, one device per core: at nstep 50 a tile of 8
+to 32 lanes stepped fastest per lane on a 2-core CPU, 64 lanes 1.5 times slower (its arrays
+leave the core's cache)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class IterationPolicy:
@@ -25,6 +30,11 @@ class IterationPolicy:
       compact_below: when no member waits and at most this fraction of the lanes is busy, the
         busy lanes move to a pool ``1 / compact_below`` times smaller (0 disables compaction).
       min_lanes: smallest pool compaction goes down to.
+      tile_lanes: lanes a device steps together (a tile, see
+        :func:`jaxavoid.batch.programs.tile_width`); None: :data:`CPU_TILE_LANES` where the
+        pool has a CPU device for every core (:func:`jaxavoid.batch.use_cpu_cores`), else every
+        lane of the device at once (an accelerator's wide vmaps fill its cores, and a single
+        CPU device splits wide loops over the cores).
 
     Reproducibility: in one pool size every lane computes alike, so a member's iterations and
     result do not depend on the members beside it or on its lane. XLA's rounding differs
@@ -50,12 +60,17 @@ class IterationPolicy:
     max_iter: int | None = None
     compact_below: float = 0.5
     min_lanes: int = 4
+    tile_lanes: int | None = None
 
     def __post_init__(self):
         for name in ("chunk_size", "slice_iters", "min_lanes"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise InvalidProblemError(f"policy.{name}", v, "must be an integer >= 1")
+        if self.tile_lanes is not None and (not isinstance(self.tile_lanes, int)
+                                            or self.tile_lanes < 1):
+            raise InvalidProblemError("policy.tile_lanes", self.tile_lanes,
+                                      "must be None or an integer >= 1")
         if self.max_iter is not None and (not isinstance(self.max_iter, int) or self.max_iter < 1):
             raise InvalidProblemError("policy.max_iter", self.max_iter, "must be None or >= 1")
         if not 0.0 <= float(self.compact_below) < 1.0:
@@ -65,6 +80,13 @@ class IterationPolicy:
     def total_budget(self, options: SolverOptions) -> int:
         """Iterations a member may use."""
         return options.max_iter if self.max_iter is None else self.max_iter
+
+    def tile_for(self, platform: str, devices: int, cores: int) -> int | None:
+        """``tile_lanes`` for a pool over ``devices`` devices of ``platform`` (``"cpu"``,
+        ``"gpu"``, ...) on a host with ``cores`` usable cores."""
+        if self.tile_lanes is not None:
+            return self.tile_lanes
+        return CPU_TILE_LANES if platform == "cpu" and devices >= cores else None
 
     def ladder(self, ndev: int = 1) -> tuple:
         """Pool sizes, largest first: ``chunk_size`` shrunk by the compaction factor."""

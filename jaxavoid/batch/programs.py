@@ -2,6 +2,12 @@
 
 Every program is jitted once per configuration (and shard_mapped over the ``"lanes"`` mesh
 with several devices); :func:`programs` caches them.
+
+The advance program steps a device's lanes in *tiles* (:func:`tile_width`): a ``lax.map`` over
+groups of lanes, each started where it takes new members (``lax.cond``), vmapped and stepped
+by its own ``while_loop`` until its lanes are done or the slice ends. On a CPU a tile's arrays
+stay in the core's cache, where a wide vmap streams every intermediate through memory, and a
+tile whose lanes are done costs nothing more.
 """
 
 from __future__ import annotations
@@ -51,11 +57,33 @@ class Programs(NamedTuple):
 _PROGRAMS: dict = {}
 
 
+def tile_width(lanes: int, tile_lanes: int | None) -> int:
+    """Lanes per tile of a device's ``lanes``: the largest divisor of ``lanes`` that is at most
+    ``tile_lanes`` (None: one tile of every lane)."""
+    if tile_lanes is None or tile_lanes >= lanes:
+        return lanes
+    return max(w for w in range(1, tile_lanes + 1) if lanes % w == 0)
+
+
+def _in_tiles(fn: Callable, tree: PyTree, width: int) -> PyTree:
+    """``fn`` over ``tree``'s leading (lane) axis in tiles of ``width`` lanes, one after the
+    other (``lax.map``); ``fn`` maps a tile to a tile."""
+    lanes = jax.tree_util.tree_leaves(tree)[0].shape[0]
+    if width >= lanes:
+        return fn(tree)
+    tiles = jax.tree_util.tree_map(
+        lambda a: a.reshape((lanes // width, width) + a.shape[1:]), tree)
+    out = jax.lax.map(fn, tiles)
+    return jax.tree_util.tree_map(lambda a: a.reshape((lanes,) + a.shape[2:]), out)
+
+
 def programs(config: Config, options: SolverOptions, build: Build, evaluate: Evaluate | None,
-             slice_iters: int, mesh: jax.sharding.Mesh | None = None) -> Programs:
-    """The jitted (and, over several devices, shard_mapped) programs of a lane pool."""
+             slice_iters: int, mesh: jax.sharding.Mesh | None = None,
+             tile_lanes: int | None = None) -> Programs:
+    """The jitted (and, over several devices, shard_mapped) programs of a lane pool; the
+    advance program steps each device's lanes in tiles of :func:`tile_width` lanes."""
     key = (config, options, build, evaluate, slice_iters,
-           None if mesh is None else tuple(mesh.devices.flat))
+           None if mesh is None else tuple(mesh.devices.flat), tile_lanes)
     progs = _PROGRAMS.get(key)
     if progs is not None:
         return progs
@@ -65,9 +93,6 @@ def programs(config: Config, options: SolverOptions, build: Build, evaluate: Eva
             members, modes)
 
     def advance(context, states, members, modes, refill):
-        fresh = start(context, members, modes)
-        states = jax.vmap(state_where)(refill, fresh, states)
-
         def cond(carry):
             k, st = carry
             return (k < slice_iters) & ~jnp.all(st.done)
@@ -76,8 +101,17 @@ def programs(config: Config, options: SolverOptions, build: Build, evaluate: Eva
             k, st = carry
             return k + 1, jax.vmap(interior.step)(st)
 
-        trips, states = jax.lax.while_loop(cond, body, (jnp.asarray(0), states))
-        return states, jnp.broadcast_to(trips, refill.shape)
+        def tile(lanes):
+            st, mem, md, new = lanes
+            st = jax.lax.cond(
+                jnp.any(new),
+                lambda: jax.vmap(state_where)(new, start(context, mem, md), st),
+                lambda: st)
+            trips, st = jax.lax.while_loop(cond, body, (jnp.asarray(0), st))
+            return st, jnp.broadcast_to(trips, new.shape)
+
+        return _in_tiles(tile, (states, members, modes, refill),
+                         tile_width(refill.shape[0], tile_lanes))
 
     def finish(context, members, states):
         def one(member, state):

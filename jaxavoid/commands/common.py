@@ -48,7 +48,9 @@ class Subparsers(Protocol):
 
 
 def setup_jax(args: argparse.Namespace | None = None) -> ModuleType:
-    """Enables float64 (unless ``args.dtype == "float32"``) and the persistent compilation cache.
+    """Makes a CPU device per core (:func:`jaxavoid.batch.use_cpu_cores`; nothing changes once
+    JAX has started, as in a test that calls the CLI in-process), enables float64 (unless
+    ``args.dtype == "float32"``) and the persistent compilation cache.
 
     Returns the ``jax`` module. The cache directory is ``args.cache_dir``, else
     ``$JAXAVOID_CACHE_DIR``, else ``~/.cache/jaxavoid/jax``; ``args.no_cache`` turns it off. A
@@ -56,6 +58,11 @@ def setup_jax(args: argparse.Namespace | None = None) -> ModuleType:
     """
     import jax
 
+    from ..batch.devices import use_cpu_cores
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        use_cpu_cores()
     if getattr(args, "dtype", "float64") == "float64":
         jax.config.update("jax_enable_x64", True)
     if getattr(args, "no_cache", False):
