@@ -340,7 +340,7 @@ def test_use_cpu_cores_makes_a_cpu_device_per_core_before_jax_starts():
         import jax
         from jaxavoid.batch import use_cpu_cores, usable_cores
         from jaxavoid.errors import InvalidProblemError
-        assert use_cpu_cores(3) == 3 == len(jax.devices())
+        assert use_cpu_cores(3) == 3 == len(jax.devices("cpu"))
         jax.numpy.ones(2).block_until_ready()
         assert use_cpu_cores(3) == 3
         with warnings.catch_warnings(record=True) as caught:
