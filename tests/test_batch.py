@@ -383,22 +383,22 @@ def test_lane_states_reach_the_host_alike_gathered_on_the_device_or_indexed_ther
 
 
 def test_multistart_fallback_round_solves_what_the_default_seeds_miss():
-    """Random rooms (seed 2) whose members 51, 56 and 62 no default seed solves; member 0 is
+    """Random rooms (seed 2) whose members 51 and 62 no default seed solves; member 0 is
     solved in the first round and gets no fall-back solves."""
     from jaxavoid.batch.trees import take
 
     problems, config, _ = batch.random_problems(64, seed=2, nstep=NSTEP, horizontal_only=True)
-    problems = take(problems, np.array([0, 51, 56, 62]))
+    problems = take(problems, np.array([0, 51, 62]))
     res = batch.multistart(problems, config, policy=FLAT)
     first = len(batch.default_seeds(config))
     assert res.seeds[first:] == batch.fallback_seeds(config)
     solved_first = (res.status[:, :first] == Status.CONVERGED).any(axis=1)
-    assert solved_first.tolist() == [True, False, False, False]
+    assert solved_first.tolist() == [True, False, False]
     assert (res.status[0, first:] == batch.NOT_TRIED).all()
     assert (res.status[1:, first:] != batch.NOT_TRIED).all()
-    assert res.fallback_batch is not None and res.fallback_batch.stats.members == 3 * 4
+    assert res.fallback_batch is not None and res.fallback_batch.stats.members == 2 * 4
     assert res.converged.all() and (res.best_seed[1:] >= first).all()
-    for i in range(4):
+    for i in range(3):
         j = res.best_seed[i]
         assert res.status[i, j] == Status.CONVERGED and int(res.best.status[i]) == 0
         assert float(res.best.objective[i]) == res.objective[i, j]
@@ -409,7 +409,7 @@ def test_multistart_fallback_round_solves_what_the_default_seeds_miss():
     none = batch.multistart(problems, config, SolverOptions(restart_seeds=()), policy=FLAT,
                             fallback=())
     assert none.seeds == batch.default_seeds(config) and none.fallback_batch is None
-    assert none.converged.tolist() == [True, False, False, False]
+    assert none.converged.tolist() == [True, False, False]
     np.testing.assert_array_equal(none.status, res.status[:, :first])
 
 

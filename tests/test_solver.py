@@ -1,5 +1,7 @@
 """The interior-point solver: analytic cases, the six paper cases, IPOPT, transformations."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -125,6 +127,29 @@ def test_a_stalled_start_restarts_exactly_as_a_solve_from_the_next_seed():
     assert Status(int(fresh.status)) == Status.CONVERGED
     assert int(out.iterations[1]) == int(first.iterations) + int(fresh.iterations)
     np.testing.assert_allclose(out.positions[1], fresh.positions, atol=1e-5)
+
+
+def test_a_start_that_stops_making_progress_ends_without_spending_its_budget():
+    """With tolerances no iterate can meet (``tol`` 1e-300: only an exactly feasible iterate
+    with no KKT error would), a free leg converges in about 17 steps and then stops improving: the
+    stagnation rule ends it long before the budget, as CONVERGED where its KKT error is below
+    ``stagnation_tol`` (and the plan verifies like any other), else as an ITERATION_LIMIT on its
+    one start. Without the rule (``stagnation_iters=0``) the whole budget is spent."""
+    problem, config = _free_problem(8.0), Config(nstep=12)
+    unreachable = SolverOptions(tol=1e-300, acceptable_tol=1e-300, max_iter=100,
+                                stagnation_iters=20)
+    settled = solve(problem, config, unreachable)
+    assert Status(int(settled.status)) == Status.CONVERGED
+    assert int(settled.iterations) < 60
+    assert bool(settled.report.passed)
+    assert float(settled.kkt_error) < unreachable.stagnation_tol
+    stuck = solve(problem, config, dataclasses.replace(unreachable, stagnation_tol=1e-300))
+    assert Status(int(stuck.status)) == Status.ITERATION_LIMIT
+    assert int(stuck.iterations) == int(settled.iterations)
+    assert int(stuck.starts) == 1
+    spent = solve(problem, config, dataclasses.replace(unreachable, stagnation_iters=0))
+    assert Status(int(spent.status)) == Status.ITERATION_LIMIT
+    assert int(spent.iterations) == unreachable.max_iter
 
 
 def test_unknown_restart_seed_is_a_typed_error():

@@ -20,9 +20,11 @@ Method, per :func:`step`:
   filter-style line search in a bounded ``while_loop``;
 * the prism smoothing length shrinks with the barrier parameter.
 
-Stopping (:func:`terminate`): CONVERGED at the strict or the acceptable KKT level (and only
-when every prism the broad phase left out is clear of the path), NONFINITE, INFEASIBLE after
-``options.stall_iters`` steps without progress on a violation that matters, ITERATION_LIMIT.
+Stopping (:func:`terminate`): CONVERGED at the strict or the acceptable KKT level, or at
+``options.stagnation_tol`` once a feasible start stops making progress (and only when every
+prism the broad phase left out is clear of the path), NONFINITE, INFEASIBLE after
+``options.stall_iters`` steps without progress on a violation that matters, ITERATION_LIMIT
+when the budget is spent or a feasible start stagnates (``options.stagnation_iters``).
 A start that ends INFEASIBLE or NONFINITE restarts from the next of ``options.restart_seeds``
 (:mod:`jaxavoid.solver.starts`: detours left, right and over, then wider and slower ones),
 exactly as a solve from that seed would, with its own iteration budget.
@@ -150,7 +152,8 @@ def init(
         problem=problem, x=x0, slacks=s0, multipliers=l0, elastic=v0, elastic_duals=w0,
         candidates=cand, restarts=starts.restart_seeds(problem, config, options), mu=f(mu0),
         kkt=f(jnp.inf), violation=f(jnp.inf), best_violation=f(jnp.inf),
-        stall=jnp.asarray(0, jnp.int32), acceptable=jnp.asarray(0, jnp.int32),
+        stall=jnp.asarray(0, jnp.int32), best_kkt=f(jnp.inf),
+        stagnant=jnp.asarray(0, jnp.int32), acceptable=jnp.asarray(0, jnp.int32),
         iteration=jnp.asarray(0, jnp.int32), start=jnp.asarray(0, jnp.int32),
         start_iteration=jnp.asarray(0, jnp.int32), fresh=jnp.asarray(False),
         step_size=f(0.0), trials=jnp.asarray(0, jnp.int32),
@@ -390,6 +393,21 @@ def _line_search(state: State, x: jax.Array, s: Flat, v: Flat, c: Flat, dx: jax.
     return accepted, steps[jnp.maximum(first, 0)], c_new, first + 1
 
 
+def _stagnation(state: State, kkt: jax.Array,
+                violation: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The stagnation rule (``options.stagnation_iters``) at the KKT error and violation of
+    ``state.x``: ``(best_kkt, stagnant, stagnated)``. Only iterates whose violation is at most
+    ``options.infeasible_violation`` count; a KKT error below half the best one resets the
+    count."""
+    options = state.options
+    feasible = violation <= options.infeasible_violation
+    halved = kkt < 0.5 * state.best_kkt
+    best_kkt = jnp.where(feasible, jnp.where(halved, kkt, state.best_kkt), jnp.inf)
+    stagnant = jnp.where(feasible & ~halved, state.stagnant + 1, 0).astype(jnp.int32)
+    return best_kkt, stagnant, (options.stagnation_iters > 0) & (
+        stagnant >= options.stagnation_iters)
+
+
 def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
              trials: jax.Array, c_new: Flat, rows: tuple[Flat, Flat, Flat, Flat],
              d: tuple[jax.Array, Flat, Flat, Flat, Flat], ad_max: jax.Array,
@@ -421,10 +439,13 @@ def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
     strict = (kkt < options.tol) & (mu <= 10 * options.tol) & clear
     near = (kkt < options.acceptable_tol) & (violation < options.tol) & clear
     acceptable = jnp.where(near, state.acceptable + 1, 0)
-    converged = strict | (acceptable >= options.acceptable_iter)
+    best_kkt, stagnant, stagnated = _stagnation(state, kkt, violation)
+    settled = stagnated & (kkt < options.stagnation_tol) & (violation < options.tol) & clear
+    converged = strict | (acceptable >= options.acceptable_iter) | settled
     # The budget counts Newton steps: an iterate reached by the last allowed step is still
     # tested for convergence (by this call, which then takes no step).
-    limit = ~converged & (state.iteration - state.start_iteration >= options.max_iter)
+    limit = ~converged & ((state.iteration - state.start_iteration >= options.max_iter)
+                          | stagnated)
     iteration = jnp.where(converged | limit, state.iteration, state.iteration + 1)
     nonfinite = ~limit & (~good | ~jnp.isfinite(kkt))
     stalled = ~limit & (stall >= options.stall_iters)
@@ -446,7 +467,8 @@ def _advance(state0: State, state: State, accepted: jax.Array, alpha: jax.Array,
         elastic=pick(v_new, v), elastic_duals=pick(w_new, w), mu=mu, kkt=kkt,
         violation=jnp.where(take, violation_new, violation),
         best_violation=jnp.minimum(state.best_violation, violation_new), stall=stall,
-        acceptable=acceptable, iteration=iteration, fresh=jnp.asarray(False),
+        best_kkt=best_kkt, stagnant=stagnant, acceptable=acceptable, iteration=iteration,
+        fresh=jnp.asarray(False),
         step_size=jnp.where(accepted, alpha, -alpha), trials=trials.astype(jnp.int32),
         status=status, done=ended)
     if state.restarts is not None:

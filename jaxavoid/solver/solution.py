@@ -18,7 +18,8 @@ class Status(enum.IntEnum):
     its ``message``.
 
     CONVERGED: KKT conditions met to tolerance and the exact verifier passed.
-    ITERATION_LIMIT: the iteration budget ran out while still making progress.
+    ITERATION_LIMIT: the iteration budget ran out, or a feasible iterate stopped making
+      progress (``SolverOptions.stagnation_iters``), before convergence.
     INFEASIBLE: the iterates stalled without reaching feasibility (locally infeasible).
     NONFINITE: a NaN or inf appeared; the last finite iterate is returned.
     UNVERIFIED: the NLP converged at the nodes, but the exact check between nodes failed
@@ -32,7 +33,7 @@ class Status(enum.IntEnum):
         return member
 
     CONVERGED = 0, "converged and verified"
-    ITERATION_LIMIT = 1, "iteration limit reached before convergence"
+    ITERATION_LIMIT = 1, "iteration limit, or no more progress, reached before convergence"
     INFEASIBLE = 2, "locally infeasible: iterates stalled with constraints violated"
     NONFINITE = 3, "non-finite values appeared in the iterates"
     UNVERIFIED = 4, "converged at the nodes but the exact check between nodes failed"
@@ -76,6 +77,15 @@ class SolverOptions:
         derivative of a solve (:mod:`jaxavoid.solver.implicit`).
       stall_iters: consecutive iterations with a violation above ``infeasible_violation`` and
         no 1 % reduction of the best violation seen, after which the solve stops as infeasible.
+      stagnation_iters, stagnation_tol: where the violation is at most
+        ``infeasible_violation``, a start that goes ``stagnation_iters`` consecutive
+        iterations without halving the smallest KKT error it has reached there ends: as
+        converged when its KKT error is below ``stagnation_tol`` at a violation below ``tol``,
+        else as an iteration limit (which restarts it where the violation is above
+        ``infeasible_violation``). On random rooms about 1 % of the solves end this way, after
+        wandering near a solution: in a cycle of full steps, or with every line search cut to
+        its shortest step, at KKT errors of 1e-5 to 1e-3. They used to spend the whole
+        ``max_iter`` budget there, and in a batch every lane waits for them. 0 turns it off.
       infeasible_violation: a solve that runs out of iterations with a constraint violated by
         more than this (in the constraints' units, metres for prisms and obstacles) is reported
         as infeasible rather than as an iteration limit.
@@ -110,6 +120,8 @@ class SolverOptions:
     sensitivity_tol: float = 1e-10
     sensitivity_iter: int = 30
     stall_iters: int = 25
+    stagnation_iters: int = 75
+    stagnation_tol: float = 1e-4
     infeasible_violation: float = 1e-3
     perturbation: float = 1e-2
     elastic_penalty: float = 1e3
@@ -122,13 +134,15 @@ class SolverOptions:
 
         float32: ``tol`` 1e-4 (constraint violation, metres), ``acceptable_tol`` 0.2 for 5
         iterations (float32 rounding of ``J^T lambda`` floors the scaled dual residual near
-        0.1 on these problems), barrier floor 1e-7, proximal shift 1e-5, and the exact check
-        to 1 mm (``verify_tol`` 1e-3). The plan is still verified exactly: only the optimality
-        of a float32 plan is looser (objectives within about 1 % of float64 on the paper cases).
+        0.1 on these problems, and ``stagnation_tol`` is the same), barrier floor 1e-7,
+        proximal shift 1e-5, and the exact check to 1 mm (``verify_tol`` 1e-3). The plan is
+        still verified exactly: only the optimality of a float32 plan is looser (objectives
+        within about 1 % of float64 on the paper cases).
         """
         if jnp.dtype(dtype) == jnp.float32:
             base = dict(tol=1e-4, mu_min=1e-7, regularization=1e-5, verify_tol=1e-3,
-                        sensitivity_tol=1e-5, acceptable_tol=0.2, acceptable_iter=5)
+                        sensitivity_tol=1e-5, acceptable_tol=0.2, acceptable_iter=5,
+                        stagnation_tol=0.2)
             base.update(kw)
             return cls(**base)
         return cls(**kw)

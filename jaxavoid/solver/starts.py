@@ -106,7 +106,8 @@ def restart(state: State, failed: jax.Array) -> State:
     return state.replace(
         x=renew(seed_x, state.x), kkt=renew(inf, state.kkt),
         violation=renew(inf, state.violation), best_violation=renew(inf, state.best_violation),
-        stall=renew(zero, state.stall), acceptable=renew(zero, state.acceptable),
+        stall=renew(zero, state.stall), best_kkt=renew(inf, state.best_kkt),
+        stagnant=renew(zero, state.stagnant), acceptable=renew(zero, state.acceptable),
         start=state.start + again.astype(jnp.int32),
         start_iteration=renew(state.iteration, state.start_iteration), fresh=again,
         status=renew(jnp.asarray(Status.ITERATION_LIMIT, jnp.int32), state.status),

@@ -20,9 +20,9 @@ from ..problem import Config, Problem
 from .solution import SolverOptions
 
 _DATA = ("problem", "x", "slacks", "multipliers", "elastic", "elastic_duals", "candidates",
-         "restarts", "mu", "kkt", "violation", "best_violation", "stall", "acceptable",
-         "iteration", "start", "start_iteration", "fresh", "step_size", "trials", "status",
-         "done")
+         "restarts", "mu", "kkt", "violation", "best_violation", "stall", "best_kkt", "stagnant",
+         "acceptable", "iteration", "start", "start_iteration", "fresh", "step_size", "trials",
+         "status", "done")
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=list(_DATA),
@@ -50,6 +50,10 @@ class State:
       best_violation: ``()`` smallest violation seen.
       stall: ``()`` int32 consecutive steps without a 1 % drop of ``best_violation`` while the
         violation matters (``> options.infeasible_violation``).
+      best_kkt: ``()`` smallest KKT error of the current start since its violation last was
+        above ``options.infeasible_violation`` (inf there), as last halved.
+      stagnant: ``()`` int32 consecutive steps at such a violation without halving
+        ``best_kkt`` (the stagnation rule, ``options.stagnation_iters``).
       acceptable: ``()`` int32 consecutive steps at the acceptable level.
       iteration: ``()`` int32 steps taken, over all starts.
       start: ``()`` int32 restarts so far (0 while on the given start).
@@ -79,6 +83,8 @@ class State:
     violation: jnp.ndarray
     best_violation: jnp.ndarray
     stall: jnp.ndarray
+    best_kkt: jnp.ndarray
+    stagnant: jnp.ndarray
     acceptable: jnp.ndarray
     iteration: jnp.ndarray
     start: jnp.ndarray
