@@ -397,10 +397,10 @@ def _stagnation(state: State, kkt: jax.Array,
                 violation: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The stagnation rule (``options.stagnation_iters``) at the KKT error and violation of
     ``state.x``: ``(best_kkt, stagnant, stagnated)``. Only iterates whose violation is at most
-    ``options.infeasible_violation`` count; a KKT error below half the best one resets the
+    ``options.tol`` count; a KKT error below half the best one resets the
     count."""
     options = state.options
-    feasible = violation <= options.infeasible_violation
+    feasible = violation <= options.tol
     halved = kkt < 0.5 * state.best_kkt
     best_kkt = jnp.where(feasible, jnp.where(halved, kkt, state.best_kkt), jnp.inf)
     stagnant = jnp.where(feasible & ~halved, state.stagnant + 1, 0).astype(jnp.int32)

@@ -77,15 +77,16 @@ class SolverOptions:
         derivative of a solve (:mod:`jaxavoid.solver.implicit`).
       stall_iters: consecutive iterations with a violation above ``infeasible_violation`` and
         no 1 % reduction of the best violation seen, after which the solve stops as infeasible.
-      stagnation_iters, stagnation_tol: where the violation is at most
-        ``infeasible_violation``, a start that goes ``stagnation_iters`` consecutive
-        iterations without halving the smallest KKT error it has reached there ends: as
-        converged when its KKT error is below ``stagnation_tol`` at a violation below ``tol``,
-        else as an iteration limit (which restarts it where the violation is above
-        ``infeasible_violation``). On random rooms about 1 % of the solves end this way, after
-        wandering near a solution: in a cycle of full steps, or with every line search cut to
-        its shortest step, at KKT errors of 1e-5 to 1e-3. They used to spend the whole
-        ``max_iter`` budget there, and in a batch every lane waits for them. 0 turns it off.
+      stagnation_iters, stagnation_tol: where the violation is at most ``tol`` (a feasible
+        iterate), a start that goes ``stagnation_iters`` consecutive iterations without
+        halving the smallest KKT error it has reached there ends: as converged when its KKT
+        error is below ``stagnation_tol`` (and every prism the broad phase left out is clear),
+        else as an iteration limit. An iterate still reducing a larger violation resets the
+        count (such starts do converge later). On random rooms about 1 % of the solves end
+        this way, after wandering near a solution: in a cycle of full steps, or with every
+        line search cut to its shortest step, at KKT errors of 1e-5 to 1e-3. They used to
+        spend the whole ``max_iter`` budget there, and in a batch every lane waits for them.
+        0 turns it off.
       infeasible_violation: a solve that runs out of iterations with a constraint violated by
         more than this (in the constraints' units, metres for prisms and obstacles) is reported
         as infeasible rather than as an iteration limit.

@@ -51,7 +51,7 @@ class State:
       stall: ``()`` int32 consecutive steps without a 1 % drop of ``best_violation`` while the
         violation matters (``> options.infeasible_violation``).
       best_kkt: ``()`` smallest KKT error of the current start since its violation last was
-        above ``options.infeasible_violation`` (inf there), as last halved.
+        above ``options.tol`` (inf there), as last halved.
       stagnant: ``()`` int32 consecutive steps at such a violation without halving
         ``best_kkt`` (the stagnation rule, ``options.stagnation_iters``).
       acceptable: ``()`` int32 consecutive steps at the acceptable level.
