@@ -397,8 +397,7 @@ def _stagnation(state: State, kkt: jax.Array,
                 violation: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The stagnation rule (``options.stagnation_iters``) at the KKT error and violation of
     ``state.x``: ``(best_kkt, stagnant, stagnated)``. Only iterates whose violation is at most
-    ``options.tol`` count; a KKT error below half the best one resets the
-    count."""
+    ``options.tol`` count; a KKT error below half the best one resets the count."""
     options = state.options
     feasible = violation <= options.tol
     halved = kkt < 0.5 * state.best_kkt
