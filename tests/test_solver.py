@@ -103,6 +103,27 @@ def test_closed_passage_uses_every_restart_and_stays_infeasible():
     assert int(sol.starts) == 1 + len(SolverOptions().restart_seeds)  # every kind but line
 
 
+def test_a_batch_running_later_starts_beside_the_current_one_gives_the_sequential_result():
+    """A lone member in a pool of 4 lanes: with speculation from its first step, three free
+    lanes run its next starts beside the first one, and the host merges them. Every start of
+    the closed passage fails, so every range counts: status, starts, iterations and the last
+    iterate are those of the starts run one after the other in the same pool, in fewer calls."""
+    problem, config = _closed_door_problem(), Config(nstep=25)
+    problems = batch.stack([problem])
+    runs = {after: batch.solve_batch(problems, config, policy=batch.IterationPolicy(
+        slice_iters=10, speculate_after=after)) for after in (None, 0)}
+    plain, ahead = runs[None], runs[0]
+    single = solve(problem, config)
+    for run in (plain, ahead):
+        assert Status(int(run.solution.status[0])) == Status.INFEASIBLE
+        assert int(run.solution.starts[0]) == int(single.starts)
+        assert run.stats.pools == (4,)
+    assert int(ahead.solution.iterations[0]) == int(plain.solution.iterations[0])
+    # the starts ran in other lanes: the same iterates up to XLA's rounding there
+    np.testing.assert_allclose(ahead.last_x, plain.last_x, atol=1e-4)
+    assert ahead.stats.calls < plain.stats.calls
+
+
 def _stalling_leg():
     """Two random rooms: member 1's straight start stalls against a box (it ends INFEASIBLE
     without restarts) and its left detour converges; member 0 converges from the line."""

@@ -13,14 +13,19 @@ the smallest pool size of ``policy.ladder`` that holds them all) and repeats:
 3. **retire**: lanes whose state is done hand it to the *finisher queue* and become free;
 4. **compact**: when no member waits and few lanes are busy, the busy lanes move to a smaller
    pool (one more compiled shape), so the tail does not keep a wide batch busy;
-5. **finish**: queued states pass through :func:`jaxavoid.solver.finish` (the exact verifier)
+5. **speculate**: when no member waits, free lanes take later starts of members that have run
+   ``policy.speculate_after`` steps (:mod:`.ranges`): where a member's start fails, the next
+   one is already under way;
+6. **finish**: queued states pass through :func:`jaxavoid.solver.finish` (the exact verifier)
    and the caller's ``evaluate`` in batches of the pool width.
 
 A member's state carries every counter of the solver (iterations, stall and acceptable-level
 counts), so its iterates, iterations and result are those of :func:`jaxavoid.solve` on its own,
-whichever lanes it shared and however its steps were sliced. Only the ``done`` flags and
-iteration counts travel to the host after a call; :class:`BatchStats` records the host time per
-call beside the device time.
+whichever lanes it shared and however its steps were sliced; where its starts ran beside each
+other, the host adds the iterations of the failed ones before the start that ended it (up to
+XLA's rounding in other lanes and pool sizes, see :class:`IterationPolicy`). Only the ``done``
+flags, start numbers and iteration counts travel to the host after a call; :class:`BatchStats`
+records the host time per call beside the device time.
 
 The pieces it is built from live beside it and are re-exported here: :mod:`.policy`
 (:class:`IterationPolicy`, :class:`BatchStats`), :mod:`.programs` (the compiled start, advance
@@ -44,6 +49,7 @@ from ..errors import InvalidProblemError
 from ..nlp.model import num_variables
 from ..problem import Config, Problem
 from ..solver.solution import Solution, SolverOptions, Status
+from ..solver.starts import restart_kinds
 from ..validate import check_problem
 from .devices import (
     Devices,
@@ -61,7 +67,9 @@ from .programs import (
     Evaluate as Evaluate,
     Programs as Programs,
     programs as programs,
+    tile_width,
 )
+from .ranges import StartRanges
 from .trees import (
     PyTree as PyTree,
     batch_size as batch_size,
@@ -187,8 +195,10 @@ class LanePool:
         self.policy = policy
         platform = (jax.local_devices() if self.mesh is None
                     else list(self.mesh.devices.flat))[0].platform
+        self.ndev = ndev
+        self.tile_lanes = policy.tile_for(platform, ndev, usable_cores())
         self.programs = programs(config, options, build, evaluate, policy.slice_iters,
-                                 self.mesh, policy.tile_for(platform, ndev, usable_cores()))
+                                 self.mesh, self.tile_lanes)
         first = take(members, 0)
         has_guess = jax.eval_shape(lambda m: build(context, m)[1], first) is not None
         if modes is None:
@@ -202,6 +212,15 @@ class LanePool:
                          default=self.ladder[0])
         self.width = self.lanes  # the finish program's batch
         self.lane_member = np.full(self.lanes, -1, np.int64)
+        # per lane: the range of starts it runs (first, last) and its start number and steps
+        # after the last call (:mod:`.ranges`); the lanes to start in the next call
+        self.lane_first = np.zeros(self.lanes, np.int32)
+        self.lane_last = np.zeros(self.lanes, np.int32)
+        self.lane_start = np.zeros(self.lanes, np.int32)
+        self.lane_steps = np.zeros(self.lanes, np.int64)
+        self.lane_begun = np.zeros(self.lanes, np.int64)
+        self.refill = np.zeros(self.lanes, bool)
+        self.ranges = StartRanges(self.n, len(restart_kinds(config, options)))
         self.states = None
         self.next_member = 0
         self.finished: list = []  # (member, host state) awaiting finish
@@ -214,16 +233,28 @@ class LanePool:
 
     # -- the steps of the loop --------------------------------------------------------------
 
-    def fill(self) -> np.ndarray:
-        """Assigns waiting members to free lanes; returns the ``(lanes,)`` refill mask."""
+    def fill(self) -> None:
+        """Assigns waiting members to free lanes, from their first start."""
         free = np.flatnonzero(self.lane_member < 0)
         count = min(len(free), self.n - self.next_member)
-        slots = free[:count]
-        self.lane_member[slots] = np.arange(self.next_member, self.next_member + count)
+        for lane, member in zip(free[:count], range(self.next_member, self.next_member + count),
+                                strict=True):
+            self._assign(lane, member, 0)
         self.next_member += count
-        refill = np.zeros(self.lanes, bool)
-        refill[slots] = True
-        return refill
+
+    def _assign(self, lane: int, member: int, first: int) -> None:
+        """``lane`` starts running ``member`` from start number ``first`` in the next call."""
+        self.lane_member[lane] = member
+        self.lane_first[lane] = self.lane_start[lane] = first
+        self.lane_steps[lane] = self.lane_begun[lane] = 0
+        self.refill[lane] = True
+        self.ranges.begin(member, first)
+        self._set_last(member)
+
+    def _set_last(self, member: int) -> None:
+        """Each running lane of ``member`` runs up to the start before the next range."""
+        for lane in np.flatnonzero(self.lane_member == member):
+            self.lane_last[lane] = self.ranges.last_of(member, int(self.lane_first[lane]))
 
     def _lane_rows(self):
         """Member row per lane (idle lanes repeat a busy lane's member, so they cost no extra
@@ -232,56 +263,139 @@ class LanePool:
         src = np.where(self.lane_member >= 0, self.lane_member, self.lane_member[busy[0]])
         return take(self.members, src), self.modes[src]
 
-    def step(self, refill: np.ndarray) -> np.ndarray:
-        """One compiled call: refills the marked lanes and advances every lane by at most
-        ``slice_iters`` steps. Returns the ``(lanes,)`` done flags."""
+    def step(self) -> np.ndarray:
+        """One compiled call: starts the refilled lanes and advances every lane by at most
+        ``slice_iters`` steps (idle lanes are done at once). Returns the ``(lanes,)`` done
+        flags."""
         rows, modes = self._lane_rows()
+        refill, self.refill = self.refill, np.zeros(self.lanes, bool)
+        last = np.where(self.lane_member >= 0, self.lane_last, -1).astype(np.int32)
         t0 = time.perf_counter()
         if self.states is None:  # the first call: every lane starts here, not again in advance
-            self.states = self.programs.start(self.context_dev,
-                                              *put_lanes((rows, modes), self.mesh))
+            self.states = self.programs.start(
+                self.context_dev, *put_lanes((rows, modes, self.lane_first), self.mesh))
             refill = np.zeros_like(refill)
         self.states, trips = self.programs.advance(
-            self.context_dev, self.states, *put_lanes((rows, modes, refill), self.mesh))
-        done, iteration, status, trips = jax.device_get(
-            (self.states.done, self.states.iteration, self.states.status, trips))
+            self.context_dev, self.states,
+            *put_lanes((rows, modes, refill, self.lane_first, last), self.mesh))
+        done, steps, start, begun, trips = jax.device_get(
+            (self.states.done, self.states.iteration, self.states.start,
+             self.states.start_iteration, trips))
         self.counters.device_s += time.perf_counter() - t0
         busy = np.flatnonzero(self.lane_member >= 0)
         self.counters.calls += 1
         self.counters.lane_iterations += int(np.sum(trips))
-        ids = self.lane_member[busy]
-        self.slices[ids] += 1
-        self.iterations[ids] = iteration[busy]
+        self.slices[np.unique(self.lane_member[busy])] += 1
+        self.lane_steps[busy] = steps[busy]
+        self.lane_start[busy] = start[busy]
+        self.lane_begun[busy] = begun[busy]
         return done
 
     def retire(self, done: np.ndarray) -> None:
-        """Moves the states of finished lanes to the finisher queue and frees the lanes."""
+        """Frees the lanes that are done, and moves the state of every member whose ranges of
+        starts now give its result to the finisher queue (its other lanes stop)."""
         ended = np.flatnonzero(done & (self.lane_member >= 0))
         if ended.size == 0:
             return
-        host = lanes_to_host(self.states, ended)
-        status = np.asarray(host.status)
-        for row, lane in enumerate(ended):
-            member = self.lane_member[lane]
-            self.finished.append((member, jax.tree_util.tree_map(lambda a, i=row: a[i], host)))
-            self.counters.useful_iterations += int(self.iterations[member]) + int(
-                status[row] == Status.CONVERGED)
+        solved = ended[self.lane_start[ended] <= self.lane_last[ended]]
+        host = lanes_to_host(self.states, solved) if solved.size else None
+        row_of = {int(lane): row for row, lane in enumerate(solved)}
+        members = set()
+        for lane in ended:
+            member = int(self.lane_member[lane])
+            row = row_of.get(int(lane))
+            state = (None if row is None else
+                     jax.tree_util.tree_map(lambda a, i=row: a[i], host))
+            self.ranges.end(member, int(self.lane_first[lane]), int(self.lane_start[lane]),
+                            int(self.lane_steps[lane]), int(self.lane_begun[lane]),
+                            int(self.lane_last[lane]), state)
             self.lane_member[lane] = -1
+            members.add(member)
+        for member in sorted(members):
+            self._resolve(member)
+
+    def _resolve(self, member: int) -> None:
+        result = self.ranges.result(member)
+        if result is None:
+            return
+        total, state = result
+        state = state.replace(iteration=np.asarray(total, np.int32))
+        self.finished.append((member, state))
+        self.iterations[member] = total
+        self.counters.useful_iterations += total + int(state.status == Status.CONVERGED)
+        self.lane_member[self.lane_member == member] = -1
+        self.ranges.forget(member)
+
+    def _optional(self, lane: int) -> bool:
+        """Whether a busy lane runs later starts that the lane before would take on."""
+        return self.ranges.droppable(int(self.lane_member[lane]), int(self.lane_first[lane]))
 
     def compact(self) -> None:
-        """Moves the busy lanes to a smaller pool when no member waits and few are busy."""
+        """Moves the busy lanes to a smaller pool when no member waits and few of them are
+        needed (speculative lanes are not: the first that do not fit stop)."""
         busy = np.flatnonzero(self.lane_member >= 0)
         if self.next_member < self.n or busy.size == 0 or len(self.ladder) == 1:
             return
-        target = min((size for size in self.ladder if size >= busy.size), default=self.lanes)
-        if target >= self.lanes or busy.size > self.policy.compact_below * self.lanes:
+        optional = np.array([self._optional(lane) for lane in busy], bool)
+        needed = busy[~optional]
+        target = min((size for size in self.ladder if size >= needed.size), default=self.lanes)
+        if target >= self.lanes or needed.size > self.policy.compact_below * self.lanes:
             return
-        keep = np.concatenate([busy, np.full(target - busy.size, busy[0])])
+        extra = busy[optional]
+        extra = extra[np.argsort(self.lane_first[extra], kind="stable")]
+        kept = np.sort(np.concatenate([needed, extra[: target - needed.size]]))
+        for lane in extra[target - needed.size:]:
+            self.ranges.drop(int(self.lane_member[lane]), int(self.lane_first[lane]))
+        keep = np.concatenate([kept, np.full(target - kept.size, kept[0])])
         self.states = put_lanes(lanes_to_host(self.states, keep), self.mesh)
-        self.lane_member = np.concatenate([self.lane_member[busy],
-                                           np.full(target - busy.size, -1)])
+        pad = target - kept.size
+        for name in ("lane_first", "lane_last", "lane_start", "lane_steps", "lane_begun"):
+            values = getattr(self, name)
+            setattr(self, name, np.concatenate([values[kept], np.zeros(pad, values.dtype)]))
+        self.lane_member = np.concatenate([self.lane_member[kept], np.full(pad, -1)])
+        self.refill = np.zeros(target, bool)
         self.lanes = target
         self.pools.append(target)
+        for member in np.unique(self.lane_member[: kept.size]):
+            self._set_last(int(member))
+
+    def _usable(self, free: np.ndarray) -> np.ndarray:
+        """The free lanes a speculative start may take without adding a tile to a device's
+        work: those in a tile with a busy lane, or on a device with none."""
+        per_device = self.lanes // self.ndev
+        width = tile_width(per_device, self.tile_lanes)
+        busy = self.lane_member >= 0
+        tile_busy = busy.reshape(-1, width).any(axis=1)
+        device_busy = busy.reshape(self.ndev, -1).any(axis=1)
+        return free[tile_busy[free // width] | ~device_busy[free // per_device]]
+
+    def speculate(self) -> None:
+        """When no member waits, free lanes take the next start of members that have run
+        ``policy.speculate_after`` steps, one member after the other (most steps first)."""
+        after = self.policy.speculate_after
+        if after is None or self.ranges.last_start == 0 or self.next_member < self.n:
+            return
+        busy = self.lane_member >= 0
+        steps: dict[int, int] = {}
+        for lane in np.flatnonzero(busy):
+            member = int(self.lane_member[lane])
+            steps[member] = max(steps.get(member, 0), int(self.lane_steps[lane]))
+        order = sorted((m for m in steps
+                        if steps[m] + self.ranges.ended_iterations(m) >= after),
+                       key=lambda m: -(steps[m] + self.ranges.ended_iterations(m)))
+        while order:
+            for member in list(order):
+                usable = self._usable(np.flatnonzero(self.lane_member < 0))
+                if usable.size == 0:
+                    return
+                first = self.ranges.splittable(member)
+                lane = np.flatnonzero((self.lane_member == member)
+                                      & (self.lane_first == first))
+                start = None if first is None else int(self.lane_start[lane[0]])
+                if start is None or start >= self.ranges.last_start:
+                    order.remove(member)
+                    continue
+                self._assign(int(usable[0]), member, start + 1)
 
     def gather(self, final: bool = False) -> int:
         """Finishes queued states in batches of the pool width; returns how many."""
@@ -317,11 +431,12 @@ class LanePool:
         bar = _progress_bar(progress, self.n, desc)
         try:
             while True:
-                refill = self.fill()
+                self.fill()
                 if not np.any(self.lane_member >= 0):
                     break
-                self.retire(self.step(refill))
+                self.retire(self.step())
                 self.compact()
+                self.speculate()
                 done = self.gather()
                 if bar is not None and done:
                     bar.update(done)

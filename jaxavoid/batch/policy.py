@@ -30,6 +30,10 @@ class IterationPolicy:
       compact_below: when no member waits and at most this fraction of the lanes is busy, the
         busy lanes move to a pool ``1 / compact_below`` times smaller (0 disables compaction).
       min_lanes: smallest pool compaction goes down to.
+      speculate_after: when no member waits, a free lane takes the next start of a member
+        that has run this many steps, so a restart after a failed start is already under way
+        (:mod:`jaxavoid.batch.ranges`); only lanes that add no tile to a device's work are
+        taken. None: every member runs its starts one after the other.
       tile_lanes: lanes a device steps together (a tile, see
         :func:`jaxavoid.batch.programs.tile_width`); None: :data:`CPU_TILE_LANES` where the
         pool has a CPU device for every core (:func:`jaxavoid.batch.use_cpu_cores`), else every
@@ -41,9 +45,15 @@ class IterationPolicy:
     slightly between batch shapes, though, and compaction moves the busy members to smaller
     pools at a time the other members decide: a member that wanders for hundreds of
     iterations near failure may then end differently (well-conditioned ones agree to the
-    solver's tolerance). ``compact_below=0`` keeps one pool size, and every member's result is
-    independent of the batch, at the price of the straggler tail (``python bench/batch.py
-    --batch 64 256 --compaction`` compares the throughputs).
+    solver's tolerance). Speculation runs a member's later starts in other lanes, with the
+    same caveat: of 256 random rooms (``random_problems(256, seed=0, nstep=50, min_boxes=3,
+    max_boxes=15, blocked=0.3)``, 15 of them restarting) all but one had the same status,
+    iterations and starts with and without it; that one converged on its ninth start after 653
+    iterations without it and on its eighth after 437 with it (its single solve: the eighth,
+    426). ``compact_below=0, speculate_after=None`` keeps one pool size and one lane per
+    member, and every member's result is independent of the batch, at the price of the
+    straggler tail (``python bench/batch.py --batch 64 256 --compaction`` compares the
+    throughputs).
 
     Compilation: every pool size of :meth:`ladder` is a program of its own, compiled on first
     use (about 15 s each on a 2-core CPU). A first call in a process is mostly compilation
@@ -61,6 +71,7 @@ class IterationPolicy:
     compact_below: float = 0.5
     min_lanes: int = 4
     tile_lanes: int | None = None
+    speculate_after: int | None = 40
 
     def __post_init__(self):
         for name in ("chunk_size", "slice_iters", "min_lanes"):
@@ -71,6 +82,10 @@ class IterationPolicy:
                                             or self.tile_lanes < 1):
             raise InvalidProblemError("policy.tile_lanes", self.tile_lanes,
                                       "must be None or an integer >= 1")
+        if self.speculate_after is not None and (not isinstance(self.speculate_after, int)
+                                                 or self.speculate_after < 0):
+            raise InvalidProblemError("policy.speculate_after", self.speculate_after,
+                                      "must be None or an integer >= 0")
         if self.max_iter is not None and (not isinstance(self.max_iter, int) or self.max_iter < 1):
             raise InvalidProblemError("policy.max_iter", self.max_iter, "must be None or >= 1")
         if not 0.0 <= float(self.compact_below) < 1.0:

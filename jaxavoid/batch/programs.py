@@ -8,6 +8,11 @@ groups of lanes, each started where it takes new members (``lax.cond``), vmapped
 by its own ``while_loop`` until its lanes are done or the slice ends. On a CPU a tile's arrays
 stay in the core's cache, where a wide vmap streams every intermediate through memory, and a
 tile whose lanes are done costs nothing more.
+
+Each lane also carries the number of its first start (a lane may begin at a later restart
+seed of its member, :func:`jaxavoid.solver.starts.begin_at`) and of its last: a lane whose
+start number passes its last is done, so lanes running different starts of one member never
+repeat each other's work.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from ..problem import Config, Problem
-from ..solver import interior
+from ..solver import interior, starts
 from ..solver.solution import Solution, SolverOptions
 from ..solver.state import where as state_where
 from .devices import shard_lanes
@@ -36,21 +41,28 @@ MODE_GUESS = 1
 """Lane mode: start from the member's own decision vector."""
 
 
-def _lane_start(config, options, build, context, member, mode):
-    """The solver state of a member at its start (default seed, or its guess)."""
+def _lane_start(config, options, build, context, member, mode, first):
+    """The solver state of a member at start number ``first`` (0: its default seed or its
+    guess; ``k``: restart seed ``k - 1``, iterations counted from 0)."""
     problem, guess, _ = build(context, member)
     state = interior.init(problem, config, options, None)
-    if guess is None:
-        return state
-    guessed = interior.init(problem, config, options, guess)
-    return state_where(mode == MODE_GUESS, guessed, state)
+    if guess is not None:
+        guessed = interior.init(problem, config, options, guess)
+        state = state_where(mode == MODE_GUESS, guessed, state)
+    return starts.begin_at(state, first)
+
+
+def _capped(state, last):
+    """Lanes whose start number passed ``last`` (their last start failed) are done."""
+    return state.replace(done=state.done | (state.start > last))
 
 
 class Programs(NamedTuple):
     """The compiled programs of a lane pool (one set per configuration, cached)."""
 
-    start: Callable  # (context, members, modes) -> states
-    advance: Callable  # (context, states, members, modes, refill) -> (states, trips)
+    start: Callable  # (context, members, modes, first) -> states
+    advance: Callable  # (context, states, members, modes, refill, first, last)
+    #                   -> (states, trips)
     finish: Callable  # (context, members, states) -> (solutions, extras)
 
 
@@ -88,29 +100,30 @@ def programs(config: Config, options: SolverOptions, build: Build, evaluate: Eva
     if progs is not None:
         return progs
 
-    def start(context, members, modes):
-        return jax.vmap(lambda m, md: _lane_start(config, options, build, context, m, md))(
-            members, modes)
+    def start(context, members, modes, first):
+        return jax.vmap(lambda m, md, k: _lane_start(config, options, build, context, m, md,
+                                                     k))(members, modes, first)
 
-    def advance(context, states, members, modes, refill):
+    def advance(context, states, members, modes, refill, first, last):
         def cond(carry):
-            k, st = carry
+            k, (st, _) = carry
             return (k < slice_iters) & ~jnp.all(st.done)
 
         def body(carry):
-            k, st = carry
-            return k + 1, jax.vmap(interior.step)(st)
+            k, (st, cap) = carry
+            return k + 1, (jax.vmap(_capped)(jax.vmap(interior.step)(st), cap), cap)
 
         def tile(lanes):
-            st, mem, md, new = lanes
+            st, mem, md, new, k0, cap = lanes
             st = jax.lax.cond(
                 jnp.any(new),
-                lambda: jax.vmap(state_where)(new, start(context, mem, md), st),
+                lambda: jax.vmap(state_where)(new, start(context, mem, md, k0), st),
                 lambda: st)
-            trips, st = jax.lax.while_loop(cond, body, (jnp.asarray(0), st))
+            st = jax.vmap(_capped)(st, cap)
+            trips, (st, _) = jax.lax.while_loop(cond, body, (jnp.asarray(0), (st, cap)))
             return st, jnp.broadcast_to(trips, new.shape)
 
-        return _in_tiles(tile, (states, members, modes, refill),
+        return _in_tiles(tile, (states, members, modes, refill, first, last),
                          tile_width(refill.shape[0], tile_lanes))
 
     def finish(context, members, states):
@@ -123,8 +136,8 @@ def programs(config: Config, options: SolverOptions, build: Build, evaluate: Eva
 
         return jax.vmap(one)(members, states)
 
-    progs = Programs(jax.jit(shard_lanes(start, mesh, 2)),
-                     jax.jit(shard_lanes(advance, mesh, 4)),
+    progs = Programs(jax.jit(shard_lanes(start, mesh, 3)),
+                     jax.jit(shard_lanes(advance, mesh, 6)),
                      jax.jit(shard_lanes(finish, mesh, 2)))
     _PROGRAMS[key] = progs
     return progs

@@ -91,12 +91,11 @@ def start_rows(state: State, lin: dict[str, stencil.Group], fresh_prisms: jax.Ar
     return tuple(jnp.where(new, a, b) for a, b in zip(started, rows, strict=True))
 
 
-def restart(state: State, failed: jax.Array) -> State:
-    """Where a start has ``failed`` and restart seeds remain, the state moves to the next seed
-    (``state.restarts``) with fresh counters and its own iteration budget; the next step
-    starts its rows (``state.fresh``). ``state`` is the state after a step."""
-    again = failed & (state.start < state.restarts.shape[0])
-    seed_x = state.restarts[jnp.minimum(state.start, state.restarts.shape[0] - 1)]
+def _moved(state: State, again: jax.Array, start: jax.Array, start_iteration: jax.Array,
+           status: jax.Array) -> State:
+    """Where ``again``, ``state`` moved to restart seed ``start - 1`` (start number ``start``)
+    with fresh counters from ``start_iteration`` on; the next step starts its rows."""
+    seed_x = state.restarts[jnp.clip(start - 1, 0, state.restarts.shape[0] - 1)]
     inf = jnp.asarray(jnp.inf, state.x.dtype)
     zero = jnp.zeros_like(state.stall)
 
@@ -108,7 +107,28 @@ def restart(state: State, failed: jax.Array) -> State:
         violation=renew(inf, state.violation), best_violation=renew(inf, state.best_violation),
         stall=renew(zero, state.stall), best_kkt=renew(inf, state.best_kkt),
         stagnant=renew(zero, state.stagnant), acceptable=renew(zero, state.acceptable),
-        start=state.start + again.astype(jnp.int32),
-        start_iteration=renew(state.iteration, state.start_iteration), fresh=again,
-        status=renew(jnp.asarray(Status.ITERATION_LIMIT, jnp.int32), state.status),
+        start=renew(start, state.start).astype(jnp.int32),
+        start_iteration=renew(start_iteration, state.start_iteration), fresh=again,
+        status=renew(jnp.asarray(Status.ITERATION_LIMIT, jnp.int32), status),
         done=state.done & ~again)
+
+
+def restart(state: State, failed: jax.Array) -> State:
+    """Where a start has ``failed`` and restart seeds remain, the state moves to the next seed
+    (``state.restarts``) with fresh counters and its own iteration budget; the next step
+    starts its rows (``state.fresh``). ``state`` is the state after a step."""
+    again = failed & (state.start < state.restarts.shape[0])
+    return _moved(state, again, state.start + 1, state.iteration, state.status)
+
+
+def begin_at(state: State, start: jax.Array) -> State:
+    """A state from :func:`jaxavoid.solver.interior.init` moved to start number ``start``
+    (``()`` int32; 0 keeps the given start, ``k`` begins at restart seed ``k - 1``), as
+    :func:`restart` would have moved it there, with its iterations counted from 0.
+
+    A start's iterates depend only on the problem and its seed, so a batch may run later
+    starts of a member beside its current one (:mod:`jaxavoid.batch.lanes`) and add the
+    iterations of the starts before on the host."""
+    if state.restarts is None:
+        return state
+    return _moved(state, start > 0, start, jnp.zeros_like(state.iteration), state.status)
