@@ -26,6 +26,7 @@ of single solves runs on the first device.
     python bench/batch.py              # batches 1, 64, 256, 1024
     python bench/batch.py --quick --batch 256 --no-restarts   # the solver without restarts
     python bench/batch.py --batch 64 256 --compaction   # with and without pool compaction
+    python bench/batch.py --batch 256 1024 --speculation  # with and without speculative starts
 """
 
 from __future__ import annotations
@@ -99,19 +100,19 @@ def loop_rate(problems, config, count, options=None):
     return count / (time.perf_counter() - t0), converged / count
 
 
-def throughput(problems, config, sizes, slice_iters, devices, options=None, compact_below=None,
-               chunk=None):
+def throughput(problems, config, sizes, slice_iters, devices, options=None, chunk=None,
+               **policy_fields):
     """Rows of ``solve_batch`` throughput, one per batch size: a first call (compilation) and a
     warm one. The lane pool is as wide as the batch, or ``chunk`` lanes where that is fewer;
-    ``compact_below`` None is the policy's default."""
+    ``policy_fields`` change the default ``IterationPolicy``."""
     from jaxavoid import batch
 
     rows = []
     for size in sizes:
         sub = batch.take(problems, np.arange(size))
-        compaction = {} if compact_below is None else {"compact_below": compact_below}
         lanes = size if chunk is None else min(size, chunk)
-        policy = batch.IterationPolicy(chunk_size=lanes, slice_iters=slice_iters, **compaction)
+        policy = batch.IterationPolicy(chunk_size=lanes, slice_iters=slice_iters,
+                                       **policy_fields)
         t0 = time.perf_counter()
         batch.solve_batch(sub, config, options, policy=policy, devices=devices)
         first = time.perf_counter() - t0
@@ -126,7 +127,7 @@ def throughput(problems, config, sizes, slice_iters, devices, options=None, comp
             lane_iterations=st.lane_iterations, useful_iterations=st.useful_iterations,
             lane_efficiency=st.efficiency, lane_us=1e6 * st.device_s / max(st.lane_iterations, 1),
             host_ms_per_call=1e3 * st.host_s / max(st.calls, 1), pools=list(st.pools),
-            lanes=lanes))
+            lanes=lanes, starts=int(np.sum(res.solution.starts)), **policy_fields))
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -169,6 +170,34 @@ def markdown(report) -> str:
     return "\n".join(lines) + "\n"
 
 
+def speculation(problems, config, sizes, args, argv):
+    """Throughput with and without speculative starts, alternately, into speculation.md."""
+    from jaxavoid.batch import IterationPolicy
+
+    default = IterationPolicy().speculate_after
+    rows = []
+    for _ in range(2):
+        for after in (default, None):
+            rows += throughput(problems, config, sizes, args.slice, None, speculate_after=after)
+    command = "python bench/batch.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    lines = ["# Speculative starts (`bench/batch.py --speculation`)", "",
+             f"`{command}` on {platform.platform()}, {os.cpu_count()} CPUs, nstep "
+             f"{config.nstep}, random rooms of seed {args.seed}, a CPU device per core. Each "
+             "row is a warm call after a first one; the two settings alternate, twice. "
+             "`speculate_after` None runs every member's starts one after the other.", "",
+             "| batch | speculate_after | solves/s | wall s | calls | lane-iterations | "
+             "mean it | starts | converged | pools |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['batch']} | {r['speculate_after']} | {r['solves_per_s']:.1f} | "
+                     f"{r['wall_s']:.2f} | {r['calls']} | {r['lane_iterations']} | "
+                     f"{r['mean_iterations']:.1f} | {r['starts']} | "
+                     f"{r['converged_fraction']:.3f} | {r['pools']} |")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "speculation.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
@@ -184,6 +213,10 @@ def main(argv=None):
     parser.add_argument("--no-restarts", action="store_true",
                         help="solver without restarts (SolverOptions(restart_seeds=())): "
                              "throughput of the loop and the batches only, printed, no files")
+    parser.add_argument("--speculation", action="store_true",
+                        help="throughput with speculative starts (the default policy) and "
+                             "without them (IterationPolicy(speculate_after=None)), twice "
+                             "alternately; writes speculation.md")
     parser.add_argument("--compaction", action="store_true",
                         help="throughput with the pool compaction (the default policy) and "
                              "without it (IterationPolicy(compact_below=0): one pool size, "
@@ -208,7 +241,11 @@ def main(argv=None):
     if args.compaction:
         for compact_below in (None, 0.0):
             print(f"compact_below={'default' if compact_below is None else compact_below}:")
-            throughput(problems, config, sizes, args.slice, None, compact_below=compact_below)
+            fields = {} if compact_below is None else {"compact_below": compact_below}
+            throughput(problems, config, sizes, args.slice, None, **fields)
+        return
+    if args.speculation:
+        speculation(problems, config, sizes, args, argv)
         return
     if args.no_restarts:
         options = ja.SolverOptions(restart_seeds=())

@@ -195,8 +195,10 @@ def main(argv: list[str] | None = None) -> None:
                     args.budget_s:
                 report["skipped"].append(f"{dtype} batch {size}")
                 continue
-            (row,) = throughput(probs, config, [size], args.slice, 1, options,
-                                compact_below=args.compact_below, chunk=args.chunk)
+            fields = ({} if args.compact_below is None
+                      else {"compact_below": args.compact_below})
+            (row,) = throughput(probs, config, [size], args.slice, 1, options, chunk=args.chunk,
+                                **fields)
             report["rows"].append(dict(row, dtype=dtype))
             report["wall_s"] = time.perf_counter() - t_start
             save(report, args.out)
