@@ -4,9 +4,12 @@ the starts run one after the other."""
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import given, settings, strategies as st
 
+from jaxavoid.batch import IterationPolicy
 from jaxavoid.batch.ranges import StartRanges
+from jaxavoid.errors import InvalidProblemError
 
 # A start's outcome: (steps, ends the solve); the last start always ends it.
 OUTCOMES = st.lists(st.tuples(st.integers(0, 400), st.booleans()), min_size=1, max_size=9)
@@ -75,3 +78,11 @@ def test_a_dropped_range_is_taken_by_the_running_range_before_it():
     assert ranges.result(0) == (100, "converged at 3")
     ranges.forget(0)
     assert ranges.firsts(0) == [] and ranges.splittable(0) is None
+
+
+def test_the_speculation_threshold_is_checked():
+    assert IterationPolicy().speculate_after == 40
+    assert IterationPolicy(speculate_after=None).speculate_after is None
+    for bad in (-1, 2.5, "40"):
+        with pytest.raises(InvalidProblemError, match="policy.speculate_after"):
+            IterationPolicy(speculate_after=bad)
