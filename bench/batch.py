@@ -27,6 +27,7 @@ of single solves runs on the first device.
     python bench/batch.py --quick --batch 256 --no-restarts   # the solver without restarts
     python bench/batch.py --batch 64 256 --compaction   # with and without pool compaction
     python bench/batch.py --batch 256 1024 --speculation  # with and without speculative starts
+    python bench/batch.py --batch 256 --speculation --chunk 64   # in a pool of 64 lanes
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ TARGET_RATE = 2000.0
 TARGET_LOOP = 5.0
 TARGET_IPOPT = 100.0
 TARGET_LANE_US = 50.0
+SPECULATE_AFTER = 40  # IterationPolicy.speculate_after of the --speculation runs
 
 
 def _jax():
@@ -172,19 +174,18 @@ def markdown(report) -> str:
 
 def speculation(problems, config, sizes, args, argv):
     """Throughput with and without speculative starts, alternately, into speculation.md."""
-    from jaxavoid.batch import IterationPolicy
-
-    default = IterationPolicy().speculate_after
     rows = []
     for _ in range(2):
-        for after in (default, None):
-            rows += throughput(problems, config, sizes, args.slice, None, speculate_after=after)
+        for after in (SPECULATE_AFTER, None):
+            rows += throughput(problems, config, sizes, args.slice, None, chunk=args.chunk,
+                               speculate_after=after)
     command = "python bench/batch.py " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = ["# Speculative starts (`bench/batch.py --speculation`)", "",
              f"`{command}` on {platform.platform()}, {os.cpu_count()} CPUs, nstep "
              f"{config.nstep}, random rooms of seed {args.seed}, a CPU device per core. Each "
              "row is a warm call after a first one; the two settings alternate, twice. "
              "`speculate_after` None runs every member's starts one after the other.", "",
+             f"Lanes in flight: {args.chunk or 'the batch size'}.", "",
              "| batch | speculate_after | solves/s | wall s | calls | lane-iterations | "
              "mean it | starts | converged | pools |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
@@ -194,7 +195,8 @@ def speculation(problems, config, sizes, args, argv):
                      f"{r['mean_iterations']:.1f} | {r['starts']} | "
                      f"{r['converged_fraction']:.3f} | {r['pools']} |")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "speculation.md").write_text("\n".join(lines) + "\n")
+    name = "speculation.md" if args.chunk is None else f"speculation_chunk{args.chunk}.md"
+    (args.out / name).write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
@@ -213,9 +215,11 @@ def main(argv=None):
     parser.add_argument("--no-restarts", action="store_true",
                         help="solver without restarts (SolverOptions(restart_seeds=())): "
                              "throughput of the loop and the batches only, printed, no files")
+    parser.add_argument("--chunk", type=int, default=None,
+                        help="lanes in flight with --speculation (default: the batch size)")
     parser.add_argument("--speculation", action="store_true",
-                        help="throughput with speculative starts (the default policy) and "
-                             "without them (IterationPolicy(speculate_after=None)), twice "
+                        help="throughput with speculative starts (IterationPolicy("
+                             "speculate_after=40)) and without them (the default), twice "
                              "alternately; writes speculation.md")
     parser.add_argument("--compaction", action="store_true",
                         help="throughput with the pool compaction (the default policy) and "

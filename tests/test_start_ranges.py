@@ -81,8 +81,8 @@ def test_a_dropped_range_is_taken_by_the_running_range_before_it():
 
 
 def test_the_speculation_threshold_is_checked():
-    assert IterationPolicy().speculate_after == 40
-    assert IterationPolicy(speculate_after=None).speculate_after is None
+    assert IterationPolicy().speculate_after is None
+    assert IterationPolicy(speculate_after=0).speculate_after == 0
     for bad in (-1, 2.5, "40"):
         with pytest.raises(InvalidProblemError, match="policy.speculate_after"):
             IterationPolicy(speculate_after=bad)

@@ -33,9 +33,10 @@ batch functions therefore run a *lane scheduler* (:func:`jaxavoid.batch.run_lane
    call from their :class:`jaxavoid.solver.State`, exactly where they stopped;
 3. when no member waits and at most ``compact_below`` of the lanes are busy, the busy ones move
    to a smaller lane pool (one more compiled shape per level), so the tail is cheap;
-4. when no member waits, free lanes that add no tile to a device's work run the next starts of
-   members that have taken ``speculate_after`` steps (:mod:`jaxavoid.batch.ranges`), so a
-   member whose start fails has its restart already under way;
+4. with ``speculate_after`` set, when no member waits, free lanes that add no tile to a
+   device's work run the next starts of members that have taken that many steps
+   (:mod:`jaxavoid.batch.ranges`), so a member whose start fails has its restart already
+   under way;
 5. ended members pass once through the *finish* program: the exact verification (a plan that
    fails it becomes UNVERIFIED), objective and clearances, in batches of ``chunk_size``.
 

@@ -13,9 +13,9 @@ the smallest pool size of ``policy.ladder`` that holds them all) and repeats:
 3. **retire**: lanes whose state is done hand it to the *finisher queue* and become free;
 4. **compact**: when no member waits and few lanes are busy, the busy lanes move to a smaller
    pool (one more compiled shape), so the tail does not keep a wide batch busy;
-5. **speculate**: when no member waits, free lanes take later starts of members that have run
-   ``policy.speculate_after`` steps (:mod:`.ranges`): where a member's start fails, the next
-   one is already under way;
+5. **speculate** (where ``policy.speculate_after`` is set): when no member waits, free lanes take
+   later starts of members that have run that many steps (:mod:`.ranges`): where a member's
+   start fails, the next one is already under way;
 6. **finish**: queued states pass through :func:`jaxavoid.solver.finish` (the exact verifier)
    and the caller's ``evaluate`` in batches of the pool width.
 

@@ -33,7 +33,12 @@ class IterationPolicy:
       speculate_after: when no member waits, a free lane takes the next start of a member
         that has run this many steps, so a restart after a failed start is already under way
         (:mod:`jaxavoid.batch.ranges`); only lanes that add no tile to a device's work are
-        taken. None: every member runs its starts one after the other.
+        taken. None (the default): every member runs its starts one after the other. On
+        random rooms it has not paid on average: the tail is mostly single starts that spend
+        their whole budget, and the rounding of other lanes changes which members straggle
+        (``python bench/batch.py --batch 256 --speculation --chunk 64``: 57 calls without it,
+        67 with it, on one device 79 against 55); it saves calls where members run many
+        failing starts, as in a closed passage.
       tile_lanes: lanes a device steps together (a tile, see
         :func:`jaxavoid.batch.programs.tile_width`); None: :data:`CPU_TILE_LANES` where the
         pool has a CPU device for every core (:func:`jaxavoid.batch.use_cpu_cores`), else every
@@ -71,7 +76,7 @@ class IterationPolicy:
     compact_below: float = 0.5
     min_lanes: int = 4
     tile_lanes: int | None = None
-    speculate_after: int | None = 40
+    speculate_after: int | None = None
 
     def __post_init__(self):
         for name in ("chunk_size", "slice_iters", "min_lanes"):
