@@ -9,9 +9,13 @@ the summed infeasibility), and prints per setting:
 
 * the statuses and the mean and median iterations of the members;
 * the histogram of trials over the steps of live lanes, and their mean;
-* the mean over steps of the most trials of any live lane (what every lane pays).
+* the mean over steps of the most trials of any live lane (what every lane pays);
+* for each tile width in ``--tiles`` (the lanes a CPU device steps together,
+  ``jaxavoid.batch.policy.CPU_TILE_LANES``): the trials a step costs per lane of a tile with a
+  live lane (the tile's most), against the trials per live lane-step.
 
     python bench/line_search.py --growth 2 5 10
+    python bench/line_search.py --growth 2 --tiles 1 4 16 32 128
 """
 
 from __future__ import annotations
@@ -35,19 +39,33 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 
-def measure(problems, config, options, max_steps: int) -> dict:
+def tile_costs(trials: np.ndarray, live: np.ndarray, widths) -> dict:
+    """``{width: trials paid per lane-step of the tiles with a live lane}`` from the trials
+    ``(steps, lanes)`` and live flags of members stepped together (lanes in order)."""
+    out = {}
+    for width in widths:
+        steps, lanes = trials.shape
+        groups = np.where(live, trials, 0)[:, : lanes - lanes % width].reshape(steps, -1, width)
+        busy = live[:, : lanes - lanes % width].reshape(steps, -1, width).any(-1)
+        out[width] = float(groups.max(-1)[busy].sum() / max(busy.sum(), 1))
+    return out
+
+
+def measure(problems, config, options, max_steps: int, widths=()) -> dict:
     """Statuses, iterations and line-search trials of the members stepped together."""
     from jaxavoid.solver import Status, finish, init, step
 
     state = jax.jit(jax.vmap(lambda p: init(p, config, options)))(problems)
     advance = jax.jit(jax.vmap(step))
-    histogram, paid = collections.Counter(), []
+    histogram, paid, steps, lives = collections.Counter(), [], [], []
     for _ in range(max_steps):
         live = ~np.asarray(state.done)
         if not live.any():
             break
         state = advance(state)
-        trials = np.asarray(state.trials)[live]
+        steps.append(np.asarray(state.trials))
+        lives.append(live)
+        trials = steps[-1][live]
         histogram.update(trials.tolist())
         paid.append(int(trials.max()))
     sol = jax.jit(jax.vmap(finish))(state)
@@ -58,7 +76,8 @@ def measure(problems, config, options, max_steps: int) -> dict:
                 median_iterations=float(np.median(its)), steps=len(paid),
                 histogram=dict(sorted(histogram.items())),
                 mean_trials=sum(k * v for k, v in histogram.items()) / max(total, 1),
-                mean_max_trials=float(np.mean(paid)) if paid else 0.0)
+                mean_max_trials=float(np.mean(paid)) if paid else 0.0,
+                tiles=tile_costs(np.array(steps), np.array(lives), widths) if steps else {})
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -66,6 +85,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--growth", type=float, nargs="+", default=[2.0, 5.0, 10.0])
     parser.add_argument("--count", type=int, default=128)
     parser.add_argument("--max-steps", type=int, default=200)
+    parser.add_argument("--tiles", type=int, nargs="*", default=[16],
+                        help="tile widths whose line-search cost to report")
     args = parser.parse_args(argv)
     from batch import random_rooms
 
@@ -75,14 +96,16 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.count} random rooms (seed 0, nstep 50), stepped together for at most "
           f"{args.max_steps} steps")
     print("| infeasibility_growth | statuses | mean it | median it | trials histogram | "
-          "mean trials | most trials of a live lane, mean over steps |")
-    print("|---:|---|---:|---:|---|---:|---:|")
+          "mean trials | most trials of a live lane, mean over steps | "
+          + "".join(f"trials per lane-step in tiles of {w} | " for w in args.tiles))
+    print("|---:|---|---:|---:|---|---:|---:|" + "---:|" * len(args.tiles))
     for growth in args.growth:
         options = dataclasses.replace(ja.SolverOptions(), infeasibility_growth=growth)
-        r = measure(problems, config, options, args.max_steps)
+        r = measure(problems, config, options, args.max_steps, args.tiles)
         print(f"| {growth:g} | {r['statuses']} | {r['mean_iterations']:.1f} | "
               f"{r['median_iterations']:.1f} | {r['histogram']} | {r['mean_trials']:.2f} | "
-              f"{r['mean_max_trials']:.2f} |", flush=True)
+              f"{r['mean_max_trials']:.2f} | "
+              + "".join(f"{r['tiles'][w]:.2f} | " for w in args.tiles), flush=True)
 
 
 if __name__ == "__main__":
