@@ -4,8 +4,8 @@ Solves ``--count`` generated cases (:func:`jaxavoid.campaign.generator.generate`
 ``--seed``, horizontal-only, nstep 50) through ``solve_batch`` with its default policy, over a
 CPU device per core, once for each budget in ``--max-iter``, and prints per budget: the
 statuses, the lane-iterations and calls of the pool, the single-start solves that converged
-after more than ``--late`` steps, and the wall time of the call (the first of each budget
-includes its compilation). Statuses and counts do not depend on the machine's speed.
+after more than ``--late`` steps, and the wall time of the call (which includes compiling the
+budget's programs). Statuses and counts do not depend on the machine's speed.
 
     python bench/budget.py --count 1000 --max-iter 400 200
 """

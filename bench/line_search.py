@@ -15,7 +15,7 @@ the summed infeasibility), and prints per setting:
   live lane (the tile's most), against the trials per live lane-step.
 
     python bench/line_search.py --growth 2 5 10
-    python bench/line_search.py --growth 2 --tiles 1 4 16 32 128
+    python bench/line_search.py --growth 2 --tiles 1 4 8 16 32 128
 """
 
 from __future__ import annotations
@@ -43,8 +43,8 @@ def tile_costs(trials: np.ndarray, live: np.ndarray, widths) -> dict:
     """``{width: trials paid per lane-step of the tiles with a live lane}`` from the trials
     ``(steps, lanes)`` and live flags of members stepped together (lanes in order)."""
     out = {}
+    steps, lanes = trials.shape
     for width in widths:
-        steps, lanes = trials.shape
         groups = np.where(live, trials, 0)[:, : lanes - lanes % width].reshape(steps, -1, width)
         busy = live[:, : lanes - lanes % width].reshape(steps, -1, width).any(-1)
         out[width] = float(groups.max(-1)[busy].sum() / max(busy.sum(), 1))
