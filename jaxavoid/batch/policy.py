@@ -37,7 +37,7 @@ class IterationPolicy:
         random rooms it has not paid on average: the tail is mostly single starts that spend
         their whole budget, and the rounding of other lanes changes which members straggle
         (``python bench/batch.py --batch 256 --speculation --chunk 64``: 57 calls without it,
-        67 with it, on one device 79 against 55); it saves calls where members run many
+        67 with it); it saves calls where members run many
         failing starts, as in a closed passage.
       tile_lanes: lanes a device steps together (a tile, see
         :func:`jaxavoid.batch.programs.tile_width`); None: :data:`CPU_TILE_LANES` where the
