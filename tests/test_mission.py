@@ -22,7 +22,7 @@ from jaxavoid.mission.geometry import (
 )
 from jaxavoid.mission.runner import MissionOptions, run_mission
 from jaxavoid.perception import Prediction, path_conflict
-from jaxavoid.world.path import Path, straight
+from jaxavoid.world.path import Path, hover, straight
 from jaxavoid.world.scenario import PAPER_CASES, SCENARIO_DIR, load_scenario
 
 NSTEP = 40
@@ -221,6 +221,70 @@ def test_a_walker_heading_for_the_hovering_uav_is_evaded():
     assert evasions[0]["mode"].startswith("evade")
     contact = MissionOptions().safety.uav_radius + walker.radius
     assert r.obstacle_distances[0]["min_distance"] > contact, r.obstacle_distances
+
+
+def _one_obstacle(coeffs, cov):
+    from jaxavoid.problem import make_obstacles
+
+    obs = make_obstacles([np.asarray(coeffs, float)], [1.0], cov=[np.asarray(cov, float)],
+                         pad_to=4)
+    return Prediction.from_obstacles(obs, 0.0)
+
+
+def test_contact_probability_matches_the_gaussian_of_an_uncertain_position():
+    from math import erf, sqrt
+
+    from jaxavoid.mission.fallback import coefficient_draws, contact_probability
+
+    # A standing obstacle 0.8 m from a hovering UAV along x, its x known to sigma = 0.3 m:
+    # contact within r = 0.6 m has probability Phi((r - d) / s) - Phi((-r - d) / s).
+    d, r, sigma = 0.8, 0.6, 0.3
+    cov = np.zeros((3, 3, 3))
+    cov[0, 0, 0] = sigma**2
+    pred = _one_obstacle([[d, 0, 0], [0, 0, 0], [1.0, 0, 0]], cov)
+    times = np.arange(0.0, 2.0 + 1e-9, 0.05)
+    p = contact_probability(hover([0.0, 0.0, 1.0], 0.0, 2.0), pred, np.full(4, r), times,
+                            coefficient_draws(pred, count=20_000, seed=1))
+    phi = lambda z: 0.5 * (1.0 + erf(z / sqrt(2.0)))  # noqa: E731
+    assert p == pytest.approx(phi((r - d) / sigma) - phi((-r - d) / sigma), abs=0.015)
+
+
+def test_contact_probability_weighs_where_an_uncertain_velocity_leads():
+    from math import erf, sqrt
+
+    from jaxavoid.mission.fallback import coefficient_draws, contact_probability
+
+    # An obstacle 2 m away along x whose velocity is known to 0.5 m/s, over 2 s: it reaches
+    # the contact distance r = 0.5 m when v <= -(d - r) / T, probability Phi(-(d - r) / (T s)).
+    d, r, sigma_v, horizon = 2.0, 0.5, 0.5, 2.0
+    cov = np.zeros((3, 3, 3))
+    cov[0, 1, 1] = sigma_v**2
+    pred = _one_obstacle([[d, 0, 0], [0, 0, 0], [1.0, 0, 0]], cov)
+    times = np.arange(0.0, horizon + 1e-9, 0.01)
+    path = hover([0.0, 0.0, 1.0], 0.0, horizon)
+    draws = coefficient_draws(pred, count=20_000, seed=2)
+    p = contact_probability(path, pred, np.full(4, r), times, draws)
+    expected = 0.5 * (1.0 + erf(-(d - r) / (horizon * sigma_v) / sqrt(2.0)))
+    assert p == pytest.approx(expected, abs=0.015)
+    far = contact_probability(hover([-3.0, 0.0, 1.0], 0.0, horizon), pred, np.full(4, r),
+                              times, draws)
+    assert far < p / 5
+
+
+def test_a_standing_obstacle_that_starts_walking_is_evaded_by_the_least_likely_contact():
+    """``bench/closed_loop.py`` deviating hall_static 16 (sigma 0.1 m): the box starts
+    walking beside the avoiding UAV, whose re-plan is infeasible. Ranked by the predicted
+    margin, whose minimum every candidate shares once the UAV is inside the safety distance,
+    the fallback flew on ahead of the walker and touched it (0.021 m inside contact). Ranked
+    by the probability of contact under the prediction's uncertainty, it steers away."""
+    from jaxavoid import campaign
+
+    deviation = campaign.Deviation(kind="walk", obstacle=0, time=3.4266989694090086,
+                                   angle=-0.38180015395238)
+    outcome = campaign.fly(load_scenario("hall_static"), 0.1, 100_016, deviation)
+    assert outcome.status == "completed" and not outcome.collision, outcome
+    assert outcome.fallback_modes and outcome.fallback_modes[0].startswith("evade"), outcome
+    assert outcome.min_contact_margin > 0.0, outcome
 
 
 def test_brake_stays_within_a_max():

@@ -20,6 +20,18 @@ GUARD_GAIN = 0.01
 """Metres of predicted margin a new fallback must gain over the one being flown to replace it."""
 
 
+GUARD_PROBABILITY = 2.0 / 256
+"""Probability of contact a new fallback must save over the one being flown to replace it
+(two of :data:`CONTACT_DRAWS`)."""
+
+CONTACT_DRAWS = 256
+"""Draws of the predicted obstacles' coefficients that score a fallback's probability of
+contact."""
+
+CONTACT_STEP = 0.05
+"""Time step at which a fallback's distance to each draw is sampled, s."""
+
+
 EVASION_PUSHES = (0.5, 1.0, 1.5, 2.5, 4.0)
 """Durations of the evasive steer (and flight on at the target velocity) before the brake, s."""
 
@@ -43,20 +55,58 @@ def prism_clear(setup: MissionSetup, path: Path) -> bool:
         path, setup.prism_centers, setup.prism_halves, setup.scenario.room.clearance)[1])) >= 0.0
 
 
+def coefficient_draws(pred: Prediction, count: int = CONTACT_DRAWS,
+                      seed: int = 0) -> np.ndarray:
+    """``(K, count, 3, D)`` draws of ``pred``'s polynomial coefficients from their Gaussian
+    (mean ``pred.coeffs``, covariance ``pred.cov`` per slot and axis), from a fixed ``seed`` so
+    that a fallback's choice is reproducible. Unused slots are left at zero."""
+    rng = np.random.default_rng(seed)
+    k, _, d = pred.coeffs.shape
+    draws = np.zeros((k, count, 3, d))
+    for slot in np.flatnonzero(pred.mask):
+        for axis in range(3):
+            draws[slot, :, axis] = rng.multivariate_normal(
+                pred.coeffs[slot, axis], pred.cov[slot, axis], size=count, method="eigh")
+    return draws
+
+
+def contact_probability(path: Path, pred: Prediction, contact: np.ndarray, times: np.ndarray,
+                        draws: np.ndarray) -> float:
+    """Fraction of the coefficient ``draws`` ``(K, S, 3, D)`` (see :func:`coefficient_draws`)
+    in which some active obstacle of ``pred`` comes within its ``contact`` ``(K,)`` distance,
+    m (the UAV's radius plus the obstacle's), of ``path`` at any of ``times`` ``(n,)`` s (the
+    path's last position after its end)."""
+    at = path.at(np.clip(times, path.start, path.end))
+    phi = (times[:, None] - pred.t_ref) ** np.arange(draws.shape[-1])[None]
+    hit = np.zeros(draws.shape[1], bool)
+    for slot in np.flatnonzero(pred.mask):
+        centres = np.einsum("sad,nd->sna", draws[slot], phi)
+        gap = np.min(np.linalg.norm(centres - at[None], axis=-1), axis=1)
+        hit |= gap < contact[slot]
+    return float(np.mean(hit))
+
+
 def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray,
                  pred: Prediction | None, keep: Path | None = None,
-                 at: np.ndarray | None = None) -> tuple[str, Path, float]:
+                 at: np.ndarray | None = None,
+                 contact: np.ndarray | None = None) -> tuple[str, Path, float]:
     """The braking path from ``plan`` at ``T`` s with ``velocity`` ``(3,)`` m/s:
     ``(mode, path, predicted margin m)``.
 
     The brake along ``plan`` stays where the plan was cleared of prisms and is kept when it is
     predicted safe. Otherwise the straight brake and the :func:`evasions` compete, each scored
-    over the same time span (braking, then the fallback's hold), and the one with the largest
-    predicted margin that keeps clear of the inflated prisms and inside the height band wins.
-    With ``keep`` (the rest of a fallback being flown) that path competes first, named
-    ``"keep"``, and a new one must beat it by :data:`GUARD_GAIN`. ``at`` ``(3,)`` m: where the
-    UAV is (a simulated one is off its plan by its tracking error), the start of the straight
-    brake and the evasive stops (default: the plan's position at ``T``).
+    over the same time span (braking, then the fallback's hold), among those that keep clear of
+    the inflated prisms and inside the height band: the lowest probability of contact wins
+    (:func:`contact_probability` over :data:`CONTACT_DRAWS` draws of the prediction, with the
+    ``contact`` ``(K,)`` distances, m, the UAV's radius plus each slot's), and among equally
+    likely ones the largest predicted margin. Ranking by the margin alone lets the first
+    moments decide, which every candidate shares once the UAV is inside the safety distance;
+    the draws weigh where the obstacle may be later. Without ``contact`` the margin alone
+    ranks. With ``keep`` (the rest of a fallback being flown) that path competes first, named
+    ``"keep"``, and a new one must lower the probability by :data:`GUARD_PROBABILITY`, or
+    match it and beat the margin by :data:`GUARD_GAIN`. ``at`` ``(3,)`` m: where the UAV is
+    (a simulated one is off its plan by its tracking error), the start of the straight brake
+    and the evasive stops (default: the plan's position at ``T``).
     """
     s = setup
     speed = float(np.linalg.norm(velocity))
@@ -70,11 +120,24 @@ def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray
                                                           s.scenario.horizontal_only)]
     until = max(p.end for _, p in candidates + ([("keep", keep)] if keep else [])) + s.hold_s
 
+    def extended(p: Path) -> Path:
+        return concat([p, hover(p.positions[-1], p.end, until - p.end)])
+
     def margin(p: Path) -> float:
         if pred is None:
             return np.inf
-        return float(path_conflict(concat([p, hover(p.positions[-1], p.end, until - p.end)]),
-                                   pred).margin)
+        return float(path_conflict(extended(p), pred).margin)
+
+    if pred is None or contact is None:
+        def probability(p: Path) -> float:
+            return 0.0
+    else:
+        times = np.arange(T, until + CONTACT_STEP / 2, CONTACT_STEP)
+        draws = coefficient_draws(pred)
+
+        def probability(p: Path) -> float:
+            return contact_probability(extended(p), pred, np.asarray(contact, float), times,
+                                       draws)
 
     def allowed(p: Path) -> bool:
         z = p.positions[:, 2]
@@ -82,15 +145,22 @@ def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray
                     and prism_clear(s, p))
 
     if keep is not None:
-        best = ("keep", keep, margin(keep) + GUARD_GAIN)
+        m = margin(keep)
+        best = ("keep", keep, m)
+        rank = (max(probability(keep) - GUARD_PROBABILITY, 0.0), -(m + GUARD_GAIN))
         rivals = candidates
     else:
-        best = ("along path", along, margin(along))
-        if best[2] >= 0.0:
+        m = margin(along)
+        best = ("along path", along, m)
+        if m >= 0.0:
             return best
+        rank = (probability(along), -m)
         rivals = candidates[1:]
     for name, p in rivals:
+        if not (p.end > T + 1e-6 and allowed(p)):
+            continue
         m = margin(p)
-        if m > best[2] and p.end > T + 1e-6 and allowed(p):
-            best = (name, p, m)
+        r = (probability(p), -m)
+        if r < rank:
+            best, rank = (name, p, m), r
     return best

@@ -33,11 +33,13 @@ obstacle first seen in flight is decided on once it has been sampled for a windo
 
 Fallback. With no verified plan the UAV brakes within ``a_max`` and holds, re-senses after
 one window and retries, at most ``max_retries`` times; then it aborts (hovers in place) and
-says so. It brakes along its path when that is predicted safe, otherwise it flies the safest
-of a straight brake and the evasive stops (:func:`.fallback.evasions`) that keep clear of the
-inflated prisms and inside the height band. While it brakes, holds or hovers at a waypoint to
-sense, the tracks are still re-fitted (corridor exits, new tracks, the periodic refit); when an
-obstacle is predicted to reach the UAV there, an evasive stop is flown from where it is.
+says so. It brakes along its path when that is predicted safe, otherwise it flies, of a
+straight brake and the evasive stops (:func:`.fallback.evasions`) that keep clear of the
+inflated prisms and inside the height band, the one least likely to touch an obstacle under the
+prediction's uncertainty (:func:`.fallback.choose_brake`). While it brakes, holds or hovers
+at a waypoint to sense, the tracks are still re-fitted (corridor exits, new tracks, the
+periodic refit); when an obstacle is predicted to reach the UAV there, an evasive stop is
+flown from where it is.
 
 Time. Mission time ``T`` is 0 at the departure from the first waypoint (the UAV sensed there,
 hovering, during ``[-window_s, 0]``). The scenario's obstacle motions are in maneuver time
@@ -427,7 +429,8 @@ class ClosedLoop:
         if not c.conflict:
             return
         name, p, margin = choose_brake(s, self.plan.plan, T, self.uav.velocity(self.plan, T),
-                                       est.prediction, keep=rest, at=self.where(T))
+                                       est.prediction, keep=rest, at=self.where(T),
+                                       contact=self.contact(est.prediction))
         if name != "keep":
             hovering = self.plan.kind is PlanKind.WINDOW
             self._log_check(T, c, est.prediction, path="hover" if hovering else "fallback")
@@ -444,7 +447,17 @@ class ClosedLoop:
                 hover(at, T, s.hold_s), pred).margin >= 0.0):
             return self._hold(at, T, why)
         self._fly_brake(T, *choose_brake(s, self.plan.plan, T, self.uav.velocity(self.plan, T),
-                                         pred, at=self.where(T)), why)
+                                         pred, at=self.where(T), contact=self.contact(pred)),
+                        why)
+
+    def contact(self, pred: Prediction | None) -> np.ndarray | None:
+        """``(K,)`` contact distance of each of ``pred``'s slots, m: the UAV's radius plus the
+        body radius of the track in that slot (unused slots: the UAV's radius)."""
+        if pred is None:
+            return None
+        radius = {tr.name: tr.radius for tr in self.tracks.tracks}
+        bodies = [radius[n] for n in pred.names] + [0.0] * (pred.mask.size - len(pred.names))
+        return self.setup.options.safety.uav_radius + np.asarray(bodies, float)
 
     def _fly_brake(self, T: float, mode: str, path: Path, margin: float, why: str) -> None:
         speed = float(np.linalg.norm(self.plan.velocity(T)))
