@@ -237,10 +237,12 @@ def test_contact_probability_matches_the_gaussian_of_an_uncertain_position():
     from jaxavoid.mission.fallback import coefficient_draws, contact_probability
 
     # A standing obstacle 0.8 m from a hovering UAV along x, its x known to sigma = 0.3 m:
-    # contact within r = 0.6 m has probability Phi((r - d) / s) - Phi((-r - d) / s).
+    # contact within r = 0.6 m has probability Phi((r - d) / s) - Phi((-r - d) / s). Its y
+    # velocity's variance is left slightly negative, as rounding can: no warning, no error.
     d, r, sigma = 0.8, 0.6, 0.3
     cov = np.zeros((3, 3, 3))
     cov[0, 0, 0] = sigma**2
+    cov[1, 1, 1] = -1e-6
     pred = _one_obstacle([[d, 0, 0], [0, 0, 0], [1.0, 0, 0]], cov)
     times = np.arange(0.0, 2.0 + 1e-9, 0.05)
     p = contact_probability(hover([0.0, 0.0, 1.0], 0.0, 2.0), pred, np.full(4, r), times,

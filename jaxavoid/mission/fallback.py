@@ -59,14 +59,16 @@ def coefficient_draws(pred: Prediction, count: int = CONTACT_DRAWS,
                       seed: int = 0) -> np.ndarray:
     """``(K, count, 3, D)`` draws of ``pred``'s polynomial coefficients from their Gaussian
     (mean ``pred.coeffs``, covariance ``pred.cov`` per slot and axis), from a fixed ``seed`` so
-    that a fallback's choice is reproducible. Unused slots are left at zero."""
+    that a fallback's choice is reproducible. Unused slots are left at zero. A covariance that
+    rounding leaves slightly indefinite is drawn from at its eigenvalues' magnitudes."""
     rng = np.random.default_rng(seed)
     k, _, d = pred.coeffs.shape
     draws = np.zeros((k, count, 3, d))
     for slot in np.flatnonzero(pred.mask):
         for axis in range(3):
             draws[slot, :, axis] = rng.multivariate_normal(
-                pred.coeffs[slot, axis], pred.cov[slot, axis], size=count, method="eigh")
+                pred.coeffs[slot, axis], pred.cov[slot, axis], size=count, method="eigh",
+                check_valid="ignore")
     return draws
 
 
