@@ -234,7 +234,7 @@ def _one_obstacle(coeffs, cov):
 def test_contact_probability_matches_the_gaussian_of_an_uncertain_position():
     from math import erf, sqrt
 
-    from jaxavoid.mission.fallback import coefficient_draws, contact_probability
+    from jaxavoid.mission.fallback import contact_probability, drawn_centres
 
     # A standing obstacle 0.8 m from a hovering UAV along x, its x known to sigma = 0.3 m:
     # contact within r = 0.6 m has probability Phi((r - d) / s) - Phi((-r - d) / s). Its y
@@ -246,7 +246,7 @@ def test_contact_probability_matches_the_gaussian_of_an_uncertain_position():
     pred = _one_obstacle([[d, 0, 0], [0, 0, 0], [1.0, 0, 0]], cov)
     times = np.arange(0.0, 2.0 + 1e-9, 0.05)
     p = contact_probability(hover([0.0, 0.0, 1.0], 0.0, 2.0), pred, np.full(4, r), times,
-                            coefficient_draws(pred, count=20_000, seed=1))
+                            drawn_centres(pred, times, count=20_000, seed=1))
     phi = lambda z: 0.5 * (1.0 + erf(z / sqrt(2.0)))  # noqa: E731
     assert p == pytest.approx(phi((r - d) / sigma) - phi((-r - d) / sigma), abs=0.015)
 
@@ -254,7 +254,7 @@ def test_contact_probability_matches_the_gaussian_of_an_uncertain_position():
 def test_contact_probability_weighs_where_an_uncertain_velocity_leads():
     from math import erf, sqrt
 
-    from jaxavoid.mission.fallback import coefficient_draws, contact_probability
+    from jaxavoid.mission.fallback import contact_probability, drawn_centres
 
     # An obstacle 2 m away along x whose velocity is known to 0.5 m/s, over 2 s: it reaches
     # the contact distance r = 0.5 m when v <= -(d - r) / T, probability Phi(-(d - r) / (T s)).
@@ -264,7 +264,7 @@ def test_contact_probability_weighs_where_an_uncertain_velocity_leads():
     pred = _one_obstacle([[d, 0, 0], [0, 0, 0], [1.0, 0, 0]], cov)
     times = np.arange(0.0, horizon + 1e-9, 0.01)
     path = hover([0.0, 0.0, 1.0], 0.0, horizon)
-    draws = coefficient_draws(pred, count=20_000, seed=2)
+    draws = drawn_centres(pred, times, count=20_000, seed=2)
     p = contact_probability(path, pred, np.full(4, r), times, draws)
     expected = 0.5 * (1.0 + erf(-(d - r) / (horizon * sigma_v) / sqrt(2.0)))
     assert p == pytest.approx(expected, abs=0.015)

@@ -55,35 +55,35 @@ def prism_clear(setup: MissionSetup, path: Path) -> bool:
         path, setup.prism_centers, setup.prism_halves, setup.scenario.room.clearance)[1])) >= 0.0
 
 
-def coefficient_draws(pred: Prediction, count: int = CONTACT_DRAWS,
-                      seed: int = 0) -> np.ndarray:
-    """``(K, count, 3, D)`` draws of ``pred``'s polynomial coefficients from their Gaussian
-    (mean ``pred.coeffs``, covariance ``pred.cov`` per slot and axis), from a fixed ``seed`` so
-    that a fallback's choice is reproducible. Unused slots are left at zero. A covariance that
+def drawn_centres(pred: Prediction, times: np.ndarray, count: int = CONTACT_DRAWS,
+                  seed: int = 0) -> np.ndarray:
+    """``(K, count, n, 3)`` centres, m, of ``pred``'s obstacles at ``times`` ``(n,)`` s, each
+    of ``count`` draws of the polynomial coefficients from their Gaussian (mean
+    ``pred.coeffs``, covariance ``pred.cov`` per slot and axis), from a fixed ``seed`` so that a
+    fallback's choice is reproducible. Unused slots are left at zero. A covariance that
     rounding leaves slightly indefinite is drawn from at its eigenvalues' magnitudes."""
     rng = np.random.default_rng(seed)
     k, _, d = pred.coeffs.shape
-    draws = np.zeros((k, count, 3, d))
+    phi = (np.asarray(times, float)[:, None] - pred.t_ref) ** np.arange(d)[None]
+    centres = np.zeros((k, count, phi.shape[0], 3))
     for slot in np.flatnonzero(pred.mask):
         for axis in range(3):
-            draws[slot, :, axis] = rng.multivariate_normal(
-                pred.coeffs[slot, axis], pred.cov[slot, axis], size=count, method="eigh",
-                check_valid="ignore")
-    return draws
+            draws = rng.multivariate_normal(pred.coeffs[slot, axis], pred.cov[slot, axis],
+                                            size=count, method="eigh", check_valid="ignore")
+            centres[slot, :, :, axis] = draws @ phi.T
+    return centres
 
 
 def contact_probability(path: Path, pred: Prediction, contact: np.ndarray, times: np.ndarray,
-                        draws: np.ndarray) -> float:
-    """Fraction of the coefficient ``draws`` ``(K, S, 3, D)`` (see :func:`coefficient_draws`)
-    in which some active obstacle of ``pred`` comes within its ``contact`` ``(K,)`` distance,
-    m (the UAV's radius plus the obstacle's), of ``path`` at any of ``times`` ``(n,)`` s (the
-    path's last position after its end)."""
+                        centres: np.ndarray) -> float:
+    """Fraction of the draws ``centres`` ``(K, S, n, 3)`` m at ``times`` ``(n,)`` s (see
+    :func:`drawn_centres`) in which some active obstacle of ``pred`` comes within its
+    ``contact`` ``(K,)`` distance, m (the UAV's radius plus the obstacle's), of ``path`` (its
+    last position after its end)."""
     at = path.at(np.clip(times, path.start, path.end))
-    phi = (times[:, None] - pred.t_ref) ** np.arange(draws.shape[-1])[None]
-    hit = np.zeros(draws.shape[1], bool)
+    hit = np.zeros(centres.shape[1], bool)
     for slot in np.flatnonzero(pred.mask):
-        centres = np.einsum("sad,nd->sna", draws[slot], phi)
-        gap = np.min(np.linalg.norm(centres - at[None], axis=-1), axis=1)
+        gap = np.min(np.linalg.norm(centres[slot] - at[None], axis=-1), axis=1)
         hit |= gap < contact[slot]
     return float(np.mean(hit))
 
@@ -135,11 +135,11 @@ def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray
             return 0.0
     else:
         times = np.arange(T, until + CONTACT_STEP / 2, CONTACT_STEP)
-        draws = coefficient_draws(pred)
+        centres = drawn_centres(pred, times)
 
         def probability(p: Path) -> float:
             return contact_probability(extended(p), pred, np.asarray(contact, float), times,
-                                       draws)
+                                       centres)
 
     def allowed(p: Path) -> bool:
         z = p.positions[:, 2]
@@ -158,11 +158,11 @@ def choose_brake(setup: MissionSetup, plan: Path, T: float, velocity: np.ndarray
             return best
         rank = (probability(along), -m)
         rivals = candidates[1:]
-    for name, p in rivals:
-        if not (p.end > T + 1e-6 and allowed(p)):
-            continue
-        m = margin(p)
-        r = (probability(p), -m)
-        if r < rank:
-            best, rank = (name, p, m), r
+    scored = sorted(((probability(p), -m, name, p) for name, p in rivals if p.end > T + 1e-6
+                     for m in [margin(p)]), key=lambda c: c[:2])
+    for pc, neg_m, name, p in scored:  # the prisms are checked in order of rank, each once
+        if (pc, neg_m) >= rank:
+            break
+        if allowed(p):
+            return name, p, -neg_m
     return best
