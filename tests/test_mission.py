@@ -264,12 +264,12 @@ def test_contact_probability_weighs_where_an_uncertain_velocity_leads():
     pred = _one_obstacle([[d, 0, 0], [0, 0, 0], [1.0, 0, 0]], cov)
     times = np.arange(0.0, horizon + 1e-9, 0.01)
     path = hover([0.0, 0.0, 1.0], 0.0, horizon)
-    draws = drawn_centres(pred, times, count=20_000, seed=2)
-    p = contact_probability(path, pred, np.full(4, r), times, draws)
+    centres = drawn_centres(pred, times, count=20_000, seed=2)
+    p = contact_probability(path, pred, np.full(4, r), times, centres)
     expected = 0.5 * (1.0 + erf(-(d - r) / (horizon * sigma_v) / sqrt(2.0)))
     assert p == pytest.approx(expected, abs=0.015)
     far = contact_probability(hover([-3.0, 0.0, 1.0], 0.0, horizon), pred, np.full(4, r),
-                              times, draws)
+                              times, centres)
     assert far < p / 5
 
 

@@ -20,13 +20,13 @@ GUARD_GAIN = 0.01
 """Metres of predicted margin a new fallback must gain over the one being flown to replace it."""
 
 
-GUARD_PROBABILITY = 2.0 / 256
-"""Probability of contact a new fallback must save over the one being flown to replace it
-(two of :data:`CONTACT_DRAWS`)."""
-
 CONTACT_DRAWS = 256
 """Draws of the predicted obstacles' coefficients that score a fallback's probability of
 contact."""
+
+GUARD_PROBABILITY = 2.0 / CONTACT_DRAWS
+"""Probability of contact a new fallback must save over the one being flown to replace it
+(two of the :data:`CONTACT_DRAWS`)."""
 
 CONTACT_STEP = 0.05
 """Time step at which a fallback's distance to each draw is sampled, s."""
